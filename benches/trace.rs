@@ -1,0 +1,94 @@
+//! Trace ingestion: CSV parsing throughput, and a full 1,000,000-row upload through HTTP into
+//! SQLite. Figures and the commands that reproduce them are in `benches/README.md`.
+
+use std::hint::black_box;
+use std::net::SocketAddr;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use rrlab::config::Config;
+use rrlab::trace::TraceKind;
+
+/// A 1M-row pendulum CSV (about 25 MB), like a 1 kHz encoder log of a long run.
+fn big_csv(rows: usize) -> String {
+    let mut out = String::with_capacity(rows * 26);
+    out.push_str("t_s,angle_rad\n");
+    for i in 0..rows {
+        let t = i as f64 * 0.001;
+        let angle = 0.6 * (-0.02 * t).exp() * (std::f64::consts::TAU * t / 1.8).cos();
+        out.push_str(&format!("{t:.4},{angle:.8}\n"));
+    }
+    out
+}
+
+fn parse(c: &mut Criterion) {
+    let csv = big_csv(1_000_000);
+    let mut group = c.benchmark_group("csv_parse");
+    group.throughput(Throughput::Bytes(csv.len() as u64));
+    group.sample_size(20);
+    group.bench_function("pendulum_1m_rows", |b| {
+        b.iter(|| {
+            rrlab::trace::csv::parse(black_box(csv.as_bytes()), TraceKind::Pendulum)
+                .map(|(columns, _)| columns.time_s.len())
+        })
+    });
+    group.finish();
+}
+
+fn upload(c: &mut Criterion) {
+    let Ok(runtime) = tokio::runtime::Runtime::new() else {
+        return;
+    };
+    let Ok(dir) = tempfile::tempdir() else { return };
+    let config = Config::for_database(dir.path().join("bench.sqlite"));
+    let base = runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind(SocketAddr::from(([127, 0, 0, 1], 0))).await.ok()?;
+        let base = format!("http://{}", listener.local_addr().ok()?);
+        tokio::spawn(rrlab::app::serve(listener, config, std::future::pending()));
+        let client = reqwest::Client::new();
+        for _ in 0..200 {
+            if client.get(format!("{base}/api/v1/health")).send().await.is_ok() {
+                break;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+        }
+        client
+            .post(format!("{base}/api/v1/tyres"))
+            .json(&serde_json::json!({"tyre_id": "T1", "class": "C3"}))
+            .send()
+            .await
+            .ok()?;
+        client
+            .post(format!("{base}/api/v1/rigs"))
+            .json(&serde_json::json!({"rig_id": "P1", "kind": "pendulum", "mass_kg": 8000.0, "cg_offset_m": 0.25,
+                "inertia_cm_kg_m2": 800.0, "rolling_radius_m": 0.52, "test_tyres": 2}))
+            .send()
+            .await
+            .ok()?;
+        Some(base)
+    });
+    let Some(base) = base else { return };
+    let csv = bytes::Bytes::from(big_csv(1_000_000));
+    let client = reqwest::Client::new();
+    let url = format!("{base}/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1");
+    let mut group = c.benchmark_group("upload");
+    group.throughput(Throughput::Bytes(csv.len() as u64));
+    group.sample_size(10);
+    group.bench_function("pendulum_1m_rows_http_sqlite", |b| {
+        b.iter(|| {
+            runtime.block_on(async {
+                let response = client
+                    .post(&url)
+                    .header("content-type", "text/csv")
+                    .body(csv.clone())
+                    .send()
+                    .await
+                    .map(|r| r.status().as_u16());
+                assert_eq!(response.ok(), Some(201));
+            })
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, parse, upload);
+criterion_main!(benches);

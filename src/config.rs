@@ -1,0 +1,77 @@
+//! Typed configuration: command-line flags, each also settable by an environment variable, with
+//! defaults that run on a laptop with no setup at all.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+/// Command line of the `rrlab` binary.
+#[derive(Debug, Clone, Parser)]
+#[command(
+    name = "rrlab",
+    version,
+    about = "Rolling-resistance estimation server for tyre test labs"
+)]
+pub struct Cli {
+    /// What to do; without a subcommand the server runs.
+    #[command(subcommand)]
+    pub command: Option<Command>,
+    /// Server settings (used by `serve` and by the default start).
+    #[command(flatten)]
+    pub config: Config,
+}
+
+/// Subcommands besides running the server.
+#[derive(Debug, Clone, Subcommand)]
+pub enum Command {
+    /// Run the HTTP server (the default).
+    Serve,
+    /// Print the OpenAPI document generated from the code (what `api/openapi.json` holds).
+    Openapi,
+}
+
+/// Server configuration.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Config {
+    /// Address to listen on.
+    #[arg(
+        long,
+        env = "RRLAB_BIND",
+        default_value = "127.0.0.1:8080",
+        global = true
+    )]
+    pub bind: SocketAddr,
+    /// SQLite database file; created (with its schema) if missing.
+    #[arg(
+        long,
+        env = "RRLAB_DATABASE",
+        default_value = "rrlab.sqlite",
+        global = true
+    )]
+    pub database: PathBuf,
+    /// Largest accepted request body, in bytes (uploads of long traces are big).
+    #[arg(long, env = "RRLAB_MAX_UPLOAD_BYTES", default_value_t = 256 * 1024 * 1024, global = true)]
+    pub max_upload_bytes: usize,
+    /// How long SQLite waits for a lock before giving up, in milliseconds.
+    #[arg(
+        long,
+        env = "RRLAB_BUSY_TIMEOUT_MS",
+        default_value_t = 10_000,
+        global = true
+    )]
+    pub busy_timeout_ms: u64,
+}
+
+impl Config {
+    /// A configuration for a database file with every other value at its default; used by tests
+    /// and tools that embed the server.
+    pub fn for_database(database: impl Into<PathBuf>) -> Self {
+        Self {
+            bind: SocketAddr::from(([127, 0, 0, 1], 0)),
+            database: database.into(),
+            max_upload_bytes: 256 * 1024 * 1024,
+            busy_timeout_ms: 10_000,
+        }
+    }
+}

@@ -1,0 +1,72 @@
+//! Storage: one SQLite file through sqlx, with one migrator. Each table has its own module of
+//! queries; nothing outside `db` writes SQL.
+
+pub mod rigs;
+pub mod traces;
+pub mod tyres;
+
+use std::str::FromStr;
+use std::time::Duration;
+
+use sqlx::SqlitePool;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+
+use crate::config::Config;
+
+/// Everything the storage layer can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum DbError {
+    /// A row with the same key exists; the text says which.
+    #[error("{0}")]
+    Duplicate(String),
+    /// Anything else: the server's problem, not the client's.
+    #[error(transparent)]
+    Other(#[from] sqlx::Error),
+}
+
+impl DbError {
+    /// Turns a unique-key violation into [`DbError::Duplicate`] with `message`, anything else
+    /// into [`DbError::Other`]. SQLite does not report constraint names, so each insert says
+    /// what its own key means.
+    pub fn unique(err: sqlx::Error, message: impl FnOnce() -> String) -> Self {
+        match &err {
+            sqlx::Error::Database(db) if db.is_unique_violation() => Self::Duplicate(message()),
+            _ => Self::Other(err),
+        }
+    }
+}
+
+/// Result of every query.
+pub type DbResult<T> = Result<T, DbError>;
+
+/// Opens (creating if missing) the database file and brings its schema up to date.
+///
+/// WAL lets readers run beside the one writer; `synchronous = FULL` makes every answered
+/// commit survive a power cut, which matters more for lab data than a few ms per upload.
+pub async fn open(config: &Config) -> anyhow::Result<SqlitePool> {
+    let options = SqliteConnectOptions::from_str("sqlite://")?
+        .filename(&config.database)
+        .create_if_missing(true)
+        .journal_mode(SqliteJournalMode::Wal)
+        .synchronous(SqliteSynchronous::Full)
+        .foreign_keys(true)
+        .busy_timeout(Duration::from_millis(config.busy_timeout_ms));
+    let pool = SqlitePoolOptions::new()
+        .max_connections(8)
+        .connect_with(options)
+        .await
+        .map_err(|err| {
+            anyhow::anyhow!("cannot open database {}: {err}", config.database.display())
+        })?;
+    sqlx::migrate!("./migrations").run(&pool).await?;
+    Ok(pool)
+}
+
+/// Keyset pagination: at most `limit` rows after `after`.
+#[derive(Debug, Clone)]
+pub struct Page<K> {
+    /// Largest key of the previous page, if any.
+    pub after: Option<K>,
+    /// Rows wanted.
+    pub limit: u32,
+}

@@ -1,0 +1,253 @@
+//! Queries on `trace`, `trace_raw` and `trace_samples`.
+
+use serde::Serialize;
+use sqlx::{Row, SqlitePool, sqlite::SqliteRow};
+use utoipa::ToSchema;
+
+use super::{DbError, DbResult, Page};
+use crate::trace::meta::TraceMeta;
+use crate::trace::{SourceColumns, Trace, TraceKind};
+
+/// How an upload arrived.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum UploadFormat {
+    /// A `text/csv` body with metadata in the query.
+    Csv,
+    /// A `multipart/form-data` form with a file.
+    Multipart,
+    /// A JSON body with column arrays.
+    Json,
+}
+
+impl UploadFormat {
+    fn as_str(self) -> &'static str {
+        match self {
+            Self::Csv => "csv",
+            Self::Multipart => "multipart",
+            Self::Json => "json",
+        }
+    }
+
+    fn parse(text: &str) -> Option<Self> {
+        match text {
+            "csv" => Some(Self::Csv),
+            "multipart" => Some(Self::Multipart),
+            "json" => Some(Self::Json),
+            _ => None,
+        }
+    }
+}
+
+/// A stored trace as listed and summarised (no samples).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct TraceSummary {
+    /// Identifier assigned at upload.
+    pub trace_id: i64,
+    /// Metadata and test conditions.
+    #[serde(flatten)]
+    pub meta: TraceMeta,
+    /// How it arrived.
+    pub upload_format: UploadFormat,
+    /// Media type of the stored bytes (`text/csv` or `application/json`).
+    pub content_type: String,
+    /// File name given by the client, if any.
+    pub file_name: Option<String>,
+    /// The columns as uploaded and how they were converted.
+    pub source_columns: SourceColumns,
+    /// Number of samples.
+    pub sample_count: i64,
+    /// Time of the first sample, s.
+    pub t_start_s: f64,
+    /// Time from first to last sample, s.
+    pub duration_s: f64,
+    /// Mean sample rate, Hz.
+    pub sample_rate_hz: f64,
+    /// SHA-256 of the raw bytes, hex.
+    pub raw_sha256: String,
+    /// Size of the raw bytes.
+    pub raw_bytes: i64,
+    /// When it was stored (UTC, RFC 3339).
+    pub uploaded_at: String,
+}
+
+/// Everything stored for one upload.
+pub struct NewTrace<'a> {
+    /// Validated metadata.
+    pub meta: &'a TraceMeta,
+    /// Validated samples.
+    pub trace: &'a Trace,
+    /// The bytes as received.
+    pub raw: &'a [u8],
+    /// Their SHA-256, hex.
+    pub raw_sha256: &'a str,
+    /// How they arrived.
+    pub upload_format: UploadFormat,
+    /// Their media type.
+    pub content_type: &'a str,
+    /// File name, if given.
+    pub file_name: Option<&'a str>,
+}
+
+fn decode<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, sqlx::Error> {
+    serde_json::from_str(text).map_err(|err| sqlx::Error::Decode(err.into()))
+}
+
+fn from_row(row: &SqliteRow) -> Result<TraceSummary, sqlx::Error> {
+    let kind: String = row.try_get("kind")?;
+    let format: String = row.try_get("upload_format")?;
+    let source: String = row.try_get("source_columns")?;
+    Ok(TraceSummary {
+        trace_id: row.try_get("trace_id")?,
+        meta: TraceMeta {
+            kind: TraceKind::parse(&kind)
+                .ok_or_else(|| sqlx::Error::Decode(format!("trace kind {kind}").into()))?,
+            tyre_id: row.try_get("tyre_id")?,
+            rig_id: row.try_get("rig_id")?,
+            load_n: row.try_get("load_n")?,
+            pressure_kpa: row.try_get("pressure_kpa")?,
+            ambient_c: row.try_get("ambient_c")?,
+            contact_patch_m: row.try_get("contact_patch_m")?,
+            tyre_inertia_kg_m2: row.try_get("tyre_inertia_kg_m2")?,
+            tyre_rolling_radius_m: row.try_get("tyre_rolling_radius_m")?,
+            t_since_warmup_s: row.try_get("t_since_warmup_s")?,
+            direction: row.try_get("direction")?,
+            operator: row.try_get("operator")?,
+            notes: row.try_get("notes")?,
+        },
+        upload_format: UploadFormat::parse(&format)
+            .ok_or_else(|| sqlx::Error::Decode(format!("upload format {format}").into()))?,
+        content_type: row.try_get("content_type")?,
+        file_name: row.try_get("file_name")?,
+        source_columns: decode(&source)?,
+        sample_count: row.try_get("sample_count")?,
+        t_start_s: row.try_get("t_start_s")?,
+        duration_s: row.try_get("duration_s")?,
+        sample_rate_hz: row.try_get("sample_rate_hz")?,
+        raw_sha256: row.try_get("raw_sha256")?,
+        raw_bytes: row.try_get("raw_bytes")?,
+        uploaded_at: row.try_get("uploaded_at")?,
+    })
+}
+
+/// Stores an upload — summary, raw bytes and samples — in one transaction: either all of it
+/// is there afterwards or none of it.
+pub async fn insert(db: &SqlitePool, new: NewTrace<'_>) -> DbResult<TraceSummary> {
+    let source = serde_json::to_string(new.trace.source())
+        .map_err(|err| DbError::Other(sqlx::Error::Encode(err.into())))?;
+    let meta = new.meta;
+    let mut tx = db.begin().await?;
+    let row = sqlx::query(
+        "insert into trace (kind, tyre_id, rig_id, load_n, pressure_kpa, ambient_c, contact_patch_m,
+             tyre_inertia_kg_m2, tyre_rolling_radius_m, t_since_warmup_s, direction, operator, notes,
+             upload_format, content_type, file_name, source_columns, sample_count, t_start_s,
+             duration_s, sample_rate_hz, raw_sha256, raw_bytes)
+         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning *",
+    )
+    .bind(meta.kind.as_str())
+    .bind(&meta.tyre_id)
+    .bind(&meta.rig_id)
+    .bind(meta.load_n)
+    .bind(meta.pressure_kpa)
+    .bind(meta.ambient_c)
+    .bind(meta.contact_patch_m)
+    .bind(meta.tyre_inertia_kg_m2)
+    .bind(meta.tyre_rolling_radius_m)
+    .bind(meta.t_since_warmup_s)
+    .bind(&meta.direction)
+    .bind(&meta.operator)
+    .bind(&meta.notes)
+    .bind(new.upload_format.as_str())
+    .bind(new.content_type)
+    .bind(new.file_name)
+    .bind(source)
+    .bind(new.trace.len() as i64)
+    .bind(new.trace.time_s()[0])
+    .bind(new.trace.duration_s())
+    .bind(new.trace.sample_rate_hz())
+    .bind(new.raw_sha256)
+    .bind(new.raw.len() as i64)
+    .fetch_one(&mut *tx)
+    .await?;
+    let summary = from_row(&row)?;
+    sqlx::query("insert into trace_raw (trace_id, bytes) values (?, ?)")
+        .bind(summary.trace_id)
+        .bind(new.raw)
+        .execute(&mut *tx)
+        .await?;
+    sqlx::query("insert into trace_samples (trace_id, samples) values (?, ?)")
+        .bind(summary.trace_id)
+        .bind(new.trace.encode_samples())
+        .execute(&mut *tx)
+        .await?;
+    tx.commit().await?;
+    Ok(summary)
+}
+
+/// One trace's summary.
+pub async fn get(db: &SqlitePool, trace_id: i64) -> DbResult<Option<TraceSummary>> {
+    let row = sqlx::query("select * from trace where trace_id = ?")
+        .bind(trace_id)
+        .fetch_optional(db)
+        .await?;
+    Ok(row.as_ref().map(from_row).transpose()?)
+}
+
+/// The stored samples of a trace, rebuilt as a [`Trace`].
+pub async fn samples(db: &SqlitePool, summary: &TraceSummary) -> DbResult<Option<Trace>> {
+    let row = sqlx::query("select samples from trace_samples where trace_id = ?")
+        .bind(summary.trace_id)
+        .fetch_optional(db)
+        .await?;
+    let Some(row) = row else { return Ok(None) };
+    let bytes: Vec<u8> = row.try_get("samples")?;
+    let (time_s, signal) = crate::trace::decode_samples(&bytes).ok_or_else(|| {
+        sqlx::Error::Decode(
+            format!("samples of trace {} have a torn length", summary.trace_id).into(),
+        )
+    })?;
+    Ok(Some(Trace::from_stored(
+        summary.meta.kind,
+        time_s,
+        signal,
+        summary.source_columns.clone(),
+    )))
+}
+
+/// The raw bytes of a trace as uploaded.
+pub async fn raw(db: &SqlitePool, trace_id: i64) -> DbResult<Option<Vec<u8>>> {
+    let row = sqlx::query("select bytes from trace_raw where trace_id = ?")
+        .bind(trace_id)
+        .fetch_optional(db)
+        .await?;
+    Ok(row.map(|row| row.try_get("bytes")).transpose()?)
+}
+
+/// Filters of the trace list.
+#[derive(Debug, Clone, Default)]
+pub struct TraceFilter {
+    /// Only this tyre's traces.
+    pub tyre_id: Option<String>,
+    /// Only this kind.
+    pub kind: Option<TraceKind>,
+}
+
+/// Traces newest first, one page (`after` is the smallest id of the previous page).
+pub async fn list(
+    db: &SqlitePool,
+    filter: &TraceFilter,
+    page: &Page<i64>,
+) -> DbResult<Vec<TraceSummary>> {
+    let rows = sqlx::query(
+        "select * from trace
+         where (?1 is null or tyre_id = ?1) and (?2 is null or kind = ?2) and trace_id < ?3
+         order by trace_id desc limit ?4",
+    )
+    .bind(&filter.tyre_id)
+    .bind(filter.kind.map(TraceKind::as_str))
+    .bind(page.after.unwrap_or(i64::MAX))
+    .bind(i64::from(page.limit))
+    .fetch_all(db)
+    .await?;
+    Ok(rows.iter().map(from_row).collect::<Result<_, _>>()?)
+}

@@ -1,0 +1,423 @@
+//! The register: tyres and rigs as the lab describes them (DESIGN.md §2), parsed once at the
+//! edge into values that are physically plausible.
+//!
+//! `New*` types are what a client sends; their `validate` turns them into the stored type or
+//! into every [`Issue`] found. Nothing downstream re-checks them.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::issue::{Issue, Issues};
+
+/// Tyre class of UNECE R117 / EU 2020/740: passenger (C1), light truck (C2), truck and bus (C3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub enum TyreClass {
+    /// Passenger-car tyres.
+    C1,
+    /// Light commercial tyres.
+    C2,
+    /// Truck and bus tyres.
+    C3,
+}
+
+impl TyreClass {
+    /// The class as stored and shown ("C1", "C2", "C3").
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::C1 => "C1",
+            Self::C2 => "C2",
+            Self::C3 => "C3",
+        }
+    }
+
+    /// Parses the stored form.
+    pub fn parse(text: &str) -> Option<Self> {
+        match text {
+            "C1" => Some(Self::C1),
+            "C2" => Some(Self::C2),
+            "C3" => Some(Self::C3),
+            _ => None,
+        }
+    }
+}
+
+/// A tyre as registered by the lab.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Tyre {
+    /// The lab's identifier for the tyre (e.g. a serial number).
+    pub tyre_id: String,
+    /// Size designation, e.g. `315/80R22.5 156/150L`.
+    pub designation: Option<String>,
+    /// Tyre class.
+    pub class: TyreClass,
+    /// Load index (single fitment), used to pick standard constants for C3 tyres.
+    pub load_index: Option<u16>,
+    /// Maker.
+    pub manufacturer: Option<String>,
+    /// Model or pattern name.
+    pub model: Option<String>,
+    /// When it was registered (UTC, RFC 3339).
+    pub created_at: String,
+}
+
+/// A tyre as a client registers it.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewTyre {
+    /// The lab's identifier: 1–64 characters of letters, digits, `.`, `_`, `-`.
+    pub tyre_id: String,
+    /// Size designation, e.g. `315/80R22.5 156/150L`.
+    #[serde(default)]
+    pub designation: Option<String>,
+    /// Tyre class: `C1`, `C2` or `C3`.
+    pub class: String,
+    /// Load index (1–279).
+    #[serde(default)]
+    pub load_index: Option<i64>,
+    /// Maker.
+    #[serde(default)]
+    pub manufacturer: Option<String>,
+    /// Model or pattern name.
+    #[serde(default)]
+    pub model: Option<String>,
+}
+
+/// A validated tyre, ready to store.
+#[derive(Debug, Clone)]
+pub struct ValidTyre {
+    /// See [`Tyre::tyre_id`].
+    pub tyre_id: String,
+    /// See [`Tyre::designation`].
+    pub designation: Option<String>,
+    /// See [`Tyre::class`].
+    pub class: TyreClass,
+    /// See [`Tyre::load_index`].
+    pub load_index: Option<u16>,
+    /// See [`Tyre::manufacturer`].
+    pub manufacturer: Option<String>,
+    /// See [`Tyre::model`].
+    pub model: Option<String>,
+}
+
+/// Checks an identifier chosen by the lab (tyre or rig): short, printable, safe in a URL path.
+pub fn check_identifier(field: &str, value: &str, issues: &mut Issues) {
+    let ok_chars = value
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'));
+    if value.is_empty() || value.len() > 64 || !ok_chars {
+        issues.push(Issue::field(
+            field,
+            format!(
+                "'{value}' is not a usable identifier: use 1–64 characters of letters, digits, '.', '_' or '-'"
+            ),
+        ));
+    }
+}
+
+/// Trims optional free text, turns empty into `None`, and bounds its length.
+pub fn clean_text(
+    field: &str,
+    value: Option<String>,
+    max: usize,
+    issues: &mut Issues,
+) -> Option<String> {
+    let value = value?.trim().to_owned();
+    if value.is_empty() {
+        return None;
+    }
+    if value.chars().count() > max {
+        issues.push(Issue::field(
+            field,
+            format!("is longer than {max} characters"),
+        ));
+    }
+    Some(value)
+}
+
+impl NewTyre {
+    /// Validates every field and returns the tyre to store, or every problem found.
+    pub fn validate(self) -> Result<ValidTyre, Vec<Issue>> {
+        let mut issues = Issues::new();
+        check_identifier("tyre_id", &self.tyre_id, &mut issues);
+        let class = TyreClass::parse(self.class.trim());
+        if class.is_none() {
+            issues.push(Issue::field(
+                "class",
+                format!("'{}' is not a tyre class: use C1, C2 or C3", self.class),
+            ));
+        }
+        let load_index = match self.load_index {
+            None => None,
+            Some(li @ 1..=279) => u16::try_from(li).ok(),
+            Some(li) => {
+                issues.push(Issue::field(
+                    "load_index",
+                    format!("{li} is not a load index: it lies between 1 and 279"),
+                ));
+                None
+            }
+        };
+        let designation = clean_text("designation", self.designation, 64, &mut issues);
+        let manufacturer = clean_text("manufacturer", self.manufacturer, 100, &mut issues);
+        let model = clean_text("model", self.model, 100, &mut issues);
+        match class {
+            Some(class) => issues.finish(ValidTyre {
+                tyre_id: self.tyre_id,
+                designation,
+                class,
+                load_index,
+                manufacturer,
+                model,
+            }),
+            None => Err(issues.into_vec()),
+        }
+    }
+}
+
+/// Calibration values of a test machine (DESIGN.md §2), tagged by `kind`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum RigCalibration {
+    /// A rolling pendulum.
+    Pendulum {
+        /// Total rolling mass M, kg.
+        mass_kg: f64,
+        /// Distance e of the centre of gravity below the axle, m (less than the rolling radius).
+        cg_offset_m: f64,
+        /// Moment of inertia about the centre of gravity J_cm, kg m².
+        inertia_cm_kg_m2: f64,
+        /// Effective rolling radius r_e, m: the axle travels r_e per radian.
+        rolling_radius_m: f64,
+        /// Number of test tyres carrying the load.
+        test_tyres: u32,
+    },
+    /// A drum machine for ISO 28580 coast-downs.
+    Drum {
+        /// Drum radius R, m.
+        drum_radius_m: f64,
+        /// Drum moment of inertia I_D, kg m².
+        drum_inertia_kg_m2: f64,
+    },
+    /// A whole vehicle coasting down on a road or track.
+    Vehicle {
+        /// Test mass M, kg.
+        mass_kg: f64,
+        /// Equivalent mass of the rotating parts m_r, kg; omitted means 3 % of the test mass.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        rotating_mass_kg: Option<f64>,
+    },
+}
+
+/// The kind of a rig, as stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum RigKind {
+    /// Rolling pendulum.
+    Pendulum,
+    /// Drum machine.
+    Drum,
+    /// Whole vehicle.
+    Vehicle,
+}
+
+impl RigKind {
+    /// The stored name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Pendulum => "pendulum",
+            Self::Drum => "drum",
+            Self::Vehicle => "vehicle",
+        }
+    }
+
+    /// Parses the stored name.
+    pub fn parse(text: &str) -> Option<Self> {
+        match text {
+            "pendulum" => Some(Self::Pendulum),
+            "drum" => Some(Self::Drum),
+            "vehicle" => Some(Self::Vehicle),
+            _ => None,
+        }
+    }
+}
+
+impl RigCalibration {
+    /// The kind of rig these values describe.
+    pub fn kind(&self) -> RigKind {
+        match self {
+            Self::Pendulum { .. } => RigKind::Pendulum,
+            Self::Drum { .. } => RigKind::Drum,
+            Self::Vehicle { .. } => RigKind::Vehicle,
+        }
+    }
+
+    fn check(&self, issues: &mut Issues) {
+        let mut positive = |field: &str, value: f64, what: &str| {
+            if !(value.is_finite() && value > 0.0) {
+                issues.push(Issue::field(
+                    field,
+                    format!("{what} must be a positive, finite number (got {value})"),
+                ));
+            }
+        };
+        match *self {
+            Self::Pendulum {
+                mass_kg,
+                cg_offset_m,
+                inertia_cm_kg_m2,
+                rolling_radius_m,
+                test_tyres,
+            } => {
+                positive("mass_kg", mass_kg, "the rolling mass");
+                positive("cg_offset_m", cg_offset_m, "the c.g. offset below the axle");
+                positive(
+                    "inertia_cm_kg_m2",
+                    inertia_cm_kg_m2,
+                    "the inertia about the c.g.",
+                );
+                positive("rolling_radius_m", rolling_radius_m, "the rolling radius");
+                if cg_offset_m.is_finite()
+                    && rolling_radius_m.is_finite()
+                    && cg_offset_m >= rolling_radius_m
+                {
+                    issues.push(Issue::field(
+                        "cg_offset_m",
+                        format!(
+                            "the c.g. offset ({cg_offset_m} m) must be below the rolling radius ({rolling_radius_m} m): with the c.g. at or beyond the floor the pendulum cannot rock"
+                        ),
+                    ));
+                }
+                if !(1..=8).contains(&test_tyres) {
+                    issues.push(Issue::field(
+                        "test_tyres",
+                        format!(
+                            "{test_tyres} test tyres: a pendulum carries its load on 1 to 8 tyres"
+                        ),
+                    ));
+                }
+            }
+            Self::Drum {
+                drum_radius_m,
+                drum_inertia_kg_m2,
+            } => {
+                positive("drum_radius_m", drum_radius_m, "the drum radius");
+                positive("drum_inertia_kg_m2", drum_inertia_kg_m2, "the drum inertia");
+            }
+            Self::Vehicle {
+                mass_kg,
+                rotating_mass_kg,
+            } => {
+                positive("mass_kg", mass_kg, "the test mass");
+                if let Some(m_r) = rotating_mass_kg {
+                    positive("rotating_mass_kg", m_r, "the equivalent rotating mass");
+                    if m_r.is_finite() && mass_kg.is_finite() && m_r >= mass_kg {
+                        issues.push(Issue::field(
+                            "rotating_mass_kg",
+                            "the equivalent rotating mass must be smaller than the test mass",
+                        ));
+                    }
+                }
+            }
+        }
+    }
+
+    /// Equivalent rotating mass of a vehicle: the given value, or the conventional 3 % of M.
+    pub fn vehicle_rotating_mass_kg(mass_kg: f64, rotating_mass_kg: Option<f64>) -> f64 {
+        rotating_mass_kg.unwrap_or(0.03 * mass_kg)
+    }
+}
+
+/// A rig as registered.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Rig {
+    /// The lab's identifier for the machine.
+    pub rig_id: String,
+    /// A human name, e.g. "Pendulum hall B".
+    pub name: Option<String>,
+    /// The calibration values, with `kind`.
+    #[serde(flatten)]
+    pub calibration: RigCalibration,
+    /// When it was registered (UTC, RFC 3339).
+    pub created_at: String,
+}
+
+/// A rig as a client registers it: `rig_id`, optional `name`, `kind` and that kind's values.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+pub struct NewRig {
+    /// The lab's identifier: 1–64 characters of letters, digits, `.`, `_`, `-`.
+    pub rig_id: String,
+    /// A human name.
+    #[serde(default)]
+    pub name: Option<String>,
+    /// The calibration values, with `kind`.
+    #[serde(flatten)]
+    pub calibration: RigCalibration,
+}
+
+/// A validated rig, ready to store.
+#[derive(Debug, Clone)]
+pub struct ValidRig {
+    /// See [`Rig::rig_id`].
+    pub rig_id: String,
+    /// See [`Rig::name`].
+    pub name: Option<String>,
+    /// See [`Rig::calibration`].
+    pub calibration: RigCalibration,
+}
+
+impl NewRig {
+    /// Validates every value physically and returns the rig to store, or every problem found.
+    pub fn validate(self) -> Result<ValidRig, Vec<Issue>> {
+        let mut issues = Issues::new();
+        check_identifier("rig_id", &self.rig_id, &mut issues);
+        let name = clean_text("name", self.name, 100, &mut issues);
+        self.calibration.check(&mut issues);
+        issues.finish(ValidRig {
+            rig_id: self.rig_id,
+            name,
+            calibration: self.calibration,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pendulum(cg_offset_m: f64) -> NewRig {
+        NewRig {
+            rig_id: "pend-1".into(),
+            name: None,
+            calibration: RigCalibration::Pendulum {
+                mass_kg: 8000.0,
+                cg_offset_m,
+                inertia_cm_kg_m2: 800.0,
+                rolling_radius_m: 0.52,
+                test_tyres: 2,
+            },
+        }
+    }
+
+    #[test]
+    fn pendulum_cg_must_lie_inside_the_rolling_radius() {
+        assert!(pendulum(0.25).validate().is_ok());
+        let issues = pendulum(0.6).validate().err().unwrap_or_default();
+        assert_eq!(issues.len(), 1);
+        assert_eq!(issues[0].field.as_deref(), Some("cg_offset_m"));
+    }
+
+    #[test]
+    fn tyre_class_and_identifier_are_checked_together() {
+        let tyre = NewTyre {
+            tyre_id: "bad id/with slash".into(),
+            designation: None,
+            class: "C9".into(),
+            load_index: Some(400),
+            manufacturer: None,
+            model: None,
+        };
+        let issues = tyre.validate().err().unwrap_or_default();
+        let fields: Vec<_> = issues.iter().filter_map(|i| i.field.as_deref()).collect();
+        assert_eq!(fields, ["tyre_id", "class", "load_index"]);
+    }
+}

@@ -1,0 +1,200 @@
+//! The API's one error type and the only place that knows HTTP status codes.
+//!
+//! Every failure a client can see leaves here as an RFC 9457 `application/problem+json` body.
+//! Server-side failures are logged with their cause chain and reach the client only as a
+//! generic 500 with no internal text.
+
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+use utoipa::ToSchema;
+
+use crate::db::DbError;
+use crate::issue::Issue;
+
+/// The media type of every error body.
+pub const PROBLEM_JSON: &str = "application/problem+json";
+
+/// An RFC 9457 problem document, as every error response carries it.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Problem {
+    /// A URI reference naming the kind of problem (a stable tag under `urn:rrlab:problem:`).
+    #[serde(rename = "type")]
+    pub problem_type: String,
+    /// A short, fixed summary of the kind of problem.
+    pub title: String,
+    /// The HTTP status code, repeated for clients that only see the body.
+    pub status: u16,
+    /// What happened in this request, in plain words.
+    pub detail: String,
+    /// The individual problems found, each with where it is (field, or line and column).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub errors: Vec<Issue>,
+}
+
+/// Everything a request can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum ApiError {
+    /// The input was understood but is not acceptable; each issue says where and why.
+    #[error("validation failed")]
+    Validation {
+        /// What the request tried to do, e.g. "the trace upload".
+        detail: String,
+        /// The individual problems.
+        issues: Vec<Issue>,
+    },
+    /// The body could not be read as the declared format at all (e.g. broken JSON syntax).
+    #[error("malformed request: {detail}")]
+    Malformed {
+        /// What could not be read.
+        detail: String,
+        /// Where, when known (line and column of the body).
+        issues: Vec<Issue>,
+    },
+    /// A resource named in the path does not exist.
+    #[error("{what} {id} not found")]
+    NotFound {
+        /// Kind of resource, e.g. "tyre".
+        what: &'static str,
+        /// The identifier that was asked for.
+        id: String,
+    },
+    /// No route matches the path.
+    #[error("no such route")]
+    NoRoute(String),
+    /// The route exists but not for this method.
+    #[error("method not allowed")]
+    MethodNotAllowed,
+    /// The resource already exists.
+    #[error("conflict: {0}")]
+    Conflict(String),
+    /// The body is larger than the configured limit.
+    #[error("body too large")]
+    PayloadTooLarge(usize),
+    /// The body's media type is not one this route reads.
+    #[error("unsupported media type")]
+    UnsupportedMediaType(String),
+    /// Anything that is the server's fault; logged, never shown.
+    #[error(transparent)]
+    Internal(#[from] anyhow::Error),
+}
+
+impl ApiError {
+    /// A validation failure with one issue.
+    pub fn invalid(detail: impl Into<String>, issue: Issue) -> Self {
+        Self::Validation {
+            detail: detail.into(),
+            issues: vec![issue],
+        }
+    }
+
+    /// A malformed request with no location.
+    pub fn malformed(detail: impl Into<String>) -> Self {
+        Self::Malformed {
+            detail: detail.into(),
+            issues: vec![],
+        }
+    }
+
+    /// The status code this error answers with.
+    pub fn status(&self) -> StatusCode {
+        match self {
+            Self::Validation { .. } => StatusCode::UNPROCESSABLE_ENTITY,
+            Self::Malformed { .. } => StatusCode::BAD_REQUEST,
+            Self::NotFound { .. } | Self::NoRoute(_) => StatusCode::NOT_FOUND,
+            Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
+            Self::Conflict(_) => StatusCode::CONFLICT,
+            Self::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
+            Self::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+        }
+    }
+
+    fn problem(self) -> Problem {
+        let status = self.status();
+        let (tag, title, detail, errors) = match self {
+            Self::Validation { detail, issues } => {
+                ("validation", "The input is not valid", detail, issues)
+            }
+            Self::Malformed { detail, issues } => {
+                ("malformed", "The request could not be read", detail, issues)
+            }
+            Self::NotFound { what, id } => (
+                "not-found",
+                "Not found",
+                format!("There is no {what} with id '{id}'."),
+                vec![],
+            ),
+            Self::NoRoute(path) => (
+                "no-route",
+                "No such route",
+                format!(
+                    "Nothing is served at '{path}'. The API lives under /api/v1; see /api/v1/openapi.json."
+                ),
+                vec![],
+            ),
+            Self::MethodNotAllowed => (
+                "method-not-allowed",
+                "Method not allowed",
+                "This route exists but does not accept this HTTP method; see /api/v1/openapi.json."
+                    .to_owned(),
+                vec![],
+            ),
+            Self::Conflict(detail) => ("conflict", "Already exists", detail, vec![]),
+            Self::PayloadTooLarge(limit) => (
+                "too-large",
+                "Request body too large",
+                format!(
+                    "The body exceeds the server's limit of {limit} bytes. Split the trace, or start the server with a larger --max-upload-bytes."
+                ),
+                vec![],
+            ),
+            Self::UnsupportedMediaType(detail) => (
+                "unsupported-media-type",
+                "Unsupported media type",
+                detail,
+                vec![],
+            ),
+            Self::Internal(err) => {
+                tracing::error!(error = ?err, "internal error");
+                (
+                    "internal",
+                    "Internal server error",
+                    "The server failed to handle this request; the cause is in its log.".to_owned(),
+                    vec![],
+                )
+            }
+        };
+        Problem {
+            problem_type: format!("urn:rrlab:problem:{tag}"),
+            title: title.to_owned(),
+            status: status.as_u16(),
+            detail,
+            errors,
+        }
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let status = self.status();
+        let body = self.problem();
+        let mut response = (status, axum::Json(body)).into_response();
+        response
+            .headers_mut()
+            .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
+        response
+    }
+}
+
+impl From<DbError> for ApiError {
+    fn from(err: DbError) -> Self {
+        match err {
+            DbError::Duplicate(detail) => Self::Conflict(detail),
+            DbError::Other(err) => Self::Internal(err.into()),
+        }
+    }
+}
+
+/// Result type of every handler.
+pub type ApiResult<T> = Result<T, ApiError>;

@@ -1,0 +1,43 @@
+//! Liveness, and the OpenAPI document.
+
+use axum::Json;
+use axum::extract::State;
+use axum::response::IntoResponse;
+use serde::Serialize;
+use utoipa::{OpenApi, ToSchema};
+
+use crate::app::AppState;
+use crate::error::ApiResult;
+
+/// Health of the server and its database.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Health {
+    /// `ok` when the database answers.
+    pub status: String,
+    /// The rrlab version.
+    pub version: String,
+    /// The SQLite library version in use.
+    pub sqlite_version: String,
+}
+
+/// Liveness and database check.
+#[utoipa::path(get, path = "/api/v1/health", tag = "service",
+    responses((status = 200, description = "The server and its database answer", body = Health)))]
+pub async fn health(State(state): State<AppState>) -> ApiResult<Json<Health>> {
+    let sqlite_version: String = sqlx::query_scalar("select sqlite_version()")
+        .fetch_one(&state.db)
+        .await
+        .map_err(|err| anyhow::anyhow!("health check query failed: {err}"))?;
+    Ok(Json(Health {
+        status: "ok".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        sqlite_version,
+    }))
+}
+
+/// The OpenAPI document of this server (the same as `api/openapi.json`).
+#[utoipa::path(get, path = "/api/v1/openapi.json", tag = "service",
+    responses((status = 200, description = "OpenAPI 3.1 document", content_type = "application/json")))]
+pub async fn openapi() -> impl IntoResponse {
+    Json(crate::openapi::ApiDoc::openapi())
+}

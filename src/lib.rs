@@ -1,0 +1,22 @@
+//! rrlab: a server that turns raw tyre-lab traces into rolling-resistance coefficients.
+//!
+//! Crate map (layers go one way: `http → estimate | trace | db`):
+//! - [`config`]: typed configuration from flags and environment;
+//! - [`app`]: state, router, serving and graceful shutdown;
+//! - [`error`]: the one API error type, rendered as problem+json;
+//! - [`issue`]: the shape of a validation problem, shared by every layer;
+//! - [`domain`]: tyres and rigs, validated at the edge;
+//! - [`trace`]: parsing and validating uploaded traces;
+//! - [`db`]: SQLite queries and migrations;
+//! - [`http`]: one handler module per resource;
+//! - [`openapi`]: the generated API document.
+
+pub mod app;
+pub mod config;
+pub mod db;
+pub mod domain;
+pub mod error;
+pub mod http;
+pub mod issue;
+pub mod openapi;
+pub mod trace;

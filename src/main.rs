@@ -1,0 +1,31 @@
+//! The `rrlab` binary: configuration, logging, then the server (or a tool subcommand).
+
+use clap::Parser;
+use tracing_subscriber::EnvFilter;
+
+use rrlab::config::{Cli, Command};
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    if let Some(Command::Openapi) = cli.command {
+        print!("{}", rrlab::openapi::document());
+        return Ok(());
+    }
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| EnvFilter::new("info,tower_http=info,sqlx=warn")),
+        )
+        .init();
+    let config = cli.config;
+    let listener = tokio::net::TcpListener::bind(config.bind)
+        .await
+        .map_err(|err| anyhow::anyhow!("cannot listen on {}: {err}", config.bind))?;
+    tracing::info!(
+        address = %listener.local_addr()?,
+        database = %config.database.display(),
+        "rrlab listening; API under /api/v1"
+    );
+    rrlab::app::serve(listener, config, rrlab::app::shutdown_signal()).await
+}
