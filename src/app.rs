@@ -21,6 +21,20 @@ pub struct AppState {
     pub db: SqlitePool,
     /// The configuration the server started with.
     pub config: Arc<Config>,
+    /// Bounds the fits running at once: a fit is CPU-bound, so more than the cores only queue.
+    pub fit_workers: Arc<tokio::sync::Semaphore>,
+}
+
+impl AppState {
+    /// State over an open database.
+    pub fn new(db: SqlitePool, config: Config) -> Self {
+        let workers = std::thread::available_parallelism().map_or(2, std::num::NonZeroUsize::get);
+        Self {
+            db,
+            config: Arc::new(config),
+            fit_workers: Arc::new(tokio::sync::Semaphore::new(workers)),
+        }
+    }
 }
 
 async fn no_route(uri: Uri) -> ApiError {
@@ -46,7 +60,9 @@ pub fn router(state: AppState) -> Router {
         )
         .route("/traces/{trace_id}", get(http::traces::get))
         .route("/traces/{trace_id}/samples", get(http::traces::samples))
-        .route("/traces/{trace_id}/raw", get(http::traces::raw));
+        .route("/traces/{trace_id}/raw", get(http::traces::raw))
+        .route("/fits", axum::routing::post(http::fits::create))
+        .route("/fits/{fit_id}", get(http::fits::get));
     Router::new()
         .nest("/api/v1", api)
         .fallback(no_route)
@@ -64,10 +80,7 @@ pub async fn serve(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let db = crate::db::open(&config).await?;
-    let state = AppState {
-        db: db.clone(),
-        config: Arc::new(config),
-    };
+    let state = AppState::new(db.clone(), config);
     axum::serve(listener, router(state))
         .with_graceful_shutdown(shutdown)
         .await?;

@@ -10,7 +10,7 @@ use utoipa::ToSchema;
 use crate::issue::{Issue, Issues};
 
 /// Tyre class of UNECE R117 / EU 2020/740: passenger (C1), light truck (C2), truck and bus (C3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
 pub enum TyreClass {
     /// Passenger-car tyres.
     C1,

@@ -74,6 +74,12 @@ pub enum ApiError {
     /// The body's media type is not one this route reads.
     #[error("unsupported media type")]
     UnsupportedMediaType(String),
+    /// A fit that the data cannot support; each issue carries a reason code.
+    #[error("fit refused")]
+    FitRefused(Vec<Issue>),
+    /// Too many fits are running; the client should retry after the given seconds.
+    #[error("busy")]
+    Busy(u64),
     /// Anything that is the server's fault; logged, never shown.
     #[error(transparent)]
     Internal(#[from] anyhow::Error),
@@ -106,6 +112,8 @@ impl ApiError {
             Self::Conflict(_) => StatusCode::CONFLICT,
             Self::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
             Self::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            Self::FitRefused(_) => StatusCode::UNPROCESSABLE_ENTITY,
+            Self::Busy(_) => StatusCode::SERVICE_UNAVAILABLE,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -155,6 +163,19 @@ impl ApiError {
                 detail,
                 vec![],
             ),
+            Self::FitRefused(issues) => (
+                "fit-refused",
+                "The data cannot support this fit",
+                "The fit was not made; each error says why, with a reason code, and what would make it possible."
+                    .to_owned(),
+                issues,
+            ),
+            Self::Busy(seconds) => (
+                "busy",
+                "Server busy",
+                format!("Every fit worker is busy; retry in {seconds} s."),
+                vec![],
+            ),
             Self::Internal(err) => {
                 tracing::error!(error = ?err, "internal error");
                 (
@@ -178,11 +199,20 @@ impl ApiError {
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let status = self.status();
+        let retry_after = match &self {
+            Self::Busy(seconds) => Some(*seconds),
+            _ => None,
+        };
         let body = self.problem();
         let mut response = (status, axum::Json(body)).into_response();
         response
             .headers_mut()
             .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
+        if let Some(seconds) = retry_after {
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(seconds));
+        }
         response
     }
 }

@@ -20,6 +20,10 @@ pub struct Issue {
     /// 1-based column of the uploaded file.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub column: Option<u64>,
+    /// A stable reason code, when the problem is one a program may want to act on
+    /// (e.g. `too_few_swings`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub code: Option<String>,
     /// What is wrong and how to fix it, in plain words.
     pub message: String,
 }
@@ -31,6 +35,7 @@ impl Issue {
             field: Some(field.into()),
             line: None,
             column: None,
+            code: None,
             message: message.into(),
         }
     }
@@ -41,6 +46,7 @@ impl Issue {
             field: None,
             line: Some(line),
             column,
+            code: None,
             message: message.into(),
         }
     }
@@ -51,7 +57,16 @@ impl Issue {
             field: None,
             line: None,
             column: None,
+            code: None,
             message: message.into(),
+        }
+    }
+
+    /// A problem with a reason code.
+    pub fn coded(code: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            code: Some(code.into()),
+            ..Self::general(message)
         }
     }
 }

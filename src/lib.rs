@@ -7,16 +7,21 @@
 //! - [`issue`]: the shape of a validation problem, shared by every layer;
 //! - [`domain`]: tyres and rigs, validated at the edge;
 //! - [`trace`]: parsing and validating uploaded traces;
+//! - [`estimate`]: pure estimation maths (least squares, pendulum, standards);
+//! - [`sim`]: simulators of the rigs, for tests, benchmarks and the demo;
 //! - [`db`]: SQLite queries and migrations;
 //! - [`http`]: one handler module per resource;
 //! - [`openapi`]: the generated API document.
 
+pub mod analysis;
 pub mod app;
 pub mod config;
 pub mod db;
 pub mod domain;
 pub mod error;
+pub mod estimate;
 pub mod http;
 pub mod issue;
 pub mod openapi;
+pub mod sim;
 pub mod trace;

@@ -27,6 +27,8 @@ use crate::{db, domain, error, http, issue, trace};
         http::traces::get,
         http::traces::samples,
         http::traces::raw,
+        http::fits::create,
+        http::fits::get,
     ),
     components(schemas(
         error::Problem,
@@ -44,6 +46,7 @@ use crate::{db, domain, error, http, issue, trace};
         (name = "tyres", description = "The tyre register"),
         (name = "rigs", description = "Test machines and their calibration values"),
         (name = "traces", description = "Uploaded runs, stored verbatim"),
+        (name = "fits", description = "Estimations over stored traces"),
     )
 )]
 pub struct ApiDoc;

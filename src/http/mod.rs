@@ -1,6 +1,7 @@
 //! HTTP handlers, one file per resource. A handler extracts, validates, calls and responds:
 //! no SQL (that is `db`) and no maths (that is `estimate`).
 
+pub mod fits;
 pub mod health;
 pub mod rigs;
 pub mod traces;
@@ -63,12 +64,11 @@ pub fn decode_json<T: DeserializeOwned>(bytes: &[u8], what: &str) -> Result<T, A
 
 /// The problem for a serde_json error.
 pub fn json_error(err: &serde_json::Error, what: &str) -> ApiError {
-    let issue = Issue {
-        field: None,
-        line: Some(err.line() as u64),
-        column: Some(err.column() as u64),
-        message: err.to_string(),
-    };
+    let issue = Issue::at(
+        err.line() as u64,
+        Some(err.column() as u64),
+        err.to_string(),
+    );
     match err.classify() {
         serde_json::error::Category::Data => ApiError::Validation {
             detail: format!("The JSON body does not describe {what}."),

@@ -10,10 +10,12 @@ use sha2::{Digest, Sha256};
 use utoipa::{IntoParams, ToSchema};
 
 use super::{ApiQuery, has_media_type, read_body};
+use crate::analysis::{FitTrace, Model};
 use crate::app::AppState;
+use crate::db::fits::Fit;
 use crate::db::traces::{NewTrace, TraceFilter, TraceSummary, UploadFormat};
 use crate::db::{self, Page};
-use crate::domain::Rig;
+use crate::domain::{Rig, Tyre};
 use crate::error::{ApiError, ApiResult, Problem};
 use crate::issue::{Issue, Issues};
 use crate::trace::meta::{RawMeta, TraceMeta};
@@ -24,6 +26,13 @@ use crate::trace::{self, Trace, TraceKind};
 pub struct UploadResponse {
     /// The stored trace.
     pub trace: TraceSummary,
+    /// The default fit of this trace on its own, when one trace suffices (a pendulum trace
+    /// with its contact-patch length).
+    pub fit: Option<Fit>,
+    /// Why the default fit was not made, when it was attempted and could not be (the trace
+    /// is stored all the same).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub fit_problems: Vec<Issue>,
 }
 
 /// What an upload carried, before anything is checked.
@@ -162,9 +171,14 @@ fn multipart_error(err: &axum::extract::multipart::MultipartError, limit: usize)
     }
 }
 
-/// Looks up the tyre and rig a trace names, recording what is missing or mismatched.
-async fn lookup(state: &AppState, meta: &TraceMeta, issues: &mut Issues) -> ApiResult<Option<Rig>> {
-    if db::tyres::get(&state.db, &meta.tyre_id).await?.is_none() {
+/// Looks up the rig and tyre a trace names, recording what is missing or mismatched.
+async fn lookup(
+    state: &AppState,
+    meta: &TraceMeta,
+    issues: &mut Issues,
+) -> ApiResult<(Option<Rig>, Option<Tyre>)> {
+    let tyre = db::tyres::get(&state.db, &meta.tyre_id).await?;
+    if tyre.is_none() {
         issues.push(Issue::field(
             "tyre_id",
             format!(
@@ -190,7 +204,18 @@ async fn lookup(state: &AppState, meta: &TraceMeta, issues: &mut Issues) -> ApiR
         )),
         Some(_) => {}
     }
-    Ok(rig)
+    Ok((rig, tyre))
+}
+
+/// The model a freshly uploaded trace is fitted with on its own, if one trace suffices.
+fn default_model(summary: &TraceSummary, rig: Option<Rig>) -> Option<(Model, Rig)> {
+    let rig = rig?;
+    match Model::default_for(summary.meta.kind, &rig.calibration)? {
+        // Without L_cp a pendulum fit cannot separate Cr1 from Cr2; the client asks for it
+        // explicitly then (POST /fits with options.contact_patch_m).
+        Model::Pendulum if summary.meta.contact_patch_m.is_some() => Some((Model::Pendulum, rig)),
+        _ => None,
+    }
 }
 
 /// Parses and validates the samples. CPU-bound for large files, so it runs off the runtime.
@@ -240,10 +265,11 @@ pub async fn upload(State(state): State<AppState>, req: Request) -> ApiResult<Re
     let mut issues = Issues::new();
     let upload = read_upload(&state, req, &mut issues).await?;
     let meta = upload.meta.validate(&mut issues);
-    let rig = match &meta {
+    let (rig, tyre) = match &meta {
         Some(meta) => lookup(&state, meta, &mut issues).await?,
-        None => None,
+        None => (None, None),
     };
+    let rig_for_fit = rig.clone();
     let Some(kind) = meta.as_ref().map(|m| m.kind) else {
         return Err(refused(issues.into_vec()));
     };
@@ -279,10 +305,56 @@ pub async fn upload(State(state): State<AppState>, req: Request) -> ApiResult<Re
         samples = summary.sample_count,
         "trace stored"
     );
+    let (fit, fit_problems) = match (default_model(&summary, rig_for_fit), tyre) {
+        (Some((model, rig)), Some(tyre)) => {
+            let traces = vec![FitTrace {
+                summary: summary.clone(),
+                trace,
+            }];
+            default_fit(&state, model, traces, rig, tyre).await
+        }
+        _ => (None, vec![]),
+    };
     Ok(super::created(
         format!("/api/v1/traces/{}", summary.trace_id),
-        UploadResponse { trace: summary },
+        UploadResponse {
+            trace: summary,
+            fit,
+            fit_problems,
+        },
     ))
+}
+
+/// The default fit of a stored upload. The trace is stored whatever happens here, so a fit
+/// that cannot be made is reported beside it, never as a failed upload.
+async fn default_fit(
+    state: &AppState,
+    model: Model,
+    traces: Vec<FitTrace>,
+    rig: Rig,
+    tyre: Tyre,
+) -> (Option<Fit>, Vec<Issue>) {
+    match super::fits::fit_and_store(state, model, traces, rig, tyre, serde_json::json!({})).await {
+        Ok(fit) => (Some(fit), vec![]),
+        Err(ApiError::FitRefused(issues) | ApiError::Validation { issues, .. }) => (None, issues),
+        Err(ApiError::Busy(_)) => (
+            None,
+            vec![Issue::coded(
+                "busy",
+                "every fit worker was busy: run the fit later with POST /api/v1/fits",
+            )],
+        ),
+        Err(other) => {
+            tracing::error!(error = ?other, "default fit failed after the trace was stored");
+            (
+                None,
+                vec![Issue::coded(
+                    "fit_failed",
+                    "the default fit failed on the server; the trace is stored",
+                )],
+            )
+        }
+    }
 }
 
 fn refused(issues: Vec<Issue>) -> ApiError {

@@ -1,0 +1,34 @@
+-- rrlab schema, part 2: fits.
+
+-- One estimation over one or more traces. The full report (parameters, covariance,
+-- diagnostics, warnings, per-swing or per-run details) is kept as JSON; the steady-state
+-- coefficient is also a column so a tyre's history can be queried without parsing JSON.
+-- `rig_snapshot` is the rig's calibration as it was when the fit ran: recalibrating a rig
+-- never rewrites history.
+create table fit (
+    fit_id         integer primary key autoincrement,
+    model          text not null check (model in ('pendulum', 'drum_coastdown', 'vehicle_coastdown')),
+    model_version  text not null,
+    tyre_id        text not null references tyre (tyre_id),
+    rig_id         text not null references rig (rig_id),
+    options        text not null check (json_valid(options)),
+    rig_snapshot   text not null check (json_valid(rig_snapshot)),
+    report         text not null check (json_valid(report)),
+    -- the steady-state value against the standards (N/kN, 2 m drum, 25 °C, label class)
+    standards      text check (standards is null or json_valid(standards)),
+    cr_steady      real,
+    cr_steady_se   real,
+    created_at     text not null default (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+) strict;
+
+create index fit_by_tyre on fit (tyre_id, fit_id);
+
+-- Which traces a fit used, in the order given.
+create table fit_trace (
+    fit_id   integer not null references fit (fit_id),
+    trace_id integer not null references trace (trace_id),
+    position integer not null,
+    primary key (fit_id, position)
+) strict;
+
+create index fit_trace_by_trace on fit_trace (trace_id);

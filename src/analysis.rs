@@ -1,0 +1,288 @@
+//! What to fit, and how a fit is reported against the standards: the glue between stored
+//! traces and the pure maths of [`crate::estimate`].
+//!
+//! Everything here is synchronous and free of I/O: the HTTP layer loads the traces, the rig and
+//! the tyre, calls [`run`] under `spawn_blocking`, and stores what comes back.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::db::traces::TraceSummary;
+use crate::domain::{Rig, RigCalibration, Tyre};
+use crate::estimate::pendulum::{self, PendulumOptions, PendulumRig};
+use crate::estimate::report::{FitReport, Warning};
+use crate::estimate::standards;
+use crate::issue::Issue;
+use crate::trace::{Trace, TraceKind};
+
+/// The models a fit can use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Model {
+    /// Rolling pendulum, cumulative energy (DESIGN.md §3).
+    Pendulum,
+    /// Drum coast-down, ISO 28580 deceleration method (§4.1).
+    DrumCoastdown,
+    /// Vehicle coast-down (§4.2).
+    VehicleCoastdown,
+}
+
+impl Model {
+    /// The stored name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Pendulum => "pendulum",
+            Self::DrumCoastdown => "drum_coastdown",
+            Self::VehicleCoastdown => "vehicle_coastdown",
+        }
+    }
+
+    /// Parses the stored name.
+    pub fn parse(text: &str) -> Option<Self> {
+        match text {
+            "pendulum" => Some(Self::Pendulum),
+            "drum_coastdown" => Some(Self::DrumCoastdown),
+            "vehicle_coastdown" => Some(Self::VehicleCoastdown),
+            _ => None,
+        }
+    }
+
+    /// The model a single trace of this kind on this rig gets by default.
+    pub fn default_for(kind: TraceKind, rig: &RigCalibration) -> Option<Self> {
+        match (kind, rig) {
+            (TraceKind::Pendulum, RigCalibration::Pendulum { .. }) => Some(Self::Pendulum),
+            (TraceKind::Coastdown, RigCalibration::Drum { .. }) => Some(Self::DrumCoastdown),
+            (TraceKind::Coastdown, RigCalibration::Vehicle { .. }) => Some(Self::VehicleCoastdown),
+            _ => None,
+        }
+    }
+}
+
+/// A stored trace with its samples, as a fit needs it.
+pub struct FitTrace {
+    /// Summary and conditions.
+    pub summary: TraceSummary,
+    /// Samples in SI.
+    pub trace: Trace,
+}
+
+/// Everything one fit works from.
+pub struct FitInput<'a> {
+    /// The model.
+    pub model: Model,
+    /// The traces, in the order given.
+    pub traces: &'a [FitTrace],
+    /// The rig they were recorded on.
+    pub rig: &'a Rig,
+    /// The tyre they tested.
+    pub tyre: &'a Tyre,
+    /// Model options as sent (`{}` for defaults).
+    pub options: &'a serde_json::Value,
+}
+
+/// A fit that was made.
+#[derive(Debug, Clone)]
+pub struct FitOutcome {
+    /// The report of the model.
+    pub report: FitReport,
+    /// The values against the standards (DESIGN.md §5).
+    pub standards: Option<StandardsSummary>,
+    /// The options actually used, every default filled in, as stored with the fit.
+    pub options: serde_json::Value,
+    /// Steady-state coefficient and its standard error, for the tyre's history.
+    pub cr_steady: Option<(f64, f64)>,
+}
+
+/// Why a fit was not made.
+#[derive(Debug, Clone)]
+pub enum FitRefusal {
+    /// The request itself is wrong (options, trace choice); each issue names its field.
+    Request(Vec<Issue>),
+    /// The data cannot answer; each reason has a code and says what would help.
+    Data(Vec<Warning>),
+}
+
+/// The steady-state coefficient against the standards layer (DESIGN.md §5).
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct StandardsSummary {
+    /// Which fitted parameter this is about (`cr1` for a pendulum).
+    pub parameter: String,
+    /// The coefficient as measured, N/kN.
+    pub cr_n_per_kn: f64,
+    /// Its standard error, N/kN.
+    pub cr_n_per_kn_std_error: f64,
+    /// Where it was measured: `flat` (pendulum floor) or `drum` with the drum radius.
+    pub surface: String,
+    /// Converted to a 2.0 m drum (ISO 28580 reference), N/kN; needs the tyre rolling radius.
+    pub drum_2m_n_per_kn: Option<f64>,
+    /// Corrected to 25 °C ambient, N/kN (only for 20–30 °C ambient).
+    pub corrected_25c_n_per_kn: Option<f64>,
+    /// The ISO-comparable value (2 m drum and 25 °C where known), rounded to 0.1 N/kN.
+    pub reported_n_per_kn: f64,
+    /// Indicative EU label class (Regulation (EU) 2020/740) of the reported value; not a
+    /// certification.
+    pub label_class_indicative: standards::LabelClass,
+    /// What was and was not applied, in plain words.
+    pub notes: Vec<String>,
+}
+
+/// Runs one fit. Never panics: a fit that cannot be made is a [`FitRefusal`].
+pub fn run(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
+    match input.model {
+        Model::Pendulum => run_pendulum(input),
+        Model::DrumCoastdown | Model::VehicleCoastdown => {
+            Err(FitRefusal::Request(vec![Issue::field(
+                "model",
+                "coast-down models are not available in this version of rrlab yet",
+            )]))
+        }
+    }
+}
+
+fn parse_options<T: for<'de> Deserialize<'de> + Serialize>(
+    options: &serde_json::Value,
+) -> Result<(T, serde_json::Value), FitRefusal> {
+    let parsed: T = serde_json::from_value(options.clone())
+        .map_err(|err| FitRefusal::Request(vec![Issue::field("options", format!("{err}"))]))?;
+    let normalised = serde_json::to_value(&parsed)
+        .map_err(|err| FitRefusal::Request(vec![Issue::field("options", format!("{err}"))]))?;
+    Ok((parsed, normalised))
+}
+
+fn run_pendulum(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
+    let [trace] = input.traces else {
+        return Err(FitRefusal::Request(vec![Issue::field(
+            "trace_ids",
+            format!(
+                "a pendulum fit uses exactly one trace ({} given): fit each run on its own and compare them in the tyre's history",
+                input.traces.len()
+            ),
+        )]));
+    };
+    let RigCalibration::Pendulum {
+        mass_kg,
+        cg_offset_m,
+        inertia_cm_kg_m2,
+        rolling_radius_m,
+        test_tyres,
+    } = input.rig.calibration
+    else {
+        return Err(FitRefusal::Request(vec![Issue::field(
+            "model",
+            format!(
+                "rig '{}' is not a pendulum: use a coast-down model",
+                input.rig.rig_id
+            ),
+        )]));
+    };
+    if trace.trace.kind() != TraceKind::Pendulum {
+        return Err(FitRefusal::Request(vec![Issue::field(
+            "trace_ids",
+            format!("trace {} is not a pendulum trace", trace.summary.trace_id),
+        )]));
+    }
+    let (options, normalised): (PendulumOptions, _) = parse_options(input.options)?;
+    let Some(contact_patch_m) = options
+        .contact_patch_m
+        .or(trace.summary.meta.contact_patch_m)
+    else {
+        return Err(FitRefusal::Request(vec![Issue::field(
+            "options.contact_patch_m",
+            "the contact-patch length L_cp is needed to separate steady and transient resistance: give contact_patch_m with the upload or in the fit options",
+        )]));
+    };
+    let rig = PendulumRig {
+        mass_kg,
+        cg_offset_m,
+        inertia_cm_kg_m2,
+        rolling_radius_m,
+        test_tyres,
+    };
+    let report = pendulum::fit_pendulum(
+        &rig,
+        contact_patch_m,
+        trace.trace.time_s(),
+        trace.trace.signal(),
+        &options,
+    )
+    .map_err(|err| FitRefusal::Data(err.reasons))?;
+    // Without separation the combined value is all there is; it is not the steady state.
+    let steady = report.parameter("cr1").map(|p| (p.value, p.std_error));
+    let standards = steady.map(|(cr, se)| {
+        summarise(
+            "cr1",
+            cr,
+            se,
+            None,
+            input.tyre,
+            trace.summary.meta.ambient_c,
+            trace.summary.meta.tyre_rolling_radius_m,
+        )
+    });
+    Ok(FitOutcome {
+        report,
+        standards,
+        options: normalised,
+        cr_steady: steady,
+    })
+}
+
+/// Puts a coefficient measured on a flat floor (`drum_radius_m = None`) or a drum against
+/// the standards: N/kN, 2 m drum, 25 °C, indicative label class.
+pub fn summarise(
+    parameter: &str,
+    cr: f64,
+    std_error: f64,
+    drum_radius_m: Option<f64>,
+    tyre: &Tyre,
+    ambient_c: Option<f64>,
+    tyre_radius_m: Option<f64>,
+) -> StandardsSummary {
+    let mut notes = Vec::new();
+    let measured = standards::cr_to_n_per_kn(cr);
+    let drum_2m = match (tyre_radius_m, drum_radius_m) {
+        (Some(r_t), None) => standards::flat_to_drum(measured, r_t, 1.0).ok(),
+        (Some(r_t), Some(r_drum)) => standards::drum_to_drum(measured, r_drum, 1.0, r_t).ok(),
+        (None, _) => {
+            notes.push(
+                "no tyre_rolling_radius_m with the trace: not converted to a 2.0 m drum".to_owned(),
+            );
+            None
+        }
+    };
+    let load_index = u32::from(tyre.load_index.unwrap_or(0));
+    if tyre.class == standards::TyreClass::C3 && tyre.load_index.is_none() {
+        notes.push(
+            "C3 tyre without a load index: constants for load index ≤ 121 assumed".to_owned(),
+        );
+    }
+    let base = drum_2m.unwrap_or(measured);
+    let corrected = match ambient_c {
+        Some(t) => match standards::correct_to_25c(base, tyre.class, load_index, t) {
+            Ok(value) => Some(value),
+            Err(err) => {
+                notes.push(err.to_string());
+                None
+            }
+        },
+        None => {
+            notes.push("no ambient_c with the trace: not corrected to 25 °C".to_owned());
+            None
+        }
+    };
+    let reported = corrected.unwrap_or(base);
+    StandardsSummary {
+        parameter: parameter.to_owned(),
+        cr_n_per_kn: measured,
+        cr_n_per_kn_std_error: 1000.0 * std_error,
+        surface: match drum_radius_m {
+            None => "flat".to_owned(),
+            Some(r) => format!("drum, radius {r} m"),
+        },
+        drum_2m_n_per_kn: drum_2m,
+        corrected_25c_n_per_kn: corrected,
+        reported_n_per_kn: (reported * 10.0).round() / 10.0,
+        label_class_indicative: standards::label_class(tyre.class, reported),
+        notes,
+    }
+}

@@ -1,0 +1,139 @@
+//! Queries on `fit` and `fit_trace`.
+
+use serde::Serialize;
+use sqlx::{Row, SqlitePool, sqlite::SqliteRow};
+use utoipa::ToSchema;
+
+use super::{DbError, DbResult};
+use crate::analysis::{FitOutcome, Model, StandardsSummary};
+use crate::domain::RigCalibration;
+use crate::estimate::report::FitReport;
+
+/// A stored fit.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Fit {
+    /// Identifier.
+    pub fit_id: i64,
+    /// Model used.
+    pub model: Model,
+    /// Version of the model implementation.
+    pub model_version: String,
+    /// The tyre.
+    pub tyre_id: String,
+    /// The rig.
+    pub rig_id: String,
+    /// The traces fitted, in the order given.
+    pub trace_ids: Vec<i64>,
+    /// The options used, with every default filled in.
+    #[schema(value_type = Object)]
+    pub options: serde_json::Value,
+    /// The rig's calibration values as they were when the fit ran.
+    pub rig_snapshot: RigCalibration,
+    /// Parameters, covariance, diagnostics, warnings and model details.
+    pub report: FitReport,
+    /// The steady-state value against the standards, when one was identified.
+    pub standards: Option<StandardsSummary>,
+    /// When the fit ran (UTC, RFC 3339).
+    pub created_at: String,
+}
+
+/// What is stored for a new fit.
+pub struct NewFit<'a> {
+    /// The fit's result.
+    pub outcome: &'a FitOutcome,
+    /// Model used.
+    pub model: Model,
+    /// The tyre.
+    pub tyre_id: &'a str,
+    /// The rig.
+    pub rig_id: &'a str,
+    /// The rig's calibration at fit time.
+    pub rig_snapshot: &'a RigCalibration,
+    /// The traces fitted.
+    pub trace_ids: &'a [i64],
+}
+
+fn encode<T: Serialize>(value: &T) -> Result<String, DbError> {
+    serde_json::to_string(value).map_err(|err| DbError::Other(sqlx::Error::Encode(err.into())))
+}
+
+fn decode<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, sqlx::Error> {
+    serde_json::from_str(text).map_err(|err| sqlx::Error::Decode(err.into()))
+}
+
+fn from_row(row: &SqliteRow, trace_ids: Vec<i64>) -> Result<Fit, sqlx::Error> {
+    let model: String = row.try_get("model")?;
+    let options: String = row.try_get("options")?;
+    let snapshot: String = row.try_get("rig_snapshot")?;
+    let report: String = row.try_get("report")?;
+    let standards: Option<String> = row.try_get("standards")?;
+    Ok(Fit {
+        fit_id: row.try_get("fit_id")?,
+        model: Model::parse(&model)
+            .ok_or_else(|| sqlx::Error::Decode(format!("model {model}").into()))?,
+        model_version: row.try_get("model_version")?,
+        tyre_id: row.try_get("tyre_id")?,
+        rig_id: row.try_get("rig_id")?,
+        trace_ids,
+        options: decode(&options)?,
+        rig_snapshot: decode(&snapshot)?,
+        report: decode(&report)?,
+        standards: standards.as_deref().map(decode).transpose()?,
+        created_at: row.try_get("created_at")?,
+    })
+}
+
+/// Stores a fit and the traces it used, in one transaction.
+pub async fn insert(db: &SqlitePool, new: NewFit<'_>) -> DbResult<Fit> {
+    let report = encode(&new.outcome.report)?;
+    let standards = new.outcome.standards.as_ref().map(encode).transpose()?;
+    let options = encode(&new.outcome.options)?;
+    let snapshot = encode(new.rig_snapshot)?;
+    let mut tx = db.begin().await?;
+    let row = sqlx::query(
+        "insert into fit (model, model_version, tyre_id, rig_id, options, rig_snapshot, report, standards,
+             cr_steady, cr_steady_se)
+         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning *",
+    )
+    .bind(new.model.as_str())
+    .bind(&new.outcome.report.model_version)
+    .bind(new.tyre_id)
+    .bind(new.rig_id)
+    .bind(options)
+    .bind(snapshot)
+    .bind(report)
+    .bind(standards)
+    .bind(new.outcome.cr_steady.map(|(cr, _)| cr))
+    .bind(new.outcome.cr_steady.map(|(_, se)| se))
+    .fetch_one(&mut *tx)
+    .await?;
+    let fit_id: i64 = row.try_get("fit_id")?;
+    for (position, trace_id) in new.trace_ids.iter().enumerate() {
+        sqlx::query("insert into fit_trace (fit_id, trace_id, position) values (?, ?, ?)")
+            .bind(fit_id)
+            .bind(trace_id)
+            .bind(position as i64)
+            .execute(&mut *tx)
+            .await?;
+    }
+    let fit = from_row(&row, new.trace_ids.to_vec())?;
+    tx.commit().await?;
+    Ok(fit)
+}
+
+/// One fit by id.
+pub async fn get(db: &SqlitePool, fit_id: i64) -> DbResult<Option<Fit>> {
+    let Some(row) = sqlx::query("select * from fit where fit_id = ?")
+        .bind(fit_id)
+        .fetch_optional(db)
+        .await?
+    else {
+        return Ok(None);
+    };
+    let trace_ids: Vec<i64> =
+        sqlx::query_scalar("select trace_id from fit_trace where fit_id = ? order by position")
+            .bind(fit_id)
+            .fetch_all(db)
+            .await?;
+    Ok(Some(from_row(&row, trace_ids)?))
+}
