@@ -1,0 +1,229 @@
+//! Pendulum fits through HTTP: a simulated trace uploaded as CSV comes back with the same
+//! coefficients the library computes, with intervals, warnings and the standards summary.
+
+mod common;
+
+use common::TestApp;
+use rrlab::estimate::pendulum::{PendulumOptions, fit_pendulum};
+use rrlab::sim::pendulum::{PendulumSimConfig, simulate};
+use serde_json::{Value, json};
+
+fn param<'a>(fit: &'a Value, name: &str) -> Option<&'a Value> {
+    fit["report"]["parameters"]
+        .as_array()?
+        .iter()
+        .find(|p| p["name"] == name)
+}
+
+fn value(fit: &Value, name: &str) -> f64 {
+    param(fit, name)
+        .and_then(|p| p["value"].as_f64())
+        .unwrap_or(f64::NAN)
+}
+
+#[tokio::test]
+async fn uploaded_reference_trace_is_fitted_like_the_library_does() {
+    let app = TestApp::spawn().await;
+    app.seed_register().await;
+    let config = PendulumSimConfig::reference(7);
+    let sim = simulate(&config).expect("simulation");
+    let csv = rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad);
+    let query = "kind=pendulum&tyre_id=T1&rig_id=P1&contact_patch_m=0.22&ambient_c=24&tyre_rolling_radius_m=0.52";
+    let (status, _, body) = app.upload_csv(query, csv).await;
+    assert_eq!(status, 201, "{body}");
+    let fit = &body["fit"];
+    assert!(
+        fit.is_object(),
+        "a pendulum upload with L_cp gets its default fit: {body}"
+    );
+
+    let library = fit_pendulum(
+        &config.rig,
+        0.22,
+        &sim.t_s,
+        &sim.angle_rad,
+        &PendulumOptions::default(),
+    )
+    .expect("library fit");
+    for name in ["cr1", "l2_m", "cr2", "e0_j", "theta_off_rad"] {
+        let expected = library.parameter(name).map(|p| p.value).unwrap_or(f64::NAN);
+        let got = value(fit, name);
+        assert!(
+            (got - expected).abs() <= 1e-12 * expected.abs().max(1e-9),
+            "{name}: http {got} vs library {expected}"
+        );
+    }
+    // And the library is right: issue 3's reference tolerances.
+    assert!((value(fit, "cr1") / 0.005 - 1.0).abs() < 0.01);
+    assert!((value(fit, "cr2") / 0.004 - 1.0).abs() < 0.03);
+    let cr1 = param(fit, "cr1").cloned().unwrap_or_default();
+    let ci = cr1["ci95"].as_array().cloned().unwrap_or_default();
+    assert!(ci[0].as_f64() < cr1["value"].as_f64() && cr1["value"].as_f64() < ci[1].as_f64());
+    assert!(cr1["std_error"].as_f64().unwrap_or(0.0) > 0.0);
+    let correlation = &fit["report"]["correlation"];
+    assert!(
+        correlation["names"]
+            .as_array()
+            .is_some_and(|n| n.contains(&json!("cr1")))
+    );
+    let swings = fit["report"]["details"]["pendulum"]["swings"]
+        .as_array()
+        .map(Vec::len)
+        .unwrap_or(0);
+    assert!(swings >= 5, "per-swing table present ({swings} rows)");
+
+    let standards = &fit["standards"];
+    assert_eq!(standards["parameter"], "cr1");
+    assert!(
+        (standards["cr_n_per_kn"].as_f64().unwrap_or(0.0) - 1000.0 * value(fit, "cr1")).abs()
+            < 1e-9
+    );
+    assert!(
+        standards["drum_2m_n_per_kn"].as_f64().unwrap_or(0.0)
+            > standards["cr_n_per_kn"].as_f64().unwrap_or(0.0)
+    );
+    assert!(standards["corrected_25c_n_per_kn"].is_number());
+
+    let fit_id = fit["fit_id"].as_i64().unwrap_or_default();
+    let (status, again) = app.get_json(&format!("/api/v1/fits/{fit_id}")).await;
+    assert_eq!(status, 200);
+    assert_eq!(again["report"], fit["report"]);
+    assert_eq!(again["rig_snapshot"]["mass_kg"], 8000.0);
+    assert_eq!(again["model_version"], library.model_version.as_str());
+    assert_eq!(again["trace_ids"], json!([body["trace"]["trace_id"]]));
+}
+
+#[tokio::test]
+async fn fits_take_options_and_refuse_what_the_data_cannot_support() {
+    let app = TestApp::spawn().await;
+    app.seed_register().await;
+    let sim = simulate(&PendulumSimConfig::reference(11)).expect("simulation");
+    // No contact patch with the upload: no default fit, the client asks explicitly.
+    let (status, _, body) = app
+        .upload_csv(
+            "kind=pendulum&tyre_id=T1&rig_id=P1",
+            rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad),
+        )
+        .await;
+    assert_eq!(status, 201);
+    assert!(body["fit"].is_null());
+    let trace_id = body["trace"]["trace_id"].as_i64().unwrap_or_default();
+
+    let (status, problem) = app
+        .post_json("/api/v1/fits", &json!({"trace_ids": [trace_id]}))
+        .await;
+    assert_eq!(status, 422);
+    assert_eq!(problem["errors"][0]["field"], "options.contact_patch_m");
+
+    let (status, fit) = app
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": [trace_id], "model": "pendulum",
+            "options": {"contact_patch_m": 0.22, "viscous": true, "noise_sigma_rad": 2e-5}}),
+        )
+        .await;
+    assert_eq!(status, 201, "{fit}");
+    assert!(
+        param(&fit, "viscous_n_s_per_m").is_some()
+            || fit["report"]["warnings"].to_string().contains("viscous")
+    );
+    assert_eq!(fit["options"]["viscous"], true);
+    assert_eq!(fit["options"]["contact_patch_m"], 0.22);
+
+    let (status, problem) = app
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": [trace_id], "options": {"contact_patch_m": 0.22, "smoothing": 3}}),
+        )
+        .await;
+    assert_eq!(status, 422);
+    assert_eq!(problem["errors"][0]["field"], "options");
+    assert!(
+        problem["errors"][0]["message"]
+            .as_str()
+            .unwrap_or_default()
+            .contains("smoothing")
+    );
+
+    let (status, problem) = app
+        .post_json("/api/v1/fits", &json!({"trace_ids": [trace_id, 999]}))
+        .await;
+    assert_eq!(status, 422);
+    assert_eq!(problem["errors"][0]["field"], "trace_ids[1]");
+
+    // A rig that never moved: the upload is stored, the fit is refused with a reason code.
+    let flat: Vec<f64> = (0..2000)
+        .map(|i| 0.3 + if i % 2 == 0 { 1e-5 } else { 0.0 })
+        .collect();
+    let times: Vec<f64> = (0..2000).map(|i| i as f64 / 500.0).collect();
+    let (status, _, body) = app
+        .upload_csv(
+            "kind=pendulum&tyre_id=T1&rig_id=P1&contact_patch_m=0.22",
+            rrlab::sim::to_csv("t_s", "angle_rad", &times, &flat),
+        )
+        .await;
+    assert_eq!(
+        status, 201,
+        "the trace is stored even when it cannot be fitted"
+    );
+    assert!(body["fit"].is_null());
+    let codes: Vec<_> = body["fit_problems"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|p| p["code"].clone())
+        .collect();
+    assert!(codes.contains(&json!("no_motion")), "{body}");
+    let flat_id = body["trace"]["trace_id"].as_i64().unwrap_or_default();
+    let (status, problem) = app
+        .post_json("/api/v1/fits", &json!({"trace_ids": [flat_id]}))
+        .await;
+    assert_eq!(status, 422);
+    assert_eq!(problem["type"], "urn:rrlab:problem:fit-refused");
+    let (status, _) = app.get_json("/api/v1/fits/12345").await;
+    assert_eq!(status, 404);
+}
+
+#[tokio::test]
+async fn small_release_reports_cannot_separate_and_no_cr2() {
+    let app = TestApp::spawn().await;
+    app.seed_register().await;
+    let config = PendulumSimConfig {
+        release_angle_rad: 0.15,
+        ..PendulumSimConfig::reference(3)
+    };
+    let sim = simulate(&config).expect("simulation");
+    let (status, _, body) = app
+        .upload_csv(
+            "kind=pendulum&tyre_id=T1&rig_id=P1&contact_patch_m=0.22",
+            rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad),
+        )
+        .await;
+    assert_eq!(status, 201, "{body}");
+    let fit = &body["fit"];
+    let codes: Vec<_> = fit["report"]["warnings"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|w| w["code"].clone())
+        .collect();
+    assert!(
+        codes.contains(&json!("cannot_separate_transient")),
+        "{codes:?}"
+    );
+    assert!(
+        param(fit, "cr2").is_none() && param(fit, "l2_m").is_none() && param(fit, "cr1").is_none()
+    );
+    let combined = value(fit, "cr_combined");
+    let se = param(fit, "cr_combined")
+        .and_then(|p| p["std_error"].as_f64())
+        .unwrap_or(f64::NAN);
+    assert!(
+        (combined - 0.009).abs() < 3.0 * se + 1e-4,
+        "Cr1 + Cr2 = 0.009, got {combined} ± {se}"
+    );
+    assert!(
+        fit["standards"].is_null(),
+        "no steady-state value, so nothing against the standards"
+    );
+}
