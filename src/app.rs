@@ -80,7 +80,11 @@ pub async fn serve(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let db = crate::db::open(&config).await?;
+    let demo = config.demo;
     let state = AppState::new(db.clone(), config);
+    if demo {
+        crate::demo::seed(&state).await?;
+    }
     axum::serve(listener, router(state))
         .with_graceful_shutdown(shutdown)
         .await?;

@@ -29,6 +29,14 @@ pub enum Command {
     Serve,
     /// Print the OpenAPI document generated from the code (what `api/openapi.json` holds).
     Openapi,
+    /// Print a simulated pendulum trace as CSV: the reference truck rig of the tests
+    /// (M 8000 kg on 2 tyres, e 0.25 m, J_cm 800 kg m², r_e 0.52 m, L_cp 0.22 m,
+    /// Cr1 0.005, Cr2 0.004, θ₀ 0.6 rad, 500 Hz, 17-bit encoder).
+    SimulatePendulum {
+        /// Random seed of the sensor noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
 }
 
 /// Server configuration.
@@ -61,6 +69,9 @@ pub struct Config {
         global = true
     )]
     pub busy_timeout_ms: u64,
+    /// Fill an empty database with simulated tyres, rigs and runs at start.
+    #[arg(long, env = "RRLAB_DEMO", global = true)]
+    pub demo: bool,
 }
 
 impl Config {
@@ -72,6 +83,7 @@ impl Config {
             database: database.into(),
             max_upload_bytes: 256 * 1024 * 1024,
             busy_timeout_ms: 10_000,
+            demo: false,
         }
     }
 }

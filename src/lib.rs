@@ -5,6 +5,7 @@
 //! - [`app`]: state, router, serving and graceful shutdown;
 //! - [`error`]: the one API error type, rendered as problem+json;
 //! - [`issue`]: the shape of a validation problem, shared by every layer;
+//! - [`demo`]: `--demo` seeding with simulated runs;
 //! - [`domain`]: tyres and rigs, validated at the edge;
 //! - [`trace`]: parsing and validating uploaded traces;
 //! - [`estimate`]: pure estimation maths (least squares, pendulum, standards);
@@ -17,6 +18,7 @@ pub mod analysis;
 pub mod app;
 pub mod config;
 pub mod db;
+pub mod demo;
 pub mod domain;
 pub mod error;
 pub mod estimate;

@@ -8,9 +8,16 @@ use rrlab::config::{Cli, Command};
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    if let Some(Command::Openapi) = cli.command {
-        print!("{}", rrlab::openapi::document());
-        return Ok(());
+    match cli.command {
+        Some(Command::Openapi) => {
+            print!("{}", rrlab::openapi::document());
+            return Ok(());
+        }
+        Some(Command::SimulatePendulum { seed }) => {
+            print!("{}", rrlab::sim::pendulum::reference_csv(seed)?);
+            return Ok(());
+        }
+        Some(Command::Serve) | None => {}
     }
     tracing_subscriber::fmt()
         .with_env_filter(

@@ -227,3 +227,28 @@ async fn small_release_reports_cannot_separate_and_no_cr2() {
         "no steady-state value, so nothing against the standards"
     );
 }
+
+#[tokio::test]
+async fn demo_start_seeds_fitted_runs_once() {
+    let app = TestApp::spawn_with(|config| config.demo = true).await;
+    let (_, tyres) = app.get_json("/api/v1/tyres").await;
+    let ids: Vec<_> = tyres["items"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|t| t["tyre_id"].clone())
+        .collect();
+    assert_eq!(ids.len(), 3, "{tyres}");
+    let (_, traces) = app.get_json("/api/v1/traces?tyre_id=DEMO-ECO-001").await;
+    assert_eq!(traces["items"].as_array().map(Vec::len), Some(3));
+    // Each demo upload got its default fit; the ECO tyre's negative transient is recovered.
+    let fit: i64 = sqlx::query_scalar("select count(*) from fit")
+        .fetch_one(
+            &sqlx::SqlitePool::connect(&format!("sqlite://{}", app.database.display()))
+                .await
+                .expect("db"),
+        )
+        .await
+        .expect("count");
+    assert_eq!(fit, 9);
+}

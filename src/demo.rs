@@ -1,0 +1,119 @@
+//! `--demo`: fills an empty database with simulated tyres, rigs and runs, so a newcomer sees
+//! real results at once. Everything goes through the real router (in-process, no network),
+//! so the demo data is exactly what uploads through the API would produce.
+
+use axum::body::Body;
+use axum::http::{Request, StatusCode};
+use tower::ServiceExt;
+
+use crate::app::{AppState, router};
+use crate::estimate::pendulum::PendulumRig;
+use crate::sim::pendulum::{PendulumSimConfig, simulate};
+
+/// A demo tyre: id, designation, maker, model, true steady and transient coefficients.
+const TYRES: &[(&str, &str, &str, &str, f64, f64)] = &[
+    (
+        "DEMO-LH3-001",
+        "315/80R22.5 156/150L",
+        "Acme",
+        "LongHaul 3",
+        0.0050,
+        0.0040,
+    ),
+    (
+        "DEMO-LH3-002",
+        "315/80R22.5 156/150L",
+        "Acme",
+        "LongHaul 3",
+        0.0051,
+        0.0035,
+    ),
+    (
+        "DEMO-ECO-001",
+        "315/70R22.5 154/150L",
+        "Borealis",
+        "EcoDrive",
+        0.0042,
+        -0.0010,
+    ),
+];
+
+async fn call(state: &AppState, request: Request<Body>) -> anyhow::Result<(StatusCode, String)> {
+    let response = router(state.clone()).oneshot(request).await?;
+    let status = response.status();
+    let bytes = axum::body::to_bytes(response.into_body(), usize::MAX).await?;
+    Ok((status, String::from_utf8_lossy(&bytes).into_owned()))
+}
+
+async fn post_json(state: &AppState, path: &str, body: serde_json::Value) -> anyhow::Result<()> {
+    let request = Request::post(path)
+        .header("content-type", "application/json")
+        .body(Body::from(body.to_string()))?;
+    let (status, text) = call(state, request).await?;
+    anyhow::ensure!(status.is_success(), "demo {path}: {status} {text}");
+    Ok(())
+}
+
+/// Seeds the demo data unless the database already has tyres.
+pub async fn seed(state: &AppState) -> anyhow::Result<()> {
+    let existing: i64 = sqlx::query_scalar("select count(*) from tyre")
+        .fetch_one(&state.db)
+        .await?;
+    if existing > 0 {
+        tracing::info!("demo: the database already has tyres; nothing seeded");
+        return Ok(());
+    }
+    let rig = PendulumRig {
+        mass_kg: 8000.0,
+        cg_offset_m: 0.25,
+        inertia_cm_kg_m2: 800.0,
+        rolling_radius_m: 0.52,
+        test_tyres: 2,
+    };
+    post_json(
+        state,
+        "/api/v1/rigs",
+        serde_json::json!({"rig_id": "DEMO-PENDULUM", "name": "Demo pendulum (simulated)", "kind": "pendulum",
+            "mass_kg": rig.mass_kg, "cg_offset_m": rig.cg_offset_m, "inertia_cm_kg_m2": rig.inertia_cm_kg_m2,
+            "rolling_radius_m": rig.rolling_radius_m, "test_tyres": rig.test_tyres}),
+    )
+    .await?;
+    for (index, &(tyre_id, designation, maker, model, cr1, cr2)) in TYRES.iter().enumerate() {
+        post_json(
+            state,
+            "/api/v1/tyres",
+            serde_json::json!({"tyre_id": tyre_id, "designation": designation, "class": "C3", "load_index": 156,
+                "manufacturer": maker, "model": model}),
+        )
+        .await?;
+        for run in 0..3u64 {
+            let config = PendulumSimConfig {
+                rig,
+                cr1,
+                cr2,
+                release_angle_rad: 0.55 + 0.05 * run as f64,
+                ..PendulumSimConfig::reference(100 * index as u64 + run)
+            };
+            let sim = tokio::task::spawn_blocking(move || simulate(&config)).await??;
+            let csv = crate::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad);
+            let path = format!(
+                "/api/v1/traces?kind=pendulum&tyre_id={tyre_id}&rig_id=DEMO-PENDULUM&contact_patch_m=0.22&pressure_kpa=850&ambient_c={}&tyre_rolling_radius_m=0.52&operator=demo&notes=simulated%20run%20{}",
+                23.0 + run as f64,
+                run + 1
+            );
+            let request = Request::post(path)
+                .header("content-type", "text/csv")
+                .body(Body::from(csv))?;
+            let (status, text) = call(state, request).await?;
+            anyhow::ensure!(
+                status == StatusCode::CREATED,
+                "demo upload: {status} {text}"
+            );
+        }
+    }
+    tracing::info!(
+        tyres = TYRES.len(),
+        "demo: seeded simulated tyres, a pendulum rig and their runs"
+    );
+    Ok(())
+}
