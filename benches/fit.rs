@@ -8,16 +8,15 @@ use rrlab::sim::pendulum::{PendulumSimConfig, simulate};
 
 fn pendulum(c: &mut Criterion) {
     let mut group = c.benchmark_group("pendulum_fit");
-    // 15,000 samples: the issue-3 reference rig at 500 Hz, cut to 30 s.
-    let reference = PendulumSimConfig {
-        max_duration_s: 30.0,
-        ..PendulumSimConfig::reference(1)
+    // The issue-3 reference rig, sampled so that the run has 15,000 and 1,000,000 samples.
+    let base = PendulumSimConfig::reference(1);
+    let Ok(probe) = simulate(&base) else { return };
+    let duration_s = probe.t_s.last().copied().unwrap_or(1.0) - probe.t_s[0];
+    let at = |samples: f64| PendulumSimConfig {
+        sample_rate_hz: samples / duration_s,
+        ..base.clone()
     };
-    // 1,000,000 samples: the same run sampled at about 33 kHz.
-    let dense = PendulumSimConfig {
-        sample_rate_hz: 1.0e6 / 30.0,
-        ..reference.clone()
-    };
+    let (reference, dense) = (at(15_000.0), at(1_000_000.0));
     for (name, config) in [("15k_samples", reference), ("1m_samples", dense)] {
         let Ok(sim) = simulate(&config) else { continue };
         eprintln!("{name}: {} samples", sim.t_s.len());

@@ -14,7 +14,7 @@ async fn main() -> anyhow::Result<()> {
             return Ok(());
         }
         Some(Command::SimulatePendulum { seed }) => {
-            print!("{}", rrlab::sim::pendulum::reference_csv(seed)?);
+            print!("{}", rrlab::sim::reference_pendulum_csv(seed)?);
             return Ok(());
         }
         Some(Command::Serve) | None => {}

@@ -41,7 +41,7 @@ fn openapi_document_covers_every_route() {
 fn example_pendulum_csv_is_the_simulators_reference_run() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/pendulum.csv");
     let committed = std::fs::read_to_string(path).unwrap_or_default();
-    let generated = rrlab::sim::pendulum::reference_csv(1).expect("simulation");
+    let generated = rrlab::sim::reference_pendulum_csv(1).expect("simulation");
     assert!(
         committed == generated,
         "examples/pendulum.csv differs from the simulator's reference run. Regenerate it with:\n\n    cargo run -- simulate-pendulum --seed 1 > examples/pendulum.csv\n"

@@ -1,6 +1,7 @@
 //! Storage: one SQLite file through sqlx, with one migrator. Each table has its own module of
 //! queries; nothing outside `db` writes SQL.
 
+mod blob;
 pub mod fits;
 pub mod rigs;
 pub mod traces;

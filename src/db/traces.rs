@@ -133,6 +133,7 @@ fn from_row(row: &SqliteRow) -> Result<TraceSummary, sqlx::Error> {
 /// Stores an upload — summary, raw bytes and samples — in one transaction: either all of it
 /// is there afterwards or none of it.
 pub async fn insert(db: &SqlitePool, new: NewTrace<'_>) -> DbResult<TraceSummary> {
+    let raw_len = new.raw.len() as i64;
     let source = serde_json::to_string(new.trace.source())
         .map_err(|err| DbError::Other(sqlx::Error::Encode(err.into())))?;
     let meta = new.meta;
@@ -166,20 +167,38 @@ pub async fn insert(db: &SqlitePool, new: NewTrace<'_>) -> DbResult<TraceSummary
     .bind(new.trace.duration_s())
     .bind(new.trace.sample_rate_hz())
     .bind(new.raw_sha256)
-    .bind(new.raw.len() as i64)
+    .bind(raw_len)
     .fetch_one(&mut *tx)
     .await?;
     let summary = from_row(&row)?;
-    sqlx::query("insert into trace_raw (trace_id, bytes) values (?, ?)")
+    let samples_len = 16 * new.trace.len() as i64;
+    sqlx::query("insert into trace_raw (trace_id, bytes) values (?, zeroblob(?))")
         .bind(summary.trace_id)
-        .bind(new.raw)
+        .bind(raw_len)
         .execute(&mut *tx)
         .await?;
-    sqlx::query("insert into trace_samples (trace_id, samples) values (?, ?)")
+    super::blob::fill(
+        &mut tx,
+        c"trace_raw",
+        c"bytes",
+        summary.trace_id,
+        new.raw.chunks(1 << 20),
+    )
+    .await?;
+    sqlx::query("insert into trace_samples (trace_id, samples) values (?, zeroblob(?))")
         .bind(summary.trace_id)
-        .bind(new.trace.encode_samples())
+        .bind(samples_len)
         .execute(&mut *tx)
         .await?;
+    let encoded = new.trace.encoded_sample_chunks(1 << 13);
+    super::blob::fill(
+        &mut tx,
+        c"trace_samples",
+        c"samples",
+        summary.trace_id,
+        encoded,
+    )
+    .await?;
     tx.commit().await?;
     Ok(summary)
 }

@@ -287,6 +287,7 @@ pub async fn upload(State(state): State<AppState>, req: Request) -> ApiResult<Re
     let (Some(meta), Some(trace), true) = (meta, trace, issues.is_empty()) else {
         return Err(refused(issues.into_vec()));
     };
+    let content_type = body.content_type();
     let summary = db::traces::insert(
         &state.db,
         NewTrace {
@@ -295,7 +296,7 @@ pub async fn upload(State(state): State<AppState>, req: Request) -> ApiResult<Re
             raw: body.raw(),
             raw_sha256: &sha256,
             upload_format: upload.format,
-            content_type: body.content_type(),
+            content_type,
             file_name: upload.file_name.as_deref(),
         },
     )

@@ -6,7 +6,7 @@
 //! picks the separator, reads the units from the header, parses numbers (decimal comma
 //! included) and names the line and column of every problem.
 
-use ::csv::{ByteRecord, ReaderBuilder, Trim};
+use ::csv::{ByteRecord, ReaderBuilder};
 
 use super::units::parse_header;
 use super::{ColumnChoice, MAX_ISSUES, ParsedColumns, SampleLocator, TraceKind};
@@ -32,36 +32,37 @@ fn sniff_delimiter(bytes: &[u8]) -> u8 {
     }
 }
 
-/// Parses one numeric cell; with `decimal_comma` a `,` is the decimal mark.
+/// Parses one numeric cell (already trimmed); with `decimal_comma` a `,` is the decimal mark.
 fn parse_number(cell: &[u8], decimal_comma: bool) -> Result<f64, String> {
     let shown = || String::from_utf8_lossy(cell).into_owned();
     if cell.is_empty() {
-        return Err("the cell is empty: every sample needs a value; remove the row or fill in the measurement".into());
+        return Err(
+            "the cell is empty: every sample needs a value; remove the row or fill in the measurement".into(),
+        );
     }
     let mut buffer = [0u8; 64];
-    let text = if decimal_comma && cell.contains(&b',') && cell.len() <= buffer.len() {
-        buffer[..cell.len()].copy_from_slice(cell);
+    let text: &[u8] = if decimal_comma && cell.contains(&b',') && cell.len() <= buffer.len() {
         let replaced = &mut buffer[..cell.len()];
+        replaced.copy_from_slice(cell);
         replaced
             .iter_mut()
             .filter(|b| **b == b',')
             .for_each(|b| *b = b'.');
-        std::str::from_utf8(replaced).map_err(|_| format!("'{}' is not a number", shown()))?
+        replaced
     } else {
-        std::str::from_utf8(cell).map_err(|_| format!("'{}' is not a number", shown()))?
+        cell
     };
-    // Rust accepts "inf" and "NaN" as floats; a lab value never is one.
+    // Float parsers accept "inf" and "NaN"; a lab value never is one.
     let starts_like_number = text
-        .bytes()
-        .next()
+        .first()
         .is_some_and(|b| b.is_ascii_digit() || matches!(b, b'-' | b'+' | b'.'));
-    match text.parse::<f64>() {
+    match fast_float2::parse::<f64, _>(text) {
         Ok(value) if value.is_finite() && starts_like_number => Ok(value),
         Ok(_) => Err(format!(
             "'{}' is not a finite number: fix or remove the row; rrlab never fills gaps",
             shown()
         )),
-        Err(_) if !decimal_comma && text.contains(',') => Err(format!(
+        Err(_) if !decimal_comma && text.contains(&b',') => Err(format!(
             "'{}' is not a number: decimal commas need semicolon-separated columns",
             shown()
         )),
@@ -83,7 +84,6 @@ pub fn parse(bytes: &[u8], kind: TraceKind) -> Result<(ParsedColumns, SampleLoca
         .comment(Some(b'#'))
         .has_headers(false)
         .flexible(true)
-        .trim(Trim::All)
         .from_reader(bytes);
     let mut record = ByteRecord::new();
 
@@ -104,7 +104,7 @@ pub fn parse(bytes: &[u8], kind: TraceKind) -> Result<(ParsedColumns, SampleLoca
     let mut headers = Vec::with_capacity(record.len());
     for (i, cell) in record.iter().enumerate() {
         let text = String::from_utf8_lossy(cell);
-        if parse_number(cell, decimal_comma).is_ok() {
+        if parse_number(cell.trim_ascii(), decimal_comma).is_ok() {
             return Err(vec![Issue::at(
                 header_line,
                 Some(i as u64 + 1),
@@ -145,7 +145,11 @@ pub fn parse(bytes: &[u8], kind: TraceKind) -> Result<(ParsedColumns, SampleLoca
         let line = line_of(&record);
         if record.len() != width {
             // A lone empty field is a blank-looking line with spaces: skip it like a blank line.
-            if record.len() == 1 && record.get(0).is_some_and(<[u8]>::is_empty) {
+            if record.len() == 1
+                && record
+                    .get(0)
+                    .is_some_and(|cell| cell.trim_ascii().is_empty())
+            {
                 continue;
             }
             issues.push(Issue::at(
@@ -161,7 +165,7 @@ pub fn parse(bytes: &[u8], kind: TraceKind) -> Result<(ParsedColumns, SampleLoca
                 (choice.time, time_factor, &mut time_s),
                 (choice.signal, signal_factor, &mut signal),
             ] {
-                match parse_number(&record[position], decimal_comma) {
+                match parse_number(record[position].trim_ascii(), decimal_comma) {
                     Ok(value) => out.push(value * factor),
                     Err(message) => issues.push(Issue::at(
                         line,
@@ -174,7 +178,7 @@ pub fn parse(bytes: &[u8], kind: TraceKind) -> Result<(ParsedColumns, SampleLoca
                     )),
                 }
             }
-            lines.push(line);
+            lines.push(u32::try_from(line).unwrap_or(u32::MAX));
         }
         if issues.len() >= MAX_ISSUES {
             break;

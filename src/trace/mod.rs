@@ -208,8 +208,9 @@ pub enum SampleLocator {
     /// CSV: the file line of each sample row, and the 1-based positions of the time and
     /// signal columns.
     Csv {
-        /// File line of each row.
-        lines: Vec<u64>,
+        /// File line of each row (u32: a 4-billion-line file is far past any upload limit,
+        /// and a million-row trace then costs 4 MB here, not 8).
+        lines: Vec<u32>,
         /// Column positions of time and signal.
         positions: [u64; 2],
     },
@@ -226,7 +227,7 @@ impl SampleLocator {
         let role = usize::from(signal);
         match self {
             Self::Csv { lines, positions } => Issue::at(
-                lines.get(row).copied().unwrap_or(0),
+                lines.get(row).map_or(0, |&line| u64::from(line)),
                 Some(positions[role]),
                 String::new(),
             ),
@@ -367,13 +368,18 @@ impl Trace {
         (self.len() - 1) as f64 / self.duration_s()
     }
 
-    /// The samples in the compact stored form: little-endian f64, all times then all signal.
-    pub fn encode_samples(&self) -> Vec<u8> {
-        let mut out = Vec::with_capacity(16 * self.len());
-        for value in self.time_s.iter().chain(&self.signal) {
-            out.extend_from_slice(&value.to_le_bytes());
-        }
-        out
+    /// The samples in the compact stored form — little-endian f64, all times then all
+    /// signal — as chunks of at most `values_per_chunk` values, so a large trace is written
+    /// without a second full-size buffer.
+    pub fn encoded_sample_chunks(
+        &self,
+        values_per_chunk: usize,
+    ) -> impl Iterator<Item = Vec<u8>> + '_ {
+        let per_chunk = values_per_chunk.max(1);
+        self.time_s
+            .chunks(per_chunk)
+            .chain(self.signal.chunks(per_chunk))
+            .map(|values| values.iter().flat_map(|v| v.to_le_bytes()).collect())
     }
 }
 
