@@ -9,6 +9,10 @@ use utoipa::ToSchema;
 
 use crate::db::traces::TraceSummary;
 use crate::domain::{Rig, RigCalibration, Tyre};
+use crate::estimate::coastdown::{
+    self, CoastdownRun, DrumOptions, DrumRig, ParasiticCalibration, TyreInfo, VehicleOptions,
+    VehicleRig,
+};
 use crate::estimate::pendulum::{self, PendulumOptions, PendulumRig};
 use crate::estimate::report::{FitReport, Warning};
 use crate::estimate::standards;
@@ -78,6 +82,8 @@ pub struct FitInput<'a> {
     pub tyre: &'a Tyre,
     /// Model options as sent (`{}` for defaults).
     pub options: &'a serde_json::Value,
+    /// The rig's current parasitic calibration, if it has one (drum rigs).
+    pub parasitic: Option<&'a ParasiticCalibration>,
 }
 
 /// A fit that was made.
@@ -130,12 +136,8 @@ pub struct StandardsSummary {
 pub fn run(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
     match input.model {
         Model::Pendulum => run_pendulum(input),
-        Model::DrumCoastdown | Model::VehicleCoastdown => {
-            Err(FitRefusal::Request(vec![Issue::field(
-                "model",
-                "coast-down models are not available in this version of rrlab yet",
-            )]))
-        }
+        Model::DrumCoastdown => run_drum(input),
+        Model::VehicleCoastdown => run_vehicle(input),
     }
 }
 
@@ -285,4 +287,231 @@ pub fn summarise(
         label_class_indicative: standards::label_class(tyre.class, reported),
         notes,
     }
+}
+
+/// The coast-down runs of a fit, with the checks a coast-down needs of each trace.
+fn coastdown_runs<'a>(
+    traces: &'a [FitTrace],
+    need_load: bool,
+) -> Result<Vec<CoastdownRun<'a>>, FitRefusal> {
+    let mut issues = Vec::new();
+    let mut runs = Vec::with_capacity(traces.len());
+    for (i, trace) in traces.iter().enumerate() {
+        if trace.trace.kind() != TraceKind::Coastdown {
+            issues.push(Issue::field(
+                format!("trace_ids[{i}]"),
+                format!("trace {} is not a coast-down", trace.summary.trace_id),
+            ));
+            continue;
+        }
+        let meta = &trace.summary.meta;
+        let load_n = match (meta.load_n, need_load) {
+            (Some(load), _) => load,
+            (None, false) => 0.0,
+            (None, true) => {
+                issues.push(Issue::field(
+                    format!("trace_ids[{i}]"),
+                    format!(
+                        "trace {} has no load_n: a drum coast-down needs the load on the tyre (upload it with load_n)",
+                        trace.summary.trace_id
+                    ),
+                ));
+                continue;
+            }
+        };
+        runs.push(CoastdownRun {
+            t_since_warmup_s: meta.t_since_warmup_s,
+            direction: meta.direction.clone(),
+            tyre_inertia_kg_m2: meta.tyre_inertia_kg_m2,
+            tyre_rolling_radius_m: meta.tyre_rolling_radius_m,
+            ..CoastdownRun::new(trace.trace.time_s(), trace.trace.signal(), load_n)
+        });
+    }
+    if issues.is_empty() {
+        Ok(runs)
+    } else {
+        Err(FitRefusal::Request(issues))
+    }
+}
+
+/// The drum rig of a fit: the drum's values and the first run's tyre values (each run may
+/// carry its own).
+fn drum_rig(rig: &Rig, traces: &[FitTrace]) -> Result<DrumRig, FitRefusal> {
+    let RigCalibration::Drum {
+        drum_radius_m,
+        drum_inertia_kg_m2,
+    } = rig.calibration
+    else {
+        return Err(FitRefusal::Request(vec![Issue::field(
+            "model",
+            format!(
+                "rig '{}' is not a drum: use the {} model",
+                rig.rig_id,
+                rig.calibration.kind().as_str()
+            ),
+        )]));
+    };
+    let mut issues = Vec::new();
+    let first = traces.first().map(|t| &t.summary.meta);
+    let inertia = first.and_then(|m| m.tyre_inertia_kg_m2);
+    let radius = first.and_then(|m| m.tyre_rolling_radius_m);
+    if inertia.is_none() {
+        issues.push(Issue::field(
+            "tyre_inertia_kg_m2",
+            "a drum coast-down needs the tyre, wheel and spindle inertia I_T of the run: upload it with tyre_inertia_kg_m2",
+        ));
+    }
+    if radius.is_none() {
+        issues.push(Issue::field(
+            "tyre_rolling_radius_m",
+            "a drum coast-down needs the tyre rolling radius R_r of the run: upload it with tyre_rolling_radius_m",
+        ));
+    }
+    match (inertia, radius) {
+        (Some(tyre_inertia_kg_m2), Some(tyre_rolling_radius_m)) => Ok(DrumRig {
+            drum_radius_m,
+            drum_inertia_kg_m2,
+            tyre_inertia_kg_m2,
+            tyre_rolling_radius_m,
+        }),
+        _ => Err(FitRefusal::Request(issues)),
+    }
+}
+
+/// Options the server fills in from the rig, the tyre and the trace; a client may not set them.
+const SERVER_FILLED_DRUM_OPTIONS: &[&str] = &["parasitic_calibration", "tyre", "ambient_c"];
+
+fn run_drum(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
+    let rig = drum_rig(input.rig, input.traces)?;
+    let mut sent = input.options.clone();
+    // `subtract_rig_calibration` is ours, not the estimator's: take it out before parsing.
+    let subtract = match sent
+        .as_object_mut()
+        .and_then(|o| o.remove("subtract_rig_calibration"))
+    {
+        None => true,
+        Some(serde_json::Value::Bool(flag)) => flag,
+        Some(other) => {
+            return Err(FitRefusal::Request(vec![Issue::field(
+                "options.subtract_rig_calibration",
+                format!("{other} is not true or false"),
+            )]));
+        }
+    };
+    if let Some(object) = sent.as_object() {
+        let filled: Vec<Issue> = SERVER_FILLED_DRUM_OPTIONS
+            .iter()
+            .filter(|key| object.contains_key(**key))
+            .map(|key| {
+                Issue::field(
+                    format!("options.{key}"),
+                    "is filled in by the server from the rig's stored calibration, the tyre and the trace: leave it out",
+                )
+            })
+            .collect();
+        if !filled.is_empty() {
+            return Err(FitRefusal::Request(filled));
+        }
+    }
+    let (mut options, _): (DrumOptions, _) = parse_options(&sent)?;
+    options.tyre = Some(TyreInfo {
+        class: input.tyre.class,
+        load_index: u32::from(input.tyre.load_index.unwrap_or(0)),
+    });
+    options.ambient_c = input.traces.first().and_then(|t| t.summary.meta.ambient_c);
+    options.parasitic_calibration = if subtract {
+        input.parasitic.cloned()
+    } else {
+        None
+    };
+    let runs = coastdown_runs(input.traces, true)?;
+    let report =
+        coastdown::fit_drum(&runs, &rig, &options).map_err(|err| FitRefusal::Data(err.reasons))?;
+    let mut normalised = serde_json::to_value(&options).unwrap_or_default();
+    if let Some(object) = normalised.as_object_mut() {
+        object.insert(
+            "subtract_rig_calibration".into(),
+            serde_json::Value::Bool(subtract),
+        );
+    }
+    let iso = match &report.details {
+        crate::estimate::report::ModelDetails::Coastdown(details) => details.iso.clone(),
+        _ => None,
+    };
+    // Only a value with the parasitic loss taken out is the tyre's steady-state coefficient.
+    let steady = iso
+        .as_ref()
+        .filter(|iso| iso.parasitic_subtracted)
+        .map(|iso| (iso.cr_measured, iso.cr_measured_std_error));
+    let standards = steady.map(|(cr, se)| {
+        summarise(
+            "cr_at_reference_speed",
+            cr,
+            se,
+            Some(rig.drum_radius_m),
+            input.tyre,
+            options.ambient_c,
+            Some(rig.tyre_rolling_radius_m),
+        )
+    });
+    Ok(FitOutcome {
+        report,
+        standards,
+        options: normalised,
+        cr_steady: steady,
+    })
+}
+
+fn run_vehicle(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
+    let RigCalibration::Vehicle {
+        mass_kg,
+        rotating_mass_kg,
+    } = input.rig.calibration
+    else {
+        return Err(FitRefusal::Request(vec![Issue::field(
+            "model",
+            format!(
+                "rig '{}' is not a vehicle: use the {} model",
+                input.rig.rig_id,
+                input.rig.calibration.kind().as_str()
+            ),
+        )]));
+    };
+    let (options, normalised): (VehicleOptions, _) = parse_options(input.options)?;
+    let runs = coastdown_runs(input.traces, false)?;
+    let report = coastdown::fit_vehicle(
+        &runs,
+        &VehicleRig {
+            mass_kg,
+            rotating_mass_kg,
+        },
+        &options,
+    )
+    .map_err(|err| FitRefusal::Data(err.reasons))?;
+    // f0 / (M g) bounds the tyres' Cr from above; it is what a vehicle coast-down can say.
+    let bound = match &report.details {
+        crate::estimate::report::ModelDetails::Coastdown(details) => details
+            .cr_upper_bound
+            .as_ref()
+            .map(|p| (p.value, p.std_error)),
+        _ => None,
+    };
+    Ok(FitOutcome {
+        report,
+        standards: None,
+        options: normalised,
+        cr_steady: bound,
+    })
+}
+
+/// A drum rig's parasitic calibration from skim (or tyre-lifted) runs.
+pub fn calibrate(
+    rig: &Rig,
+    traces: &[FitTrace],
+    speed_noise_m_s: Option<f64>,
+) -> Result<(ParasiticCalibration, FitReport), FitRefusal> {
+    let drum = drum_rig(rig, traces)?;
+    let runs = coastdown_runs(traces, true)?;
+    coastdown::calibrate_parasitic(&runs, &drum, speed_noise_m_s)
+        .map_err(|err| FitRefusal::Data(err.reasons))
 }

@@ -55,6 +55,10 @@ pub fn router(state: AppState) -> Router {
         .route("/rigs", get(http::rigs::list).post(http::rigs::create))
         .route("/rigs/{rig_id}", get(http::rigs::get))
         .route(
+            "/rigs/{rig_id}/parasitic-calibration",
+            get(http::rigs::current_calibration).post(http::rigs::calibrate),
+        )
+        .route(
             "/traces",
             get(http::traces::list).post(http::traces::upload),
         )

@@ -37,6 +37,16 @@ pub enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// Write issue 4's simulated four-run drum coast-down design (full load, 0.6 × load, a
+    /// late full-load run, a skim run) as JSON uploads into a folder.
+    SimulateDrumSet {
+        /// Folder to write `run-*.json` into (created if missing).
+        #[arg(long, default_value = "examples/drum")]
+        dir: PathBuf,
+        /// Random seed of the first run's sensor noise (the others follow).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
 }
 
 /// Server configuration.

@@ -17,6 +17,15 @@ async fn main() -> anyhow::Result<()> {
             print!("{}", rrlab::sim::reference_pendulum_csv(seed)?);
             return Ok(());
         }
+        Some(Command::SimulateDrumSet { dir, seed }) => {
+            std::fs::create_dir_all(&dir)?;
+            for (name, upload) in rrlab::sim::drum_reference_set(seed)? {
+                let path = dir.join(format!("{name}.json"));
+                std::fs::write(&path, serde_json::to_string(&upload)? + "\n")?;
+                println!("{}", path.display());
+            }
+            return Ok(());
+        }
         Some(Command::Serve) | None => {}
     }
     tracing_subscriber::fmt()

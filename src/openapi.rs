@@ -22,6 +22,8 @@ use crate::{db, domain, error, http, issue, trace};
         http::rigs::create,
         http::rigs::list,
         http::rigs::get,
+        http::rigs::calibrate,
+        http::rigs::current_calibration,
         http::traces::upload,
         http::traces::list,
         http::traces::get,

@@ -47,3 +47,16 @@ fn example_pendulum_csv_is_the_simulators_reference_run() {
         "examples/pendulum.csv differs from the simulator's reference run. Regenerate it with:\n\n    cargo run -- simulate-pendulum --seed 1 > examples/pendulum.csv\n"
     );
 }
+
+#[test]
+fn example_drum_set_is_the_simulators_four_run_design() {
+    for (name, upload) in rrlab::sim::drum_reference_set(1).expect("simulation") {
+        let path = format!("{}/examples/drum/{name}.json", env!("CARGO_MANIFEST_DIR"));
+        let committed = std::fs::read_to_string(&path).unwrap_or_default();
+        let generated = serde_json::to_string(&upload).expect("json") + "\n";
+        assert!(
+            committed == generated,
+            "{path} differs from the simulator. Regenerate with:\n\n    cargo run -- simulate-drum-set --dir examples/drum\n"
+        );
+    }
+}

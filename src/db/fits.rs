@@ -4,7 +4,7 @@ use serde::Serialize;
 use sqlx::{Row, SqlitePool, sqlite::SqliteRow};
 use utoipa::ToSchema;
 
-use super::{DbError, DbResult};
+use super::{DbResult, json_column, to_json};
 use crate::analysis::{FitOutcome, Model, StandardsSummary};
 use crate::domain::RigCalibration;
 use crate::estimate::report::FitReport;
@@ -53,20 +53,8 @@ pub struct NewFit<'a> {
     pub trace_ids: &'a [i64],
 }
 
-fn encode<T: Serialize>(value: &T) -> Result<String, DbError> {
-    serde_json::to_string(value).map_err(|err| DbError::Other(sqlx::Error::Encode(err.into())))
-}
-
-fn decode<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, sqlx::Error> {
-    serde_json::from_str(text).map_err(|err| sqlx::Error::Decode(err.into()))
-}
-
 fn from_row(row: &SqliteRow, trace_ids: Vec<i64>) -> Result<Fit, sqlx::Error> {
     let model: String = row.try_get("model")?;
-    let options: String = row.try_get("options")?;
-    let snapshot: String = row.try_get("rig_snapshot")?;
-    let report: String = row.try_get("report")?;
-    let standards: Option<String> = row.try_get("standards")?;
     Ok(Fit {
         fit_id: row.try_get("fit_id")?,
         model: Model::parse(&model)
@@ -75,20 +63,20 @@ fn from_row(row: &SqliteRow, trace_ids: Vec<i64>) -> Result<Fit, sqlx::Error> {
         tyre_id: row.try_get("tyre_id")?,
         rig_id: row.try_get("rig_id")?,
         trace_ids,
-        options: decode(&options)?,
-        rig_snapshot: decode(&snapshot)?,
-        report: decode(&report)?,
-        standards: standards.as_deref().map(decode).transpose()?,
+        options: json_column(row, "options")?,
+        rig_snapshot: json_column(row, "rig_snapshot")?,
+        report: json_column(row, "report")?,
+        standards: json_column(row, "standards")?,
         created_at: row.try_get("created_at")?,
     })
 }
 
 /// Stores a fit and the traces it used, in one transaction.
 pub async fn insert(db: &SqlitePool, new: NewFit<'_>) -> DbResult<Fit> {
-    let report = encode(&new.outcome.report)?;
-    let standards = new.outcome.standards.as_ref().map(encode).transpose()?;
-    let options = encode(&new.outcome.options)?;
-    let snapshot = encode(new.rig_snapshot)?;
+    let report = to_json(&new.outcome.report)?;
+    let standards = new.outcome.standards.as_ref().map(to_json).transpose()?;
+    let options = to_json(&new.outcome.options)?;
+    let snapshot = to_json(new.rig_snapshot)?;
     let mut tx = db.begin().await?;
     let row = sqlx::query(
         "insert into fit (model, model_version, tyre_id, rig_id, options, rig_snapshot, report, standards,

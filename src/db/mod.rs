@@ -64,6 +64,27 @@ pub async fn open(config: &Config) -> anyhow::Result<SqlitePool> {
     Ok(pool)
 }
 
+/// Encodes a value for a JSON text column.
+pub(crate) fn to_json<T: serde::Serialize + ?Sized>(value: &T) -> Result<String, DbError> {
+    serde_json::to_string(value).map_err(|err| DbError::Other(sqlx::Error::Encode(err.into())))
+}
+
+/// Reads a JSON text column.
+pub(crate) fn json_column<T: serde::de::DeserializeOwned>(
+    row: &sqlx::sqlite::SqliteRow,
+    column: &str,
+) -> Result<T, sqlx::Error> {
+    use sqlx::Row;
+    // A NULL column reads as JSON null, which only an `Option` accepts.
+    let text: Option<String> = row.try_get(column)?;
+    serde_json::from_str(text.as_deref().unwrap_or("null")).map_err(|err| {
+        sqlx::Error::ColumnDecode {
+            index: column.to_owned(),
+            source: err.into(),
+        }
+    })
+}
+
 /// Keyset pagination: at most `limit` rows after `after`.
 #[derive(Debug, Clone)]
 pub struct Page<K> {

@@ -2,24 +2,23 @@
 
 use sqlx::{Row, SqlitePool, sqlite::SqliteRow};
 
-use super::{DbError, DbResult, Page};
+use super::{DbError, DbResult, Page, json_column, to_json};
 use crate::domain::{Rig, RigCalibration, ValidRig};
+use crate::estimate::coastdown::ParasiticCalibration;
+use crate::estimate::report::FitReport;
 
 fn from_row(row: &SqliteRow) -> Result<Rig, sqlx::Error> {
-    let calibration: String = row.try_get("calibration")?;
     Ok(Rig {
         rig_id: row.try_get("rig_id")?,
         name: row.try_get("name")?,
-        calibration: serde_json::from_str::<RigCalibration>(&calibration)
-            .map_err(|err| sqlx::Error::Decode(err.into()))?,
+        calibration: json_column::<RigCalibration>(row, "calibration")?,
         created_at: row.try_get("created_at")?,
     })
 }
 
 /// Registers a rig; [`DbError::Duplicate`] when the id is taken.
 pub async fn insert(db: &SqlitePool, rig: &ValidRig) -> DbResult<Rig> {
-    let calibration = serde_json::to_string(&rig.calibration)
-        .map_err(|err| DbError::Other(sqlx::Error::Encode(err.into())))?;
+    let calibration = to_json(&rig.calibration)?;
     let row = sqlx::query(
         "insert into rig (rig_id, kind, name, calibration) values (?, ?, ?, ?) returning *",
     )
@@ -54,4 +53,63 @@ pub async fn list(db: &SqlitePool, page: &Page<String>) -> DbResult<Vec<Rig>> {
         .fetch_all(db)
         .await?;
     Ok(rows.iter().map(from_row).collect::<Result<_, _>>()?)
+}
+
+/// A stored parasitic calibration of a drum rig.
+#[derive(Debug, Clone, serde::Serialize, utoipa::ToSchema)]
+pub struct RigParasitic {
+    /// Identifier.
+    pub rig_parasitic_id: i64,
+    /// The rig.
+    pub rig_id: String,
+    /// The calibration: p0, p1, p2 with covariance, skim load, speed range.
+    pub calibration: ParasiticCalibration,
+    /// The fit of the skim runs it came from.
+    pub report: FitReport,
+    /// The skim traces.
+    pub trace_ids: Vec<i64>,
+    /// When it was stored (UTC, RFC 3339).
+    pub created_at: String,
+}
+
+fn parasitic_from_row(row: &SqliteRow) -> Result<RigParasitic, sqlx::Error> {
+    Ok(RigParasitic {
+        rig_parasitic_id: row.try_get("rig_parasitic_id")?,
+        rig_id: row.try_get("rig_id")?,
+        calibration: json_column(row, "calibration")?,
+        report: json_column(row, "report")?,
+        trace_ids: json_column(row, "trace_ids")?,
+        created_at: row.try_get("created_at")?,
+    })
+}
+
+/// Stores a new parasitic calibration; it becomes the rig's current one.
+pub async fn insert_parasitic(
+    db: &SqlitePool,
+    rig_id: &str,
+    calibration: &ParasiticCalibration,
+    report: &FitReport,
+    trace_ids: &[i64],
+) -> DbResult<RigParasitic> {
+    let row = sqlx::query(
+        "insert into rig_parasitic (rig_id, calibration, report, trace_ids) values (?, ?, ?, ?) returning *",
+    )
+    .bind(rig_id)
+    .bind(to_json(calibration)?)
+    .bind(to_json(report)?)
+    .bind(to_json(trace_ids)?)
+    .fetch_one(db)
+    .await?;
+    Ok(parasitic_from_row(&row)?)
+}
+
+/// The rig's current (newest) parasitic calibration.
+pub async fn current_parasitic(db: &SqlitePool, rig_id: &str) -> DbResult<Option<RigParasitic>> {
+    let row = sqlx::query(
+        "select * from rig_parasitic where rig_id = ? order by rig_parasitic_id desc limit 1",
+    )
+    .bind(rig_id)
+    .fetch_optional(db)
+    .await?;
+    Ok(row.as_ref().map(parasitic_from_row).transpose()?)
 }

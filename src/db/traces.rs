@@ -4,7 +4,7 @@ use serde::Serialize;
 use sqlx::{Row, SqlitePool, sqlite::SqliteRow};
 use utoipa::ToSchema;
 
-use super::{DbError, DbResult, Page};
+use super::{DbResult, Page, json_column, to_json};
 use crate::trace::meta::TraceMeta;
 use crate::trace::{SourceColumns, Trace, TraceKind};
 
@@ -89,14 +89,9 @@ pub struct NewTrace<'a> {
     pub file_name: Option<&'a str>,
 }
 
-fn decode<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, sqlx::Error> {
-    serde_json::from_str(text).map_err(|err| sqlx::Error::Decode(err.into()))
-}
-
 fn from_row(row: &SqliteRow) -> Result<TraceSummary, sqlx::Error> {
     let kind: String = row.try_get("kind")?;
     let format: String = row.try_get("upload_format")?;
-    let source: String = row.try_get("source_columns")?;
     Ok(TraceSummary {
         trace_id: row.try_get("trace_id")?,
         meta: TraceMeta {
@@ -119,7 +114,7 @@ fn from_row(row: &SqliteRow) -> Result<TraceSummary, sqlx::Error> {
             .ok_or_else(|| sqlx::Error::Decode(format!("upload format {format}").into()))?,
         content_type: row.try_get("content_type")?,
         file_name: row.try_get("file_name")?,
-        source_columns: decode(&source)?,
+        source_columns: json_column(row, "source_columns")?,
         sample_count: row.try_get("sample_count")?,
         t_start_s: row.try_get("t_start_s")?,
         duration_s: row.try_get("duration_s")?,
@@ -134,8 +129,7 @@ fn from_row(row: &SqliteRow) -> Result<TraceSummary, sqlx::Error> {
 /// is there afterwards or none of it.
 pub async fn insert(db: &SqlitePool, new: NewTrace<'_>) -> DbResult<TraceSummary> {
     let raw_len = new.raw.len() as i64;
-    let source = serde_json::to_string(new.trace.source())
-        .map_err(|err| DbError::Other(sqlx::Error::Encode(err.into())))?;
+    let source = to_json(new.trace.source())?;
     let meta = new.meta;
     let mut tx = db.begin().await?;
     let row = sqlx::query(

@@ -391,22 +391,7 @@ pub fn weighted_lsq(
         }
     }
     let std_errors: Vec<f64> = (0..p).map(|j| covariance[j][j].max(0.0).sqrt()).collect();
-    let correlation: Vec<Vec<f64>> = (0..p)
-        .map(|a| {
-            (0..p)
-                .map(|b| {
-                    let d = std_errors[a] * std_errors[b];
-                    if d > 0.0 {
-                        covariance[a][b] / d
-                    } else if a == b {
-                        1.0
-                    } else {
-                        0.0
-                    }
-                })
-                .collect()
-        })
-        .collect();
+    let correlation = correlation_from_covariance(&covariance);
 
     let t_quantile = student_t_quantile(options.confidence, dof);
     let intervals: Vec<[f64; 2]> = (0..p)
@@ -462,6 +447,177 @@ pub fn weighted_lsq(
         n_observations: n,
         dof,
     })
+}
+
+/// Residual sums of squares when one extra column is added to a fixed weighted design,
+/// for many candidate columns: the profile of a nonlinear parameter that enters a
+/// single column (the transient time constant τ of DESIGN.md §4.1).
+///
+/// With the weighted, column-scaled fixed design `X_w = Q R` (thin QR, Q orthonormal)
+/// and the residual `r = y_w − Q Qᵀ y_w`, adding a column `x` gives
+/// `RSS(x) = ‖r‖² − (qᵀ r)² / ‖q‖²` with `q = x_w − Q Qᵀ x_w` (`r` is projected twice, for
+/// orthogonality of the residual). One evaluation costs `O(n p)`,
+/// against `O(n p²)` for a refit. The fixed design must have full rank (check it with
+/// [`weighted_lsq`] first); the result is the same RSS a full fit would report.
+#[derive(Debug, Clone)]
+pub struct ProjectionBasis {
+    q: Mat<f64>,
+    sqrt_w: Vec<f64>,
+    residual: Vec<f64>,
+    rss: f64,
+}
+
+impl ProjectionBasis {
+    /// Factors the fixed `n × p` design (rows weighted by `√w`, columns scaled).
+    pub fn new(
+        design: MatRef<'_, f64>,
+        y: &[f64],
+        weights: Option<&[f64]>,
+    ) -> Result<Self, LsqError> {
+        let n = design.nrows();
+        let p = design.ncols();
+        if y.len() != n || weights.is_some_and(|w| w.len() != n) {
+            return Err(LsqError::ShapeMismatch {
+                detail: format!("design {n}×{p}, {} observations", y.len()),
+            });
+        }
+        if p == 0 || n < p + 1 {
+            return Err(LsqError::TooFewRows {
+                n_rows: n,
+                n_columns: p,
+                needed: p + 1,
+            });
+        }
+        let sqrt_w: Vec<f64> = match weights {
+            Some(w) => w.iter().map(|v| v.max(0.0).sqrt()).collect(),
+            None => vec![1.0; n],
+        };
+        let mut xs = Mat::from_fn(n, p, |i, j| design[(i, j)] * sqrt_w[i]);
+        for j in 0..p {
+            let norm = xs.col(j).norm_l2();
+            if !(norm > 0.0 && norm.is_finite()) {
+                return Err(LsqError::NonFinite {
+                    what: "design",
+                    index: 0,
+                });
+            }
+            for i in 0..n {
+                xs[(i, j)] /= norm;
+            }
+        }
+        let q = xs.as_ref().col_piv_qr().compute_thin_Q();
+        let mut residual: Vec<f64> = (0..n).map(|i| y[i] * sqrt_w[i]).collect();
+        project_out(q.as_ref(), &mut residual);
+        project_out(q.as_ref(), &mut residual);
+        let rss = residual.iter().map(|r| r * r).sum();
+        Ok(Self {
+            q,
+            sqrt_w,
+            residual,
+            rss,
+        })
+    }
+
+    /// Weighted RSS of the fixed design alone.
+    pub fn rss(&self) -> f64 {
+        self.rss
+    }
+
+    /// Weighted RSS with `column` (unweighted, length `n`) added; `None` when the column
+    /// is numerically in the span of the fixed design (it adds nothing identifiable) or
+    /// has the wrong length or non-finite entries.
+    pub fn rss_with_column(&self, column: &[f64]) -> Option<f64> {
+        self.fit_column(column).map(|(rss, _)| rss)
+    }
+
+    /// `(RSS, coefficient of column)` of the fit with `column` added (the coefficient
+    /// is `qᵀ r / qᵀ q`, in the units of the unweighted column); `None` as for
+    /// [`ProjectionBasis::rss_with_column`]. One pass: `c = Qᵀ x_w`,
+    /// `‖q‖² = ‖x_w‖² − ‖c‖²`, `qᵀ r = x_wᵀ r` (r ⟂ Q).
+    pub fn fit_column(&self, column: &[f64]) -> Option<(f64, f64)> {
+        if column.len() != self.sqrt_w.len() || column.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        let x: Vec<f64> = column
+            .iter()
+            .zip(&self.sqrt_w)
+            .map(|(c, w)| c * w)
+            .collect();
+        let norm2: f64 = x.iter().map(|v| v * v).sum();
+        let mut in_span = 0.0;
+        for j in 0..self.q.ncols() {
+            let c = match self.q.col(j).try_as_col_major() {
+                Some(col) => col
+                    .as_slice()
+                    .iter()
+                    .zip(&x)
+                    .map(|(a, b)| a * b)
+                    .sum::<f64>(),
+                None => {
+                    let col = self.q.col(j);
+                    (0..x.len()).map(|i| col[i] * x[i]).sum::<f64>()
+                }
+            };
+            in_span += c * c;
+        }
+        let qq = norm2 - in_span;
+        // Below ~1e-12 of ‖x‖² the difference has no reliable digits left.
+        if norm2.is_nan() || norm2 <= 0.0 || qq <= 1e-12 * norm2 {
+            return None;
+        }
+        let qr: f64 = x.iter().zip(&self.residual).map(|(a, b)| a * b).sum();
+        Some(((self.rss - qr * qr / qq).max(0.0), qr / qq))
+    }
+}
+
+/// `v ← v − Q (Qᵀ v)` for orthonormal columns `Q`.
+fn project_out(q: MatRef<'_, f64>, v: &mut [f64]) {
+    for j in 0..q.ncols() {
+        // Columns of an owned `Mat` are contiguous; the strided path is a fallback.
+        match q.col(j).try_as_col_major() {
+            Some(col) => {
+                let col = col.as_slice();
+                let c: f64 = col.iter().zip(v.iter()).map(|(a, b)| a * b).sum();
+                for (vi, qi) in v.iter_mut().zip(col) {
+                    *vi -= c * qi;
+                }
+            }
+            None => {
+                let col = q.col(j);
+                let c: f64 = (0..v.len()).map(|i| col[i] * v[i]).sum();
+                for (i, vi) in v.iter_mut().enumerate() {
+                    *vi -= c * col[i];
+                }
+            }
+        }
+    }
+}
+
+/// Correlation matrix `C_ij / √(C_ii C_jj)` of a square covariance (1 on the diagonal,
+/// 0 where a variance is not positive).
+pub fn correlation_from_covariance(covariance: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let se: Vec<f64> = (0..covariance.len())
+        .map(|j| covariance[j].get(j).map_or(0.0, |v| v.max(0.0).sqrt()))
+        .collect();
+    covariance
+        .iter()
+        .enumerate()
+        .map(|(a, row)| {
+            row.iter()
+                .enumerate()
+                .map(|(b, &c)| {
+                    let d = se[a] * se.get(b).copied().unwrap_or(0.0);
+                    if d > 0.0 {
+                        c / d
+                    } else if a == b {
+                        1.0
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        })
+        .collect()
 }
 
 /// Two-sided Student-t quantile `t_{(1+confidence)/2, dof}`; falls back to the normal
@@ -589,6 +745,41 @@ mod tests {
             }
             other => panic!("expected rank deficiency, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn projection_basis_matches_a_full_refit() {
+        let xs: Vec<f64> = (0..40).map(|i| i as f64 * 0.25).collect();
+        let rows: Vec<f64> = xs.iter().flat_map(|&x| [1.0, x]).collect();
+        let y: Vec<f64> = xs
+            .iter()
+            .map(|&x| 1.0 + 0.3 * x + (0.7 * x).sin())
+            .collect();
+        let w: Vec<f64> = xs.iter().map(|&x| 1.0 / (1.0 + x)).collect();
+        let fixed =
+            LsqProblem::from_row_major(&rows, y.clone(), Some(w.clone()), names(&["a", "b"]))
+                .unwrap();
+        let basis = ProjectionBasis::new(fixed.design.as_ref(), &y, Some(&w)).unwrap();
+        let extra: Vec<f64> = xs.iter().map(|&x| (0.7 * x).sin() + 0.1 * x * x).collect();
+        let rows3: Vec<f64> = xs
+            .iter()
+            .zip(&extra)
+            .flat_map(|(&x, &e)| [1.0, x, e])
+            .collect();
+        let full = LsqProblem::from_row_major(&rows3, y, Some(w), names(&["a", "b", "c"]))
+            .unwrap()
+            .fit(&LsqOptions::default())
+            .unwrap();
+        let (got, coef) = basis.fit_column(&extra).unwrap();
+        assert!(
+            (got - full.rss).abs() < 1e-9 * (1.0 + full.rss),
+            "{got} vs {}",
+            full.rss
+        );
+        assert!((coef - full.coefficients[2]).abs() < 1e-9 * (1.0 + coef.abs()));
+        // A column in the span adds nothing.
+        let inside: Vec<f64> = xs.iter().map(|&x| 2.0 - x).collect();
+        assert!(basis.rss_with_column(&inside).is_none());
     }
 
     #[test]

@@ -974,7 +974,9 @@ mod tests {
         assert!(e2 < 0.03, "cr2 error {e2}");
         assert!(r.warnings.is_empty(), "{:?}", r.warnings);
         assert!(r.parameter("cr_combined").is_none());
-        let ModelDetails::Pendulum(d) = &r.details;
+        let ModelDetails::Pendulum(d) = &r.details else {
+            panic!("not a pendulum report")
+        };
         eprintln!(
             "max mu {:.3}, swings {}, period {:?} vs {:.3}, sigma {:.2e}, corr(cr1, l2) {:.3}",
             d.swings
@@ -1048,7 +1050,9 @@ mod tests {
         let (c, se) = value(&r, "cr_combined");
         // Every half-swing lies inside the window: the loss rate is Cr1 + Cr2 throughout.
         assert!((c - 0.009).abs() < 3.0 * se.max(1e-5), "{c} ± {se}");
-        let ModelDetails::Pendulum(d) = &r.details;
+        let ModelDetails::Pendulum(d) = &r.details else {
+            panic!("not a pendulum report")
+        };
         assert!(!d.separated);
         assert!(d.swings.iter().all(|s| s.shorter_than_contact_patch));
     }
@@ -1206,7 +1210,9 @@ mod tests {
         cfg.max_duration_s = 8.0;
         let r = fit_sim(&cfg, &PendulumOptions::default());
         assert!(r.has_warning("trace_ends_before_rest"));
-        let ModelDetails::Pendulum(d) = &r.details;
+        let ModelDetails::Pendulum(d) = &r.details else {
+            panic!("not a pendulum report")
+        };
         assert!(!d.ends_at_rest);
         assert!(d.rest_angle_rad.is_none());
     }
@@ -1223,7 +1229,9 @@ mod tests {
             &PendulumOptions::default(),
         )
         .unwrap();
-        let ModelDetails::Pendulum(d) = &r.details;
+        let ModelDetails::Pendulum(d) = &r.details else {
+            panic!("not a pendulum report")
+        };
         let rest = d.rest_angle_rad.unwrap();
         let truth = *tr.truth.turning_angles_rad.last().unwrap();
         assert!((rest - truth).abs() < 1e-4, "{rest} vs {truth}");

@@ -10,6 +10,7 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use crate::estimate::coastdown::CoastdownDetails;
 use crate::estimate::lsq::LsqFit;
 use crate::estimate::pendulum::PendulumDetails;
 
@@ -94,6 +95,10 @@ pub struct Diagnostics {
 pub enum ModelDetails {
     /// Rolling-pendulum details (DESIGN.md §3): turning points, per-swing table.
     Pendulum(PendulumDetails),
+    /// Drum and vehicle coast-down details (DESIGN.md §4): runs, force curves, Cr(v),
+    /// ISO value, τ profile. Boxed: it is much larger than the pendulum variant;
+    /// serialisation is unchanged.
+    Coastdown(Box<CoastdownDetails>),
 }
 
 /// The result of one fit, common to every model.

@@ -13,7 +13,7 @@ use crate::analysis::{self, FitInput, FitRefusal, FitTrace, Model};
 use crate::app::AppState;
 use crate::db::fits::{Fit, NewFit};
 use crate::db::{self};
-use crate::domain::{Rig, Tyre};
+use crate::domain::{Rig, RigCalibration, Tyre};
 use crate::error::{ApiError, ApiResult, Problem};
 use crate::issue::Issue;
 
@@ -39,6 +39,40 @@ pub struct FitRequest {
     pub options: serde_json::Value,
 }
 
+/// Runs CPU-bound estimation off the async runtime, at most one job per fit worker; waits
+/// [`FIT_QUEUE_WAIT`] for a free worker, then answers 503.
+pub async fn run_blocking<T: Send + 'static>(
+    state: &AppState,
+    job: impl FnOnce() -> T + Send + 'static,
+) -> ApiResult<T> {
+    let permit = tokio::time::timeout(FIT_QUEUE_WAIT, state.fit_workers.clone().acquire_owned())
+        .await
+        .map_err(|_| ApiError::Busy(5))?
+        .map_err(|err| anyhow::anyhow!("fit worker pool closed: {err}"))?;
+    tokio::task::spawn_blocking(move || {
+        let _permit = permit;
+        job()
+    })
+    .await
+    .map_err(|err| ApiError::Internal(anyhow::anyhow!("fit task failed: {err}")))
+}
+
+/// The API error for a fit that was not made.
+pub fn refusal_error(refusal: FitRefusal) -> ApiError {
+    match refusal {
+        FitRefusal::Request(issues) => ApiError::Validation {
+            detail: "The fit request cannot be carried out as sent.".into(),
+            issues,
+        },
+        FitRefusal::Data(reasons) => ApiError::FitRefused(
+            reasons
+                .into_iter()
+                .map(|w| Issue::coded(w.code, w.message))
+                .collect(),
+        ),
+    }
+}
+
 /// Runs a fit off the async runtime, bounded by the fit workers, and stores it.
 pub async fn fit_and_store(
     state: &AppState,
@@ -48,13 +82,12 @@ pub async fn fit_and_store(
     tyre: Tyre,
     options: serde_json::Value,
 ) -> ApiResult<Fit> {
-    let permit = tokio::time::timeout(FIT_QUEUE_WAIT, state.fit_workers.clone().acquire_owned())
-        .await
-        .map_err(|_| ApiError::Busy(5))?
-        .map_err(|err| anyhow::anyhow!("fit worker pool closed: {err}"))?;
     let trace_ids: Vec<i64> = traces.iter().map(|t| t.summary.trace_id).collect();
-    let (outcome, rig, tyre) = tokio::task::spawn_blocking(move || {
-        let _permit = permit;
+    let parasitic = match rig.calibration {
+        RigCalibration::Drum { .. } => db::rigs::current_parasitic(&state.db, &rig.rig_id).await?,
+        _ => None,
+    };
+    let (outcome, rig, tyre) = run_blocking(state, move || {
         let options = if options.is_null() {
             serde_json::json!({})
         } else {
@@ -66,23 +99,12 @@ pub async fn fit_and_store(
             rig: &rig,
             tyre: &tyre,
             options: &options,
+            parasitic: parasitic.as_ref().map(|p| &p.calibration),
         });
         (outcome, rig, tyre)
     })
-    .await
-    .map_err(|err| anyhow::anyhow!("fit task failed: {err}"))?;
-    let outcome = outcome.map_err(|refusal| match refusal {
-        FitRefusal::Request(issues) => ApiError::Validation {
-            detail: "The fit request cannot be carried out as sent.".into(),
-            issues,
-        },
-        FitRefusal::Data(reasons) => ApiError::FitRefused(
-            reasons
-                .into_iter()
-                .map(|w| Issue::coded(w.code, w.message))
-                .collect(),
-        ),
-    })?;
+    .await?;
+    let outcome = outcome.map_err(refusal_error)?;
     let fit = db::fits::insert(
         &state.db,
         NewFit {
@@ -100,7 +122,10 @@ pub async fn fit_and_store(
 }
 
 /// Loads the traces of a request with their samples, checking they share a tyre and a rig.
-async fn load_traces(state: &AppState, trace_ids: &[i64]) -> ApiResult<(Vec<FitTrace>, Rig, Tyre)> {
+pub async fn load_traces(
+    state: &AppState,
+    trace_ids: &[i64],
+) -> ApiResult<(Vec<FitTrace>, Rig, Tyre)> {
     let mut issues = Vec::new();
     if trace_ids.is_empty() {
         issues.push(Issue::field("trace_ids", "give at least one trace id"));

@@ -7,10 +7,13 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use super::{ApiJson, ApiQuery, PageParams, created};
+use crate::analysis;
 use crate::app::AppState;
+use crate::db::rigs::RigParasitic;
 use crate::db::{self, Page};
 use crate::domain::{NewRig, Rig};
 use crate::error::{ApiError, ApiResult, Problem};
+use crate::issue::Issue;
 
 /// One page of rigs.
 #[derive(Debug, Serialize, ToSchema)]
@@ -84,4 +87,90 @@ pub async fn list(
         .then(|| items.last().map(|t| t.rig_id.clone()))
         .flatten();
     Ok(Json(RigList { items, next_after }))
+}
+
+/// A request to calibrate a drum rig's parasitic losses.
+#[derive(Debug, serde::Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationRequest {
+    /// Skim-run (or tyre-lifted) coast-downs recorded on this rig, all at one load.
+    pub trace_ids: Vec<i64>,
+    /// Speed-noise standard deviation, m/s (only scales the weights).
+    #[serde(default)]
+    pub speed_noise_m_s: Option<f64>,
+}
+
+/// Calibrate a drum rig's parasitic losses from skim runs.
+///
+/// Fits `p0 + p1 v + p2 v²` (with covariance) to skim-run or tyre-lifted coast-downs and
+/// stores it as the rig's current calibration. Later single-load drum fits on this rig
+/// subtract it, carrying its uncertainty into theirs, unless their options say
+/// `"subtract_rig_calibration": false`. Earlier fits keep the calibration they used.
+#[utoipa::path(post, path = "/api/v1/rigs/{rig_id}/parasitic-calibration", tag = "rigs",
+    params(("rig_id" = String, Path, description = "A drum rig")),
+    request_body = CalibrationRequest,
+    responses(
+        (status = 201, description = "Stored; now the rig's current calibration", body = RigParasitic),
+        (status = 404, description = "No such rig", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Not a drum rig, traces not on it, or the data cannot support the fit", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn calibrate(
+    State(state): State<AppState>,
+    Path(rig_id): Path<String>,
+    ApiJson(request): ApiJson<CalibrationRequest>,
+) -> ApiResult<Response> {
+    let rig = db::rigs::get(&state.db, &rig_id)
+        .await?
+        .ok_or(ApiError::NotFound {
+            what: "rig",
+            id: rig_id.clone(),
+        })?;
+    let (traces, trace_rig, _) = super::fits::load_traces(&state, &request.trace_ids).await?;
+    if trace_rig.rig_id != rig.rig_id {
+        return Err(ApiError::invalid(
+            "The skim runs are not from this rig.",
+            Issue::field(
+                "trace_ids",
+                format!(
+                    "the traces were recorded on rig '{}', not '{}'",
+                    trace_rig.rig_id, rig.rig_id
+                ),
+            ),
+        ));
+    }
+    let trace_ids = request.trace_ids.clone();
+    let noise = request.speed_noise_m_s;
+    let calibration_rig = rig.clone();
+    let (calibration, report) = super::fits::run_blocking(&state, move || {
+        analysis::calibrate(&calibration_rig, &traces, noise)
+    })
+    .await?
+    .map_err(super::fits::refusal_error)?;
+    let stored =
+        db::rigs::insert_parasitic(&state.db, &rig.rig_id, &calibration, &report, &trace_ids)
+            .await?;
+    Ok(created(
+        format!("/api/v1/rigs/{}/parasitic-calibration", rig.rig_id),
+        stored,
+    ))
+}
+
+/// A drum rig's current parasitic calibration.
+#[utoipa::path(get, path = "/api/v1/rigs/{rig_id}/parasitic-calibration", tag = "rigs",
+    params(("rig_id" = String, Path, description = "A drum rig")),
+    responses(
+        (status = 200, description = "The current calibration", body = RigParasitic),
+        (status = 404, description = "No such rig, or it has no calibration", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn current_calibration(
+    State(state): State<AppState>,
+    Path(rig_id): Path<String>,
+) -> ApiResult<Json<RigParasitic>> {
+    db::rigs::current_parasitic(&state.db, &rig_id)
+        .await?
+        .map(Json)
+        .ok_or(ApiError::NotFound {
+            what: "parasitic calibration of rig",
+            id: rig_id,
+        })
 }

@@ -210,12 +210,19 @@ async fn lookup(
 /// The model a freshly uploaded trace is fitted with on its own, if one trace suffices.
 fn default_model(summary: &TraceSummary, rig: Option<Rig>) -> Option<(Model, Rig)> {
     let rig = rig?;
-    match Model::default_for(summary.meta.kind, &rig.calibration)? {
+    let meta = &summary.meta;
+    let model = match Model::default_for(meta.kind, &rig.calibration)? {
         // Without L_cp a pendulum fit cannot separate Cr1 from Cr2; the client asks for it
         // explicitly then (POST /fits with options.contact_patch_m).
-        Model::Pendulum if summary.meta.contact_patch_m.is_some() => Some((Model::Pendulum, rig)),
-        _ => None,
-    }
+        Model::Pendulum => meta.contact_patch_m.map(|_| Model::Pendulum),
+        // A drum run needs its load and the tyre's inertia and radius for the equivalent mass.
+        Model::DrumCoastdown => (meta.load_n.is_some()
+            && meta.tyre_inertia_kg_m2.is_some()
+            && meta.tyre_rolling_radius_m.is_some())
+        .then_some(Model::DrumCoastdown),
+        Model::VehicleCoastdown => Some(Model::VehicleCoastdown),
+    }?;
+    Some((model, rig))
 }
 
 /// Parses and validates the samples. CPU-bound for large files, so it runs off the runtime.

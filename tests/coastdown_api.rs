@@ -1,0 +1,355 @@
+//! Coast-down fits through HTTP: the issue-4 drum design uploaded as JSON and fitted jointly,
+//! identifiability warnings, the rig's parasitic calibration, and a vehicle in both directions.
+
+mod common;
+
+use common::TestApp;
+use rrlab::estimate::coastdown::{CoastdownRun, DrumOptions, DrumRig, TyreInfo, fit_drum};
+use rrlab::estimate::standards::TyreClass;
+use rrlab::sim::coastdown::{
+    CoastdownSampling, DrumCoastdownSim, VehicleCoastdownSim, simulate_drum, simulate_vehicle,
+};
+use serde_json::{Value, json};
+
+const MPH: f64 = 0.447_04;
+
+fn param<'a>(fit: &'a Value, name: &str) -> Option<&'a Value> {
+    fit["report"]["parameters"]
+        .as_array()?
+        .iter()
+        .find(|p| p["name"] == name)
+}
+
+fn value(fit: &Value, name: &str) -> (f64, f64) {
+    param(fit, name).map_or((f64::NAN, f64::NAN), |p| {
+        (
+            p["value"].as_f64().unwrap_or(f64::NAN),
+            p["std_error"].as_f64().unwrap_or(f64::NAN),
+        )
+    })
+}
+
+fn warning_codes(fit: &Value) -> Vec<String> {
+    fit["report"]["warnings"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|w| w["code"].as_str().map(str::to_owned))
+        .collect()
+}
+
+async fn register_drum(app: &TestApp) {
+    let (status, body) = app
+        .post_json(
+            "/api/v1/tyres",
+            &json!({"tyre_id": "TRK-0042", "class": "C3", "load_index": 156}),
+        )
+        .await;
+    assert_eq!(status, 201, "{body}");
+    let (status, body) = app
+        .post_json("/api/v1/rigs", &json!({"rig_id": "drum-2m", "kind": "drum", "drum_radius_m": 1.0, "drum_inertia_kg_m2": 1000.0}))
+        .await;
+    assert_eq!(status, 201, "{body}");
+}
+
+async fn upload(app: &TestApp, body: &Value) -> Value {
+    let (status, answer) = app.post_json("/api/v1/traces", body).await;
+    assert_eq!(status, 201, "{answer}");
+    answer
+}
+
+#[tokio::test]
+async fn four_run_drum_design_is_fitted_jointly_with_the_transient() {
+    let app = TestApp::spawn().await;
+    register_drum(&app).await;
+    let set = rrlab::sim::drum_reference_set(1).expect("simulation");
+    let mut ids = Vec::new();
+    for (name, body) in &set {
+        let answer = upload(&app, body).await;
+        // One run at one load: the default fit is the total force, and says why.
+        let fit = &answer["fit"];
+        assert!(fit.is_object(), "{name}: {answer}");
+        assert!(
+            warning_codes(fit).contains(&"tyre_parasitic_inseparable".to_owned()),
+            "{name}"
+        );
+        assert!(
+            param(fit, "p0").is_none() && param(fit, "a").is_none(),
+            "{name}: nothing unidentifiable is a number"
+        );
+        assert!(param(fit, "f0").is_some());
+        ids.push(answer["trace"]["trace_id"].as_i64().unwrap_or_default());
+    }
+    let (status, fit) = app
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": ids, "model": "drum_coastdown", "options": {"transient": true}}),
+        )
+        .await;
+    assert_eq!(status, 201, "{fit}");
+    let truth = [
+        ("a", 5e-3),
+        ("b", 1e-5),
+        ("c", 5e-7),
+        ("d", 1e-3),
+        ("tau_s", 900.0),
+        ("p0", 15.0),
+        ("p1", 0.5),
+        ("p2", 0.02),
+    ];
+    for (name, true_value) in truth {
+        let (v, se) = value(&fit, name);
+        assert!(
+            (v - true_value).abs() <= 3.0 * se,
+            "{name}: {v} ± {se} vs truth {true_value}"
+        );
+    }
+    assert!(
+        (value(&fit, "a").0 / 5e-3 - 1.0).abs() < 0.025,
+        "A within 2.5 %"
+    );
+    assert!(
+        (value(&fit, "d").0 / 1e-3 - 1.0).abs() < 0.08,
+        "D within 8 %"
+    );
+    let details = &fit["report"]["details"]["coastdown"];
+    assert_eq!(details["runs"].as_array().map(Vec::len), Some(4));
+    assert!(details["tau_profile"]["interval_s"][0].as_f64() < Some(900.0));
+    assert!(
+        fit["standards"]["reported_n_per_kn"].is_number(),
+        "separated: the ISO value is the tyre's"
+    );
+    assert_eq!(fit["standards"]["parameter"], "cr_at_reference_speed");
+
+    // The server's numbers are the library's on the same samples.
+    let rig = DrumRig {
+        drum_radius_m: 1.0,
+        drum_inertia_kg_m2: 1000.0,
+        tyre_inertia_kg_m2: 20.0,
+        tyre_rolling_radius_m: 0.52,
+    };
+    let columns: Vec<(Vec<f64>, Vec<f64>, f64, f64)> = set
+        .iter()
+        .map(|(_, b)| {
+            let floats = |key: &str| {
+                b["columns"][key]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .filter_map(Value::as_f64)
+                    .collect()
+            };
+            (
+                floats("t_s"),
+                floats("speed_m_s"),
+                b["load_n"].as_f64().unwrap_or(0.0),
+                b["t_since_warmup_s"].as_f64().unwrap_or(0.0),
+            )
+        })
+        .collect();
+    let runs: Vec<CoastdownRun> = columns
+        .iter()
+        .map(|(t, v, load, warm)| CoastdownRun {
+            t_since_warmup_s: Some(*warm),
+            tyre_inertia_kg_m2: Some(20.0),
+            tyre_rolling_radius_m: Some(0.52),
+            ..CoastdownRun::new(t, v, *load)
+        })
+        .collect();
+    let options = DrumOptions {
+        transient: true,
+        tyre: Some(TyreInfo {
+            class: TyreClass::C3,
+            load_index: 156,
+        }),
+        ambient_c: Some(25.0),
+        ..DrumOptions::default()
+    };
+    let library = fit_drum(&runs, &rig, &options).expect("library fit");
+    for p in &library.parameters {
+        let (v, _) = value(&fit, &p.name);
+        assert!(
+            (v - p.value).abs() <= 1e-9 * p.value.abs().max(1e-12),
+            "{}: http {v} vs library {}",
+            p.name,
+            p.value
+        );
+    }
+}
+
+#[tokio::test]
+async fn transient_from_one_run_is_refused_by_name_not_guessed() {
+    let app = TestApp::spawn().await;
+    register_drum(&app).await;
+    let set = rrlab::sim::drum_reference_set(5).expect("simulation");
+    let first = upload(&app, &set[0].1).await;
+    let id = first["trace"]["trace_id"].as_i64().unwrap_or_default();
+    let (status, fit) = app
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": [id], "options": {"transient": true}}),
+        )
+        .await;
+    assert_eq!(status, 201, "{fit}");
+    let codes = warning_codes(&fit);
+    assert!(
+        codes.contains(&"transient_unidentifiable".to_owned()),
+        "{codes:?}"
+    );
+    assert!(param(&fit, "d").is_none() && param(&fit, "tau_s").is_none());
+    let message = fit["report"]["warnings"].to_string();
+    assert!(
+        message.contains("warm-up"),
+        "the warning names the run that would help: {message}"
+    );
+
+    let (status, problem) = app
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": [id], "options": {"tyre": {"class": "C1"}}}),
+        )
+        .await;
+    assert_eq!(status, 422);
+    assert_eq!(problem["errors"][0]["field"], "options.tyre");
+}
+
+#[tokio::test]
+async fn skim_calibration_is_subtracted_from_later_single_runs() {
+    let app = TestApp::spawn().await;
+    register_drum(&app).await;
+    let (status, _) = app
+        .get_json("/api/v1/rigs/drum-2m/parasitic-calibration")
+        .await;
+    assert_eq!(status, 404, "no calibration yet");
+    let set = rrlab::sim::drum_reference_set(9).expect("simulation");
+    let skim = upload(&app, &set[3].1).await;
+    let skim_id = skim["trace"]["trace_id"].as_i64().unwrap_or_default();
+    let (status, calibration) = app
+        .post_json(
+            "/api/v1/rigs/drum-2m/parasitic-calibration",
+            &json!({"trace_ids": [skim_id]}),
+        )
+        .await;
+    assert_eq!(status, 201, "{calibration}");
+    assert!(
+        (calibration["calibration"]["skim_load_n"]
+            .as_f64()
+            .unwrap_or(0.0)
+            - 1000.0)
+            .abs()
+            < 1e-9
+    );
+    let (status, current) = app
+        .get_json("/api/v1/rigs/drum-2m/parasitic-calibration")
+        .await;
+    assert_eq!(status, 200);
+    assert_eq!(current["rig_parasitic_id"], calibration["rig_parasitic_id"]);
+
+    // A full-load run long after warm-up (transient decayed: e^(−3600/900) = 1.8 %).
+    let config = DrumCoastdownSim::truck_reference(0.85 * 4000.0 * 9.806_65, 3600.0, 77);
+    let trace = simulate_drum(&config).expect("simulation");
+    let body = rrlab::sim::coastdown_upload(
+        &trace,
+        "TRK-0042",
+        "drum-2m",
+        json!({"load_n": config.load_n, "t_since_warmup_s": 3600.0,
+        "tyre_inertia_kg_m2": 20.0, "tyre_rolling_radius_m": 0.52, "ambient_c": 25.0}),
+    );
+    let answer = upload(&app, &body).await;
+    let fit = &answer["fit"];
+    assert!(
+        param(fit, "a").is_some(),
+        "with a calibration the tyre's A, B, C are reported: {fit}"
+    );
+    let iso = &fit["report"]["details"]["coastdown"]["iso"];
+    assert_eq!(iso["parasitic_subtracted"], true);
+    assert_eq!(iso["reference_speed_kmh"], 60.0, "C3 with load index 156");
+    let v = 60.0 / 3.6;
+    let transient = 1e-3 * (-(3600.0 + 30.0) / 900.0_f64).exp();
+    let truth = 5e-3 + 1e-5 * v + 5e-7 * v * v + transient;
+    let measured = iso["cr_measured"].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        (measured / truth - 1.0).abs() < 0.01,
+        "Cr(60 km/h) {measured} vs about {truth}"
+    );
+    assert!(fit["standards"]["cr_n_per_kn"].is_number());
+    assert_eq!(fit["options"]["subtract_rig_calibration"], true);
+
+    // Opting out gives the apparent value, flagged.
+    let id = answer["trace"]["trace_id"].as_i64().unwrap_or_default();
+    let (status, raw) = app
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": [id], "options": {"subtract_rig_calibration": false}}),
+        )
+        .await;
+    assert_eq!(status, 201);
+    assert!(param(&raw, "a").is_none());
+    assert!(raw["standards"].is_null());
+}
+
+#[tokio::test]
+async fn vehicle_runs_both_ways_give_the_road_load() {
+    let app = TestApp::spawn().await;
+    let (status, _) = app
+        .post_json("/api/v1/tyres", &json!({"tyre_id": "CAR-1", "class": "C1"}))
+        .await;
+    assert_eq!(status, 201);
+    let (status, _) = app
+        .post_json("/api/v1/rigs", &json!({"rig_id": "car", "kind": "vehicle", "mass_kg": 1600.0, "rotating_mass_kg": 48.0}))
+        .await;
+    assert_eq!(status, 201);
+    let mut ids = Vec::new();
+    for (i, direction) in ["east", "west", "east", "west"].iter().enumerate() {
+        let config = VehicleCoastdownSim {
+            mass_kg: 1600.0,
+            rotating_mass_kg: 48.0,
+            f0_n: 130.0,
+            f1_n_s_per_m: 1.5,
+            f2_n_s2_per_m2: 0.40,
+            grade_rad: 0.0,
+            headwind_m_s: 0.0,
+            sampling: CoastdownSampling {
+                v_start_m_s: 80.0 * MPH,
+                v_end_m_s: 15.0 * MPH,
+                sample_rate_hz: 10.0,
+                noise_sigma_m_s: 0.05 * MPH,
+                seed: 40 + i as u64,
+                max_step_s: 1e-3,
+                max_duration_s: 3600.0,
+            },
+        };
+        let trace = simulate_vehicle(&config).expect("simulation");
+        let answer = upload(
+            &app,
+            &rrlab::sim::coastdown_upload(&trace, "CAR-1", "car", json!({"direction": direction})),
+        )
+        .await;
+        assert!(
+            answer["fit"].is_object(),
+            "a vehicle run gets its default fit: {answer}"
+        );
+        ids.push(answer["trace"]["trace_id"].as_i64().unwrap_or_default());
+    }
+    let (status, fit) = app
+        .post_json("/api/v1/fits", &json!({"trace_ids": ids}))
+        .await;
+    assert_eq!(status, 201, "{fit}");
+    assert_eq!(fit["model"], "vehicle_coastdown");
+    for mph in [20.0, 40.0, 60.0] {
+        let v = mph * MPH;
+        let truth = 130.0 + 1.5 * v + 0.40 * v * v;
+        let got = value(&fit, "f0").0 + value(&fit, "f1").0 * v + value(&fit, "f2").0 * v * v;
+        assert!(
+            (got / truth - 1.0).abs() < 0.005,
+            "road load at {mph} mph: {got} vs {truth}"
+        );
+    }
+    assert!((value(&fit, "f0").0 / 130.0 - 1.0).abs() < 0.02);
+    assert!((value(&fit, "f2").0 / 0.40 - 1.0).abs() < 0.02);
+    let bound = &fit["report"]["details"]["coastdown"]["cr_upper_bound"];
+    assert!(
+        (bound["value"].as_f64().unwrap_or(0.0) - value(&fit, "f0").0 / (1600.0 * 9.806_65)).abs()
+            < 1e-9
+    );
+}
