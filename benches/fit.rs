@@ -38,5 +38,99 @@ fn pendulum(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, pendulum);
+/// Issue 4: a four-run drum fit with τ profiling (10 Hz, each run cut to its first 80 s) and
+/// one 100 Hz vehicle run.
+fn coastdown(c: &mut Criterion) {
+    use rrlab::estimate::coastdown::{
+        CoastdownRun, DrumOptions, DrumRig, VehicleOptions, VehicleRig, fit_drum, fit_vehicle,
+    };
+    use rrlab::sim::coastdown::{
+        CoastdownSampling, DrumCoastdownSim, VehicleCoastdownSim, simulate_drum, simulate_vehicle,
+    };
+    let mut group = c.benchmark_group("coastdown_fit");
+    let full = 0.85 * 4000.0 * 9.806_65;
+    let design = [
+        (full, 0.0),
+        (0.6 * full, 600.0),
+        (full, 3000.0),
+        (1000.0, 3600.0),
+    ];
+    let mut traces = Vec::new();
+    for (i, (load, warm)) in design.into_iter().enumerate() {
+        let Ok(trace) = simulate_drum(&DrumCoastdownSim::truck_reference(load, warm, i as u64))
+        else {
+            return;
+        };
+        let keep = trace
+            .time_s
+            .iter()
+            .take_while(|t| **t <= trace.time_s[0] + 80.0)
+            .count();
+        traces.push((
+            trace.time_s[..keep].to_vec(),
+            trace.speed_m_s[..keep].to_vec(),
+            load,
+            warm,
+        ));
+    }
+    let runs: Vec<CoastdownRun> = traces
+        .iter()
+        .map(|(t, v, load, warm)| CoastdownRun {
+            t_since_warmup_s: Some(*warm),
+            ..CoastdownRun::new(t, v, *load)
+        })
+        .collect();
+    let rig = DrumRig {
+        drum_radius_m: 1.0,
+        drum_inertia_kg_m2: 1000.0,
+        tyre_inertia_kg_m2: 20.0,
+        tyre_rolling_radius_m: 0.52,
+    };
+    let options = DrumOptions {
+        transient: true,
+        ..DrumOptions::default()
+    };
+    eprintln!(
+        "drum: {} samples in 4 runs",
+        runs.iter().map(|r| r.time_s.len()).sum::<usize>()
+    );
+    group.bench_function("drum_4_runs_tau_profile", |b| {
+        b.iter(|| fit_drum(black_box(&runs), &rig, &options).is_ok())
+    });
+
+    let mph = 0.447_04;
+    let vehicle = VehicleCoastdownSim {
+        mass_kg: 1600.0,
+        rotating_mass_kg: 48.0,
+        f0_n: 130.0,
+        f1_n_s_per_m: 1.5,
+        f2_n_s2_per_m2: 0.40,
+        grade_rad: 0.0,
+        headwind_m_s: 0.0,
+        sampling: CoastdownSampling {
+            v_start_m_s: 80.0 * mph,
+            v_end_m_s: 15.0 * mph,
+            sample_rate_hz: 100.0,
+            noise_sigma_m_s: 0.05 * mph,
+            seed: 1,
+            max_step_s: 1e-3,
+            max_duration_s: 3600.0,
+        },
+    };
+    let Ok(trace) = simulate_vehicle(&vehicle) else {
+        return;
+    };
+    eprintln!("vehicle: {} samples", trace.time_s.len());
+    let run = [CoastdownRun::new(&trace.time_s, &trace.speed_m_s, 0.0)];
+    let rig = VehicleRig {
+        mass_kg: 1600.0,
+        rotating_mass_kg: Some(48.0),
+    };
+    group.bench_function("vehicle_1_run_100hz", |b| {
+        b.iter(|| fit_vehicle(black_box(&run), &rig, &VehicleOptions::default()).is_ok())
+    });
+    group.finish();
+}
+
+criterion_group!(benches, pendulum, coastdown);
 criterion_main!(benches);

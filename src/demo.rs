@@ -111,9 +111,51 @@ pub async fn seed(state: &AppState) -> anyhow::Result<()> {
             );
         }
     }
+    seed_drum(state).await?;
     tracing::info!(
         tyres = TYRES.len(),
-        "demo: seeded simulated tyres, a pendulum rig and their runs"
+        "demo: seeded simulated tyres, a pendulum rig, a drum and their runs"
     );
     Ok(())
+}
+
+/// The first demo tyre also goes on a 2 m drum: issue 4's four-run design, fitted jointly,
+/// and its skim run stored as the drum's parasitic calibration.
+async fn seed_drum(state: &AppState) -> anyhow::Result<()> {
+    post_json(
+        state,
+        "/api/v1/rigs",
+        serde_json::json!({"rig_id": "DEMO-DRUM", "name": "Demo 2 m drum (simulated)", "kind": "drum",
+            "drum_radius_m": 1.0, "drum_inertia_kg_m2": 1000.0}),
+    )
+    .await?;
+    let set = tokio::task::spawn_blocking(|| crate::sim::drum_reference_set(500)).await??;
+    let mut ids = Vec::new();
+    for (_, mut upload) in set {
+        upload["tyre_id"] = serde_json::json!(TYRES[0].0);
+        upload["rig_id"] = serde_json::json!("DEMO-DRUM");
+        upload["operator"] = serde_json::json!("demo");
+        let request = Request::post("/api/v1/traces")
+            .header("content-type", "application/json")
+            .body(Body::from(upload.to_string()))?;
+        let (status, text) = call(state, request).await?;
+        anyhow::ensure!(
+            status == StatusCode::CREATED,
+            "demo drum upload: {status} {text}"
+        );
+        let answer: serde_json::Value = serde_json::from_str(&text)?;
+        ids.push(answer["trace"]["trace_id"].clone());
+    }
+    post_json(
+        state,
+        "/api/v1/fits",
+        serde_json::json!({"trace_ids": ids, "model": "drum_coastdown", "options": {"transient": true}}),
+    )
+    .await?;
+    post_json(
+        state,
+        "/api/v1/rigs/DEMO-DRUM/parasitic-calibration",
+        serde_json::json!({"trace_ids": [ids[3]]}),
+    )
+    .await
 }

@@ -250,5 +250,9 @@ async fn demo_start_seeds_fitted_runs_once() {
         )
         .await
         .expect("count");
-    assert_eq!(fit, 9);
+    assert_eq!(
+        fit,
+        9 + 4 + 1,
+        "nine pendulum runs, four drum runs and their joint fit"
+    );
 }
