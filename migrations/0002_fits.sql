@@ -16,12 +16,33 @@ create table fit (
     report         text not null check (json_valid(report)),
     -- the steady-state value against the standards (N/kN, 2 m drum, 25 °C, label class)
     standards      text check (standards is null or json_valid(standards)),
+    -- the traces as a sorted list `1,4,7`: fits of the same runs share it, so a summary
+    -- counts each set of runs once (its newest fit)
+    trace_key      text not null,
+    -- test conditions of the first trace, for filtering a tyre's history
+    load_n         real,
+    pressure_kpa   real,
+    ambient_c      real,
+    -- when the runs were made: the upload time of the newest trace
+    measured_at    text not null,
+    -- the headline steady-state coefficient: which parameter, its value, SE and 95 % interval
+    steady_name    text,
     cr_steady      real,
     cr_steady_se   real,
+    cr_steady_lo   real,
+    cr_steady_hi   real,
+    -- the transient term (pendulum cr2, drum d), same layout
+    transient_name text,
+    transient      real,
+    transient_se   real,
+    transient_lo   real,
+    transient_hi   real,
+    -- warning codes and messages, as JSON, so a history needs no report parsing
+    warnings       text not null check (json_valid(warnings)),
     created_at     text not null default (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
 ) strict;
 
-create index fit_by_tyre on fit (tyre_id, fit_id);
+create index fit_by_tyre on fit (tyre_id, measured_at, fit_id);
 
 -- Which traces a fit used, in the order given.
 create table fit_trace (

@@ -14,7 +14,7 @@ use crate::estimate::coastdown::{
     VehicleRig,
 };
 use crate::estimate::pendulum::{self, PendulumOptions, PendulumRig};
-use crate::estimate::report::{FitReport, Warning};
+use crate::estimate::report::{FitReport, ModelDetails, Parameter, Warning};
 use crate::estimate::standards;
 use crate::issue::Issue;
 use crate::trace::{Trace, TraceKind};
@@ -95,8 +95,11 @@ pub struct FitOutcome {
     pub standards: Option<StandardsSummary>,
     /// The options actually used, every default filled in, as stored with the fit.
     pub options: serde_json::Value,
-    /// Steady-state coefficient and its standard error, for the tyre's history.
-    pub cr_steady: Option<(f64, f64)>,
+    /// The headline steady-state coefficient for the tyre's history (pendulum `cr1`, drum
+    /// `cr_at_reference_speed` once the parasitic loss is out, vehicle `cr_upper_bound`).
+    pub steady: Option<Parameter>,
+    /// The headline transient term (pendulum `cr2`, drum `d`), when identified.
+    pub transient: Option<Parameter>,
 }
 
 /// Why a fit was not made.
@@ -209,23 +212,28 @@ fn run_pendulum(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
     )
     .map_err(|err| FitRefusal::Data(err.reasons))?;
     // Without separation the combined value is all there is; it is not the steady state.
-    let steady = report.parameter("cr1").map(|p| (p.value, p.std_error));
-    let standards = steady.map(|(cr, se)| {
-        summarise(
-            "cr1",
-            cr,
-            se,
-            None,
-            input.tyre,
-            trace.summary.meta.ambient_c,
-            trace.summary.meta.tyre_rolling_radius_m,
-        )
-    });
+    let steady = report.parameter("cr1").cloned();
+    let transient = report.parameter("cr2").cloned();
+    let standards = steady
+        .as_ref()
+        .map(|p| (p.value, p.std_error))
+        .map(|(cr, se)| {
+            summarise(
+                "cr1",
+                cr,
+                se,
+                None,
+                input.tyre,
+                trace.summary.meta.ambient_c,
+                trace.summary.meta.tyre_rolling_radius_m,
+            )
+        });
     Ok(FitOutcome {
         report,
         standards,
         options: normalised,
-        cr_steady: steady,
+        steady,
+        transient,
     })
 }
 
@@ -435,30 +443,46 @@ fn run_drum(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
         );
     }
     let iso = match &report.details {
-        crate::estimate::report::ModelDetails::Coastdown(details) => details.iso.clone(),
+        ModelDetails::Coastdown(details) => details.iso.clone(),
         _ => None,
     };
     // Only a value with the parasitic loss taken out is the tyre's steady-state coefficient.
     let steady = iso
         .as_ref()
         .filter(|iso| iso.parasitic_subtracted)
-        .map(|iso| (iso.cr_measured, iso.cr_measured_std_error));
-    let standards = steady.map(|(cr, se)| {
-        summarise(
-            "cr_at_reference_speed",
-            cr,
-            se,
-            Some(rig.drum_radius_m),
-            input.tyre,
-            options.ambient_c,
-            Some(rig.tyre_rolling_radius_m),
-        )
-    });
+        .map(|iso| {
+            // The value at one speed is a linear combination of the fit: a normal 95 % interval
+            // (the fit has thousands of degrees of freedom).
+            let half = 1.959_964 * iso.cr_measured_std_error;
+            Parameter {
+                name: "cr_at_reference_speed".into(),
+                value: iso.cr_measured,
+                std_error: iso.cr_measured_std_error,
+                ci95: [iso.cr_measured - half, iso.cr_measured + half],
+                unit: "1".into(),
+            }
+        });
+    let transient = report.parameter("d").cloned();
+    let standards = steady
+        .as_ref()
+        .map(|p| (p.value, p.std_error))
+        .map(|(cr, se)| {
+            summarise(
+                "cr_at_reference_speed",
+                cr,
+                se,
+                Some(rig.drum_radius_m),
+                input.tyre,
+                options.ambient_c,
+                Some(rig.tyre_rolling_radius_m),
+            )
+        });
     Ok(FitOutcome {
         report,
         standards,
         options: normalised,
-        cr_steady: steady,
+        steady,
+        transient,
     })
 }
 
@@ -490,17 +514,18 @@ fn run_vehicle(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
     .map_err(|err| FitRefusal::Data(err.reasons))?;
     // f0 / (M g) bounds the tyres' Cr from above; it is what a vehicle coast-down can say.
     let bound = match &report.details {
-        crate::estimate::report::ModelDetails::Coastdown(details) => details
-            .cr_upper_bound
-            .as_ref()
-            .map(|p| (p.value, p.std_error)),
+        ModelDetails::Coastdown(details) => details.cr_upper_bound.clone().map(|p| Parameter {
+            name: "cr_upper_bound".into(),
+            ..p
+        }),
         _ => None,
     };
     Ok(FitOutcome {
         report,
         standards: None,
         options: normalised,
-        cr_steady: bound,
+        steady: bound,
+        transient: None,
     })
 }
 

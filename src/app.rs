@@ -65,6 +65,9 @@ pub fn router(state: AppState) -> Router {
         .route("/traces/{trace_id}", get(http::traces::get))
         .route("/traces/{trace_id}/samples", get(http::traces::samples))
         .route("/traces/{trace_id}/raw", get(http::traces::raw))
+        .route("/tyres/{tyre_id}/history", get(http::history::history))
+        .route("/results", axum::routing::post(http::history::post_result))
+        .route("/compare", get(http::history::compare))
         .route("/fits", axum::routing::post(http::fits::create))
         .route("/fits/{fit_id}", get(http::fits::get));
     Router::new()

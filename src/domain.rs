@@ -407,6 +407,31 @@ mod tests {
     }
 
     #[test]
+    fn timestamps_are_normalised_to_sortable_utc() {
+        assert_eq!(
+            normalise_timestamp("2026-12-01").as_deref(),
+            Some("2026-12-01T00:00:00.000Z")
+        );
+        assert_eq!(
+            normalise_timestamp("2026-12-01T10:30Z").as_deref(),
+            Some("2026-12-01T10:30:00.000Z")
+        );
+        assert_eq!(
+            normalise_timestamp("2026-12-01T10:30:05.5Z").as_deref(),
+            Some("2026-12-01T10:30:05.500Z")
+        );
+        for bad in [
+            "2026-13-01",
+            "2026-12-01T10:30:00+02:00",
+            "yesterday",
+            "2026-12-01T25:00Z",
+            "",
+        ] {
+            assert_eq!(normalise_timestamp(bad), None, "{bad}");
+        }
+    }
+
+    #[test]
     fn tyre_class_and_identifier_are_checked_together() {
         let tyre = NewTyre {
             tyre_id: "bad id/with slash".into(),
@@ -419,5 +444,199 @@ mod tests {
         let issues = tyre.validate().err().unwrap_or_default();
         let fields: Vec<_> = issues.iter().filter_map(|i| i.field.as_deref()).collect();
         assert_eq!(fields, ["tyre_id", "class", "load_index"]);
+    }
+}
+
+/// The method a result was measured with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ResultMethod {
+    /// Rolling pendulum.
+    Pendulum,
+    /// Drum coast-down (ISO 28580).
+    DrumCoastdown,
+    /// Vehicle coast-down.
+    VehicleCoastdown,
+    /// Anything else (say which in `notes`).
+    Other,
+}
+
+impl ResultMethod {
+    /// The stored name (the same names as the fit models).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Pendulum => "pendulum",
+            Self::DrumCoastdown => "drum_coastdown",
+            Self::VehicleCoastdown => "vehicle_coastdown",
+            Self::Other => "other",
+        }
+    }
+}
+
+/// A result measured elsewhere, as a pipeline posts it.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewResult {
+    /// The tyre (must be registered).
+    pub tyre_id: String,
+    /// How it was measured.
+    pub method: ResultMethod,
+    /// The steady-state rolling-resistance coefficient (dimensionless, e.g. 0.0053).
+    pub cr: f64,
+    /// Its standard uncertainty (dimensionless, > 0).
+    pub cr_std_error: f64,
+    /// Load, N.
+    #[serde(default)]
+    pub load_n: Option<f64>,
+    /// Inflation pressure, kPa.
+    #[serde(default)]
+    pub pressure_kpa: Option<f64>,
+    /// Ambient temperature, °C.
+    #[serde(default)]
+    pub ambient_c: Option<f64>,
+    /// Test speed, km/h.
+    #[serde(default)]
+    pub speed_kmh: Option<f64>,
+    /// The system that measured it (e.g. "drum machine 2, ISO 28580 software 4.1").
+    pub source_system: String,
+    /// A stored trace of the same run, if there is one (same tyre).
+    #[serde(default)]
+    pub trace_id: Option<i64>,
+    /// When it was measured (RFC 3339, e.g. `2026-12-01T10:30:00Z`); now if absent.
+    #[serde(default)]
+    pub measured_at: Option<String>,
+    /// Free notes.
+    #[serde(default)]
+    pub notes: Option<String>,
+}
+
+/// A validated external result, ready to store.
+#[derive(Debug, Clone)]
+pub struct ValidResult {
+    /// The posted result with every field checked; text trimmed.
+    pub result: NewResult,
+}
+
+/// Reads a UTC time `YYYY-MM-DD[THH:MM[:SS[.fff]]Z]` into the stored form
+/// `YYYY-MM-DDTHH:MM:SS.fffZ`, which sorts as text in time order. `None` for anything else
+/// (offsets other than `Z` included: a lab's history is kept in UTC).
+pub fn normalise_timestamp(text: &str) -> Option<String> {
+    let b = text.trim().as_bytes();
+    let num = |range: std::ops::Range<usize>| -> Option<u32> {
+        let s = b.get(range)?;
+        s.iter()
+            .all(u8::is_ascii_digit)
+            .then(|| s.iter().fold(0, |acc, d| acc * 10 + u32::from(d - b'0')))
+    };
+    let sep = |i: usize, c: u8| b.get(i) == Some(&c);
+    let (year, month, day) = (num(0..4)?, num(5..7)?, num(8..10)?);
+    if !(sep(4, b'-') && sep(7, b'-') && (1..=12).contains(&month) && (1..=31).contains(&day)) {
+        return None;
+    }
+    let (mut hour, mut minute, mut second, mut millis) = (0, 0, 0, 0);
+    if b.len() > 10 {
+        if !(sep(10, b'T') && sep(13, b':') && b.last() == Some(&b'Z')) {
+            return None;
+        }
+        hour = num(11..13)?;
+        minute = num(14..16)?;
+        let rest = &b[16..b.len() - 1];
+        if !rest.is_empty() {
+            if rest.len() < 3 || rest[0] != b':' {
+                return None;
+            }
+            second = num(17..19)?;
+            let fraction = &rest[3..];
+            if !fraction.is_empty() {
+                if fraction[0] != b'.'
+                    || fraction.len() < 2
+                    || !fraction[1..].iter().all(u8::is_ascii_digit)
+                {
+                    return None;
+                }
+                let digits: Vec<u32> = fraction[1..]
+                    .iter()
+                    .take(3)
+                    .map(|d| u32::from(d - b'0'))
+                    .collect();
+                millis = digits
+                    .iter()
+                    .chain(std::iter::repeat(&0))
+                    .take(3)
+                    .fold(0, |acc, d| acc * 10 + d);
+            }
+        }
+        if hour > 23 || minute > 59 || second > 60 {
+            return None;
+        }
+    }
+    Some(format!(
+        "{year:04}-{month:02}-{day:02}T{hour:02}:{minute:02}:{second:02}.{millis:03}Z"
+    ))
+}
+
+impl NewResult {
+    /// Validates every field and returns the result to store, or every problem found.
+    pub fn validate(mut self) -> Result<ValidResult, Vec<Issue>> {
+        let mut issues = Issues::new();
+        check_identifier("tyre_id", &self.tyre_id, &mut issues);
+        if !(self.cr.is_finite() && self.cr > 0.0 && self.cr < 0.1) {
+            issues.push(Issue::field(
+                "cr",
+                format!("{} is not a plausible rolling-resistance coefficient: give it dimensionless (0.0053, not 5.3 N/kN)", self.cr),
+            ));
+        }
+        if !(self.cr_std_error.is_finite() && self.cr_std_error > 0.0 && self.cr_std_error < 0.1) {
+            issues.push(Issue::field(
+                "cr_std_error",
+                "give the standard uncertainty of cr, dimensionless and positive: results without an uncertainty cannot be weighed against others",
+            ));
+        }
+        for (field, value, lo, hi) in [
+            ("load_n", self.load_n, 0.0, 1.0e6),
+            ("pressure_kpa", self.pressure_kpa, 0.0, 2000.0),
+            ("speed_kmh", self.speed_kmh, 0.0, 400.0),
+        ] {
+            if value.is_some_and(|v| !(v.is_finite() && v > lo && v <= hi)) {
+                issues.push(Issue::field(
+                    field,
+                    format!("is not a plausible value: expected a value in ({lo}, {hi}]"),
+                ));
+            }
+        }
+        if self
+            .ambient_c
+            .is_some_and(|t| !(t.is_finite() && (-50.0..=80.0).contains(&t)))
+        {
+            issues.push(Issue::field(
+                "ambient_c",
+                "is not a plausible ambient temperature: expected −50 to 80 °C",
+            ));
+        }
+        match clean_text(
+            "source_system",
+            Some(self.source_system.clone()),
+            200,
+            &mut issues,
+        ) {
+            Some(source) => self.source_system = source,
+            None => issues.push(Issue::field(
+                "source_system",
+                "name the system that measured this result",
+            )),
+        }
+        if let Some(at) = self.measured_at.take() {
+            match normalise_timestamp(&at) {
+                Some(canonical) => self.measured_at = Some(canonical),
+                None => issues.push(Issue::field(
+                    "measured_at",
+                    format!(
+                        "'{at}' is not a UTC time: write e.g. 2026-12-01T10:30:00Z or 2026-12-01"
+                    ),
+                )),
+            }
+        }
+        self.notes = clean_text("notes", self.notes, 4000, &mut issues);
+        issues.finish(ValidResult { result: self })
     }
 }

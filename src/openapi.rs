@@ -31,6 +31,9 @@ use crate::{db, domain, error, http, issue, trace};
         http::traces::raw,
         http::fits::create,
         http::fits::get,
+        http::history::history,
+        http::history::post_result,
+        http::history::compare,
     ),
     components(schemas(
         error::Problem,
@@ -49,6 +52,7 @@ use crate::{db, domain, error, http, issue, trace};
         (name = "rigs", description = "Test machines and their calibration values"),
         (name = "traces", description = "Uploaded runs, stored verbatim"),
         (name = "fits", description = "Estimations over stored traces"),
+        (name = "history", description = "Tyre histories, external results and comparisons"),
     )
 )]
 pub struct ApiDoc;

@@ -51,6 +51,10 @@ pub struct NewFit<'a> {
     pub rig_snapshot: &'a RigCalibration,
     /// The traces fitted.
     pub trace_ids: &'a [i64],
+    /// Test conditions of the first trace: load N, pressure kPa, ambient °C.
+    pub conditions: [Option<f64>; 3],
+    /// When the runs were made (the newest trace's upload time).
+    pub measured_at: &'a str,
 }
 
 fn from_row(row: &SqliteRow, trace_ids: Vec<i64>) -> Result<Fit, sqlx::Error> {
@@ -71,17 +75,28 @@ fn from_row(row: &SqliteRow, trace_ids: Vec<i64>) -> Result<Fit, sqlx::Error> {
     })
 }
 
+/// The sorted trace ids as text, `1,4,7`: the identity of a set of runs.
+pub fn trace_key(trace_ids: &[i64]) -> String {
+    let mut ids = trace_ids.to_vec();
+    ids.sort_unstable();
+    ids.iter().map(i64::to_string).collect::<Vec<_>>().join(",")
+}
+
 /// Stores a fit and the traces it used, in one transaction.
 pub async fn insert(db: &SqlitePool, new: NewFit<'_>) -> DbResult<Fit> {
     let report = to_json(&new.outcome.report)?;
     let standards = new.outcome.standards.as_ref().map(to_json).transpose()?;
     let options = to_json(&new.outcome.options)?;
     let snapshot = to_json(new.rig_snapshot)?;
+    let steady = new.outcome.steady.as_ref();
+    let transient = new.outcome.transient.as_ref();
     let mut tx = db.begin().await?;
     let row = sqlx::query(
         "insert into fit (model, model_version, tyre_id, rig_id, options, rig_snapshot, report, standards,
-             cr_steady, cr_steady_se)
-         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning *",
+             trace_key, load_n, pressure_kpa, ambient_c, measured_at,
+             steady_name, cr_steady, cr_steady_se, cr_steady_lo, cr_steady_hi,
+             transient_name, transient, transient_se, transient_lo, transient_hi, warnings)
+         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning *",
     )
     .bind(new.model.as_str())
     .bind(&new.outcome.report.model_version)
@@ -91,8 +106,22 @@ pub async fn insert(db: &SqlitePool, new: NewFit<'_>) -> DbResult<Fit> {
     .bind(snapshot)
     .bind(report)
     .bind(standards)
-    .bind(new.outcome.cr_steady.map(|(cr, _)| cr))
-    .bind(new.outcome.cr_steady.map(|(_, se)| se))
+    .bind(trace_key(new.trace_ids))
+    .bind(new.conditions[0])
+    .bind(new.conditions[1])
+    .bind(new.conditions[2])
+    .bind(new.measured_at)
+    .bind(steady.map(|p| p.name.as_str()))
+    .bind(steady.map(|p| p.value))
+    .bind(steady.map(|p| p.std_error))
+    .bind(steady.map(|p| p.ci95[0]))
+    .bind(steady.map(|p| p.ci95[1]))
+    .bind(transient.map(|p| p.name.as_str()))
+    .bind(transient.map(|p| p.value))
+    .bind(transient.map(|p| p.std_error))
+    .bind(transient.map(|p| p.ci95[0]))
+    .bind(transient.map(|p| p.ci95[1]))
+    .bind(to_json(&new.outcome.report.warnings)?)
     .fetch_one(&mut *tx)
     .await?;
     let fit_id: i64 = row.try_get("fit_id")?;

@@ -3,6 +3,7 @@
 
 mod blob;
 pub mod fits;
+pub mod history;
 pub mod rigs;
 pub mod traces;
 pub mod tyres;

@@ -15,3 +15,4 @@ pub mod pendulum;
 pub mod report;
 pub mod signal;
 pub mod standards;
+pub mod summary;

@@ -83,6 +83,18 @@ pub async fn fit_and_store(
     options: serde_json::Value,
 ) -> ApiResult<Fit> {
     let trace_ids: Vec<i64> = traces.iter().map(|t| t.summary.trace_id).collect();
+    let Some(first) = traces.first().map(|t| &t.summary.meta) else {
+        return Err(ApiError::invalid(
+            "Nothing to fit.",
+            Issue::field("trace_ids", "give at least one trace id"),
+        ));
+    };
+    let conditions = [first.load_n, first.pressure_kpa, first.ambient_c];
+    let measured_at = traces
+        .iter()
+        .map(|t| t.summary.uploaded_at.clone())
+        .max()
+        .unwrap_or_default();
     let parasitic = match rig.calibration {
         RigCalibration::Drum { .. } => db::rigs::current_parasitic(&state.db, &rig.rig_id).await?,
         _ => None,
@@ -114,6 +126,8 @@ pub async fn fit_and_store(
             rig_id: &rig.rig_id,
             rig_snapshot: &rig.calibration,
             trace_ids: &trace_ids,
+            conditions,
+            measured_at: &measured_at,
         },
     )
     .await?;

@@ -3,6 +3,7 @@
 
 pub mod fits;
 pub mod health;
+pub mod history;
 pub mod rigs;
 pub mod traces;
 pub mod tyres;

@@ -1,0 +1,207 @@
+//! A tyre's history: its fits and the external results posted for it, in one time order.
+//! Queries on `fit` (its headline columns, never the report JSON) and `result`.
+
+use serde::Serialize;
+use sqlx::{Row, SqlitePool, sqlite::SqliteRow};
+use utoipa::ToSchema;
+
+use super::{DbResult, json_column};
+use crate::domain::ValidResult;
+use crate::estimate::report::{Parameter, Warning};
+
+/// Where a history entry comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum EntrySource {
+    /// A fit made by rrlab from stored traces.
+    Fit,
+    /// A result measured elsewhere and posted to rrlab.
+    External,
+}
+
+/// One entry of a tyre's history.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct HistoryEntry {
+    /// Fit or external result.
+    pub source: EntrySource,
+    /// The fit, for `source = fit`.
+    pub fit_id: Option<i64>,
+    /// The result, for `source = external`.
+    pub result_id: Option<i64>,
+    /// Method: `pendulum`, `drum_coastdown`, `vehicle_coastdown` (or `other` for external).
+    pub method: String,
+    /// When the runs were made (UTC).
+    pub measured_at: String,
+    /// The traces (for an external result, the one it names, if any).
+    pub trace_ids: Vec<i64>,
+    /// Load, N.
+    pub load_n: Option<f64>,
+    /// Inflation pressure, kPa.
+    pub pressure_kpa: Option<f64>,
+    /// Ambient temperature, °C.
+    pub ambient_c: Option<f64>,
+    /// Test speed, km/h (external results).
+    pub speed_kmh: Option<f64>,
+    /// The steady-state coefficient (`cr1`, `cr_at_reference_speed`, `cr_upper_bound`, or `cr`
+    /// for external results), dimensionless, with SE and 95 % interval.
+    pub steady: Option<Parameter>,
+    /// The transient term (`cr2` or `d`), when identified.
+    pub transient: Option<Parameter>,
+    /// The fit's warnings.
+    pub warnings: Vec<Warning>,
+    /// The system an external result came from.
+    pub source_system: Option<String>,
+}
+
+/// Filters of a history query; ranges are inclusive.
+#[derive(Debug, Clone, Default)]
+pub struct HistoryFilter {
+    /// Only this method.
+    pub method: Option<String>,
+    /// Measured at or after (stored UTC form).
+    pub from: Option<String>,
+    /// Measured at or before (stored UTC form).
+    pub to: Option<String>,
+    /// Load range, N.
+    pub load_n: [Option<f64>; 2],
+    /// Pressure range, kPa.
+    pub pressure_kpa: [Option<f64>; 2],
+}
+
+const ENTRY_COLUMNS: &str = "
+    select 'fit' as source, fit_id as id, model as method, measured_at, trace_key,
+           load_n, pressure_kpa, ambient_c, null as speed_kmh,
+           steady_name, cr_steady, cr_steady_se, cr_steady_lo, cr_steady_hi,
+           transient_name, transient, transient_se, transient_lo, transient_hi,
+           warnings, null as source_system
+      from fit where tyre_id = ?1 and {filter}
+    union all
+    select 'external', result_id, method, measured_at, coalesce(cast(trace_id as text), ''),
+           load_n, pressure_kpa, ambient_c, speed_kmh,
+           'cr', cr, cr_se, cr - 1.959963984540054 * cr_se, cr + 1.959963984540054 * cr_se,
+           null, null, null, null, null,
+           '[]', source_system
+      from result where tyre_id = ?1 and {filter}";
+
+const FILTER: &str = "(?2 is null or method = ?2) and (?3 is null or measured_at >= ?3)
+    and (?4 is null or measured_at <= ?4) and (?5 is null or load_n >= ?5) and (?6 is null or load_n <= ?6)
+    and (?7 is null or pressure_kpa >= ?7) and (?8 is null or pressure_kpa <= ?8)";
+
+fn parameter(row: &SqliteRow, name: &str, prefix: &str) -> Result<Option<Parameter>, sqlx::Error> {
+    let Some(label) = row.try_get::<Option<String>, _>(name)? else {
+        return Ok(None);
+    };
+    let get = |suffix: &str| row.try_get::<Option<f64>, _>(format!("{prefix}{suffix}").as_str());
+    let (Some(value), Some(se), Some(lo), Some(hi)) =
+        (get("")?, get("_se")?, get("_lo")?, get("_hi")?)
+    else {
+        return Ok(None);
+    };
+    Ok(Some(Parameter {
+        name: label,
+        value,
+        std_error: se,
+        ci95: [lo, hi],
+        unit: "1".into(),
+    }))
+}
+
+fn from_row(row: &SqliteRow) -> Result<HistoryEntry, sqlx::Error> {
+    let source: String = row.try_get("source")?;
+    let id: i64 = row.try_get("id")?;
+    let key: String = row.try_get("trace_key")?;
+    let external = source == "external";
+    // `fit` columns are named cr_steady*/transient*: the method column already fits.
+    Ok(HistoryEntry {
+        source: if external {
+            EntrySource::External
+        } else {
+            EntrySource::Fit
+        },
+        fit_id: (!external).then_some(id),
+        result_id: external.then_some(id),
+        method: row.try_get("method")?,
+        measured_at: row.try_get("measured_at")?,
+        trace_ids: key.split(',').filter_map(|id| id.parse().ok()).collect(),
+        load_n: row.try_get("load_n")?,
+        pressure_kpa: row.try_get("pressure_kpa")?,
+        ambient_c: row.try_get("ambient_c")?,
+        speed_kmh: row.try_get("speed_kmh")?,
+        steady: parameter(row, "steady_name", "cr_steady")?,
+        transient: parameter(row, "transient_name", "transient")?,
+        warnings: json_column(row, "warnings")?,
+        source_system: row.try_get("source_system")?,
+    })
+}
+
+/// The tyre's history, newest first: `limit` entries after skipping `offset`, or all of them
+/// with `limit = None`.
+pub async fn entries(
+    db: &SqlitePool,
+    tyre_id: &str,
+    filter: &HistoryFilter,
+    limit: Option<u32>,
+    offset: u64,
+) -> DbResult<Vec<HistoryEntry>> {
+    let sql = format!(
+        "{} order by measured_at desc, source desc, id desc limit ?9 offset ?10",
+        ENTRY_COLUMNS.replace("{filter}", FILTER)
+    );
+    let rows = sqlx::query(sqlx::AssertSqlSafe(sql))
+        .bind(tyre_id)
+        .bind(&filter.method)
+        .bind(&filter.from)
+        .bind(&filter.to)
+        .bind(filter.load_n[0])
+        .bind(filter.load_n[1])
+        .bind(filter.pressure_kpa[0])
+        .bind(filter.pressure_kpa[1])
+        .bind(limit.map_or(-1, i64::from))
+        .bind(i64::try_from(offset).unwrap_or(i64::MAX))
+        .fetch_all(db)
+        .await?;
+    Ok(rows.iter().map(from_row).collect::<Result<_, _>>()?)
+}
+
+/// Stores an external result.
+pub async fn insert_result(db: &SqlitePool, valid: &ValidResult) -> DbResult<HistoryEntry> {
+    let r = &valid.result;
+    let row = sqlx::query(
+        "insert into result (tyre_id, method, cr, cr_se, load_n, pressure_kpa, ambient_c, speed_kmh,
+             source_system, trace_id, measured_at, notes)
+         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, coalesce(?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now')), ?)
+         returning result_id",
+    )
+    .bind(&r.tyre_id)
+    .bind(r.method.as_str())
+    .bind(r.cr)
+    .bind(r.cr_std_error)
+    .bind(r.load_n)
+    .bind(r.pressure_kpa)
+    .bind(r.ambient_c)
+    .bind(r.speed_kmh)
+    .bind(&r.source_system)
+    .bind(r.trace_id)
+    .bind(&r.measured_at)
+    .bind(&r.notes)
+    .fetch_one(db)
+    .await?;
+    let result_id: i64 = row.try_get("result_id")?;
+    let sql = format!(
+        "select * from ({}) where source = 'external' and id = ?9",
+        ENTRY_COLUMNS.replace("{filter}", "1")
+    );
+    let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+        .bind(&r.tyre_id)
+        .bind(Option::<String>::None)
+        .bind(Option::<String>::None)
+        .bind(Option::<String>::None)
+        .bind(Option::<f64>::None)
+        .bind(Option::<f64>::None)
+        .bind(Option::<f64>::None)
+        .bind(Option::<f64>::None)
+        .bind(result_id)
+        .fetch_one(db)
+        .await?;
+    Ok(from_row(&row)?)
+}

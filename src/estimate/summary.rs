@@ -1,0 +1,160 @@
+//! Summaries of repeated runs (DESIGN.md §6; ISO 28580 repeatability): the inverse-variance
+//! weighted mean of a coefficient over runs, its standard error, the between-run standard
+//! deviation, and the difference of two such means.
+//!
+//! With values `x_i` and standard errors `s_i`, weights `w_i = 1 / s_i²`:
+//!
+//! ```text
+//! x̄ = Σ w_i x_i / Σ w_i,    se_internal = 1 / √(Σ w_i)
+//! sd_between = √( Σ (x_i − x̄_plain)² / (n − 1) )        (plain, unweighted spread)
+//! se = max(se_internal, sd_between / √n)
+//! ```
+//!
+//! A run's own standard error only covers the noise within it; mounting, warm-up and
+//! alignment vary between runs too. Taking the larger of the internal error and the
+//! between-run scatter keeps the mean's uncertainty honest when runs disagree by more than
+//! their own errors say.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::domain::TyreClass;
+
+/// The summary of one coefficient over repeated runs, in N/kN.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RunSummary {
+    /// Number of runs.
+    pub n_runs: usize,
+    /// Inverse-variance weighted mean, N/kN.
+    pub weighted_mean_n_per_kn: f64,
+    /// Standard error of the mean from the runs' own errors, N/kN.
+    pub internal_std_error_n_per_kn: f64,
+    /// Standard deviation between runs, N/kN (absent for a single run).
+    pub between_run_sd_n_per_kn: Option<f64>,
+    /// Standard error of the mean used for intervals: the larger of the internal one and
+    /// `between_run_sd / √n`, N/kN.
+    pub std_error_n_per_kn: f64,
+    /// 95 % interval of the mean, N/kN.
+    pub ci95_n_per_kn: [f64; 2],
+    /// ISO 28580 repeatability target for the tyre's class, N/kN (σ ≤ 0.075 for C1 and C2,
+    /// ≤ 0.06 for C3).
+    pub repeatability_target_n_per_kn: f64,
+    /// Whether the between-run σ meets that target (absent with fewer than two runs).
+    pub meets_repeatability_target: Option<bool>,
+}
+
+/// ISO 28580's repeatability target σ for a tyre class, N/kN.
+pub fn repeatability_target_n_per_kn(class: TyreClass) -> f64 {
+    match class {
+        TyreClass::C1 | TyreClass::C2 => 0.075,
+        TyreClass::C3 => 0.06,
+    }
+}
+
+/// Two-sided 95 % normal quantile.
+const Z95: f64 = 1.959_963_984_540_054;
+
+/// Summarises runs given as `(value, std_error)` in N/kN; `None` when there are none or an
+/// error is not positive and finite.
+pub fn summarise_runs(runs: &[(f64, f64)], class: TyreClass) -> Option<RunSummary> {
+    let n = runs.len();
+    if n == 0
+        || runs
+            .iter()
+            .any(|(x, s)| !x.is_finite() || !s.is_finite() || *s <= 0.0)
+    {
+        return None;
+    }
+    let weight_sum: f64 = runs.iter().map(|(_, s)| 1.0 / (s * s)).sum();
+    let mean = runs.iter().map(|(x, s)| x / (s * s)).sum::<f64>() / weight_sum;
+    let internal = 1.0 / weight_sum.sqrt();
+    let between = (n >= 2).then(|| {
+        let plain = runs.iter().map(|(x, _)| x).sum::<f64>() / n as f64;
+        (runs.iter().map(|(x, _)| (x - plain).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+    });
+    let se = between.map_or(internal, |sd| internal.max(sd / (n as f64).sqrt()));
+    let target = repeatability_target_n_per_kn(class);
+    Some(RunSummary {
+        n_runs: n,
+        weighted_mean_n_per_kn: mean,
+        internal_std_error_n_per_kn: internal,
+        between_run_sd_n_per_kn: between,
+        std_error_n_per_kn: se,
+        ci95_n_per_kn: [mean - Z95 * se, mean + Z95 * se],
+        repeatability_target_n_per_kn: target,
+        meets_repeatability_target: between.map(|sd| sd <= target),
+    })
+}
+
+/// The difference `a − b` of two summaries with its 95 % interval, N/kN.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Difference {
+    /// `mean(a) − mean(b)`, N/kN.
+    pub difference_n_per_kn: f64,
+    /// Its standard error `√(se_a² + se_b²)`, N/kN.
+    pub std_error_n_per_kn: f64,
+    /// 95 % interval, N/kN.
+    pub ci95_n_per_kn: [f64; 2],
+    /// Whether the interval excludes zero.
+    pub significant: bool,
+}
+
+/// The difference of two summaries (independent runs of two tyres).
+pub fn difference(a: &RunSummary, b: &RunSummary) -> Difference {
+    let d = a.weighted_mean_n_per_kn - b.weighted_mean_n_per_kn;
+    let se = a.std_error_n_per_kn.hypot(b.std_error_n_per_kn);
+    let ci = [d - Z95 * se, d + Z95 * se];
+    Difference {
+        difference_n_per_kn: d,
+        std_error_n_per_kn: se,
+        ci95_n_per_kn: ci,
+        significant: ci[0] > 0.0 || ci[1] < 0.0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn weighted_mean_and_spread_match_a_hand_computed_case() {
+        // x = 5.0 ± 0.1, 5.2 ± 0.2, 5.1 ± 0.1 (N/kN). w = 100, 25, 100; Σw = 225.
+        // x̄ = (500 + 130 + 510) / 225 = 5.066667; internal se = 1/15 = 0.066667.
+        // plain mean 5.1, sd = √((0.01 + 0.01 + 0) / 2) = 0.1; sd/√3 = 0.057735 < 0.066667.
+        let s =
+            summarise_runs(&[(5.0, 0.1), (5.2, 0.2), (5.1, 0.1)], TyreClass::C3).expect("summary");
+        assert_eq!(s.n_runs, 3);
+        assert!((s.weighted_mean_n_per_kn - 1140.0 / 225.0).abs() < 1e-12);
+        assert!((s.internal_std_error_n_per_kn - 1.0 / 15.0).abs() < 1e-12);
+        assert!((s.between_run_sd_n_per_kn.unwrap_or(0.0) - 0.1).abs() < 1e-12);
+        assert!((s.std_error_n_per_kn - 1.0 / 15.0).abs() < 1e-12);
+        assert_eq!(
+            s.meets_repeatability_target,
+            Some(false),
+            "σ 0.1 > 0.06 for C3"
+        );
+        let c1 = summarise_runs(&[(5.0, 0.01), (5.05, 0.01)], TyreClass::C1).expect("summary");
+        assert_eq!(
+            c1.meets_repeatability_target,
+            Some(true),
+            "σ 0.035 ≤ 0.075 for C1"
+        );
+        assert!(
+            (c1.std_error_n_per_kn - 0.025).abs() < 1e-12,
+            "scatter dominates: sd/√n"
+        );
+    }
+
+    #[test]
+    fn differences_are_significant_only_beyond_their_interval() {
+        let a = summarise_runs(&[(5.0, 0.05)], TyreClass::C3).expect("a");
+        let b = summarise_runs(&[(5.4, 0.05)], TyreClass::C3).expect("b");
+        let d = difference(&a, &b);
+        assert!((d.difference_n_per_kn + 0.4).abs() < 1e-12);
+        assert!(d.significant);
+        let c = summarise_runs(&[(5.05, 0.05)], TyreClass::C3).expect("c");
+        assert!(!difference(&a, &c).significant);
+        assert!(summarise_runs(&[], TyreClass::C1).is_none());
+        assert!(summarise_runs(&[(1.0, 0.0)], TyreClass::C1).is_none());
+    }
+}

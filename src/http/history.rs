@@ -1,0 +1,558 @@
+//! A tyre's history, external results, and tyre-vs-tyre comparison.
+
+use std::collections::BTreeMap;
+
+use axum::Json;
+use axum::extract::{Path, State};
+use axum::http::{HeaderMap, HeaderValue, header};
+use axum::response::{IntoResponse, Response};
+use serde::{Deserialize, Serialize};
+use utoipa::{IntoParams, ToSchema};
+
+use super::{ApiJson, ApiQuery, created};
+use crate::app::AppState;
+use crate::db::history::{EntrySource, HistoryEntry, HistoryFilter};
+use crate::db::{self};
+use crate::domain::{NewResult, Tyre, normalise_timestamp};
+use crate::error::{ApiError, ApiResult, Problem};
+use crate::estimate::summary::{self, Difference, RunSummary};
+use crate::issue::{Issue, Issues};
+
+/// Filters shared by the history and the comparison.
+#[derive(Debug, Default, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct HistoryParams {
+    /// Only this method: `pendulum`, `drum_coastdown`, `vehicle_coastdown` or `other`.
+    pub model: Option<String>,
+    /// Measured at or after this UTC date or time (`2026-01-01` or `2026-01-01T08:00:00Z`).
+    pub from: Option<String>,
+    /// Measured at or before this UTC date or time (a date includes the whole day).
+    pub to: Option<String>,
+    /// Smallest load, N.
+    pub load_min_n: Option<f64>,
+    /// Largest load, N.
+    pub load_max_n: Option<f64>,
+    /// Smallest inflation pressure, kPa.
+    pub pressure_min_kpa: Option<f64>,
+    /// Largest inflation pressure, kPa.
+    pub pressure_max_kpa: Option<f64>,
+    /// Entries per page, 1–500 (default 50).
+    pub limit: Option<u32>,
+    /// Entries to skip (the `next_offset` of the previous page).
+    pub offset: Option<u64>,
+    /// `csv` or `json`; overrides the Accept header.
+    pub format: Option<String>,
+    /// Comparison only: the tyres to compare, comma-separated.
+    pub tyre_ids: Option<String>,
+}
+
+impl HistoryParams {
+    fn filter(&self) -> ApiResult<HistoryFilter> {
+        let mut issues = Issues::new();
+        const METHODS: [&str; 4] = ["pendulum", "drum_coastdown", "vehicle_coastdown", "other"];
+        if let Some(model) = self.model.as_deref().filter(|m| !METHODS.contains(m)) {
+            issues.push(Issue::field(
+                "model",
+                format!("'{model}' is not a method: use pendulum, drum_coastdown, vehicle_coastdown or other"),
+            ));
+        }
+        let mut time = |field: &str, value: &Option<String>, end_of_day: bool| {
+            value.as_deref().and_then(|text| match normalise_timestamp(text) {
+                // A bare date as the upper bound means the end of that day.
+                Some(stamp) if end_of_day && text.trim().len() == 10 => Some(stamp.replace("T00:00:00.000Z", "T23:59:59.999Z")),
+                Some(stamp) => Some(stamp),
+                None => {
+                    issues.push(Issue::field(field, format!("'{text}' is not a UTC date or time: write 2026-01-31 or 2026-01-31T12:00:00Z")));
+                    None
+                }
+            })
+        };
+        let from = time("from", &self.from, false);
+        let to = time("to", &self.to, true);
+        for (field, value) in [
+            ("load_min_n", self.load_min_n),
+            ("load_max_n", self.load_max_n),
+            ("pressure_min_kpa", self.pressure_min_kpa),
+            ("pressure_max_kpa", self.pressure_max_kpa),
+        ] {
+            if value.is_some_and(|v| !v.is_finite()) {
+                issues.push(Issue::field(field, "must be a finite number"));
+            }
+        }
+        issues
+            .finish(HistoryFilter {
+                method: self.model.clone(),
+                from,
+                to,
+                load_n: [self.load_min_n, self.load_max_n],
+                pressure_kpa: [self.pressure_min_kpa, self.pressure_max_kpa],
+            })
+            .map_err(|issues| ApiError::Validation {
+                detail: "A filter is not valid.".into(),
+                issues,
+            })
+    }
+
+    fn wants_csv(&self, headers: &HeaderMap) -> ApiResult<bool> {
+        match self.format.as_deref() {
+            Some("csv") => Ok(true),
+            Some("json") => Ok(false),
+            Some(other) => Err(ApiError::invalid(
+                "Unknown format.",
+                Issue::field(
+                    "format",
+                    format!("'{other}' is not a format: use csv or json"),
+                ),
+            )),
+            None => Ok(headers
+                .get(header::ACCEPT)
+                .and_then(|v| v.to_str().ok())
+                .is_some_and(|accept| accept.contains("text/csv"))),
+        }
+    }
+}
+
+/// The summary of one method's runs of a tyre.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct MethodSummary {
+    /// Method.
+    pub method: String,
+    /// Whether these are external results (never pooled with rrlab's own fits).
+    pub external: bool,
+    /// Which steady-state coefficient is summarised (`cr1`, `cr_at_reference_speed`, …).
+    pub coefficient: String,
+    /// The summary, in N/kN.
+    #[serde(flatten)]
+    pub summary: RunSummary,
+}
+
+/// A tyre's history.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct History {
+    /// The tyre.
+    pub tyre: Tyre,
+    /// Per method (and separately for external results): weighted mean, SE, between-run σ,
+    /// number of runs and the ISO 28580 repeatability check, over every entry that matches the
+    /// filters. Each set of runs counts once, with its newest fit.
+    pub summaries: Vec<MethodSummary>,
+    /// This page of entries, newest first.
+    pub entries: Vec<HistoryEntry>,
+    /// Matching entries in all pages.
+    pub total: usize,
+    /// Pass as `offset` for the next page; absent on the last page.
+    pub next_offset: Option<u64>,
+}
+
+/// Groups entries by (method, external, coefficient) and summarises each group, counting a
+/// set of runs once (the newest fit of it: entries arrive newest first).
+fn summaries(tyre: &Tyre, entries: &[HistoryEntry]) -> Vec<MethodSummary> {
+    let mut groups: BTreeMap<(String, bool, String), Vec<(f64, f64)>> = BTreeMap::new();
+    let mut seen = std::collections::HashSet::new();
+    for entry in entries {
+        let Some(steady) = &entry.steady else {
+            continue;
+        };
+        let external = entry.source == EntrySource::External;
+        if !external && !seen.insert((entry.method.clone(), entry.trace_ids.clone())) {
+            continue;
+        }
+        groups
+            .entry((entry.method.clone(), external, steady.name.clone()))
+            .or_default()
+            .push((1000.0 * steady.value, 1000.0 * steady.std_error));
+    }
+    groups
+        .into_iter()
+        .filter_map(|((method, external, coefficient), runs)| {
+            summary::summarise_runs(&runs, tyre.class).map(|summary| MethodSummary {
+                method,
+                external,
+                coefficient,
+                summary,
+            })
+        })
+        .collect()
+}
+
+async fn tyre_or_404(state: &AppState, tyre_id: &str) -> ApiResult<Tyre> {
+    db::tyres::get(&state.db, tyre_id)
+        .await?
+        .ok_or(ApiError::NotFound {
+            what: "tyre",
+            id: tyre_id.to_owned(),
+        })
+}
+
+/// The history of a tyre with its summary, for the web pages and the API alike.
+pub async fn load_history(
+    state: &AppState,
+    tyre_id: &str,
+    params: &HistoryParams,
+) -> ApiResult<History> {
+    let tyre = tyre_or_404(state, tyre_id).await?;
+    let filter = params.filter()?;
+    let limit = super::PageParams {
+        limit: params.limit,
+        after: None,
+    }
+    .limit()?;
+    let all = db::history::entries(&state.db, tyre_id, &filter, None, 0).await?;
+    let offset = params.offset.unwrap_or(0);
+    let total = all.len();
+    let summaries = summaries(&tyre, &all);
+    let start = usize::try_from(offset).unwrap_or(usize::MAX).min(total);
+    let end = (start + limit as usize).min(total);
+    let entries = all[start..end].to_vec();
+    Ok(History {
+        tyre,
+        summaries,
+        entries,
+        total,
+        next_offset: (end < total).then_some(end as u64),
+    })
+}
+
+/// Every fit and external result of a tyre over time, with summaries per method.
+///
+/// JSON by default; CSV with `Accept: text/csv` or `?format=csv` (one row per entry, units in
+/// the header, opens in a spreadsheet).
+#[utoipa::path(get, path = "/api/v1/tyres/{tyre_id}/history", tag = "history",
+    params(("tyre_id" = String, Path, description = "The tyre"), HistoryParams),
+    responses(
+        (status = 200, description = "The history", content(
+            (History = "application/json"),
+            (String = "text/csv", example = "source,fit_id,result_id,method,measured_at,load_n,…"))),
+        (status = 404, description = "No such tyre", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "A filter is not valid", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn history(
+    State(state): State<AppState>,
+    Path(tyre_id): Path<String>,
+    ApiQuery(params): ApiQuery<HistoryParams>,
+    headers: HeaderMap,
+) -> ApiResult<Response> {
+    let csv = params.wants_csv(&headers)?;
+    let history = load_history(&state, &tyre_id, &params).await?;
+    if !csv {
+        return Ok(Json(history).into_response());
+    }
+    let text = history_csv(&history.entries)
+        .map_err(|err| anyhow::anyhow!("writing history CSV: {err}"))?;
+    let disposition = format!(
+        "attachment; filename=\"{}-history.csv\"",
+        history.tyre.tyre_id
+    );
+    Ok((
+        [
+            (
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("text/csv; charset=utf-8"),
+            ),
+            (
+                header::CONTENT_DISPOSITION,
+                HeaderValue::from_str(&disposition)
+                    .unwrap_or(HeaderValue::from_static("attachment")),
+            ),
+        ],
+        text,
+    )
+        .into_response())
+}
+
+/// The CSV columns of a history export; units in brackets.
+pub const HISTORY_CSV_HEADER: [&str; 22] = [
+    "source",
+    "fit_id",
+    "result_id",
+    "method",
+    "measured_at [UTC]",
+    "load [N]",
+    "pressure [kPa]",
+    "ambient [°C]",
+    "speed [km/h]",
+    "steady_coefficient",
+    "cr_steady [1]",
+    "cr_steady_se [1]",
+    "cr_steady_ci95_lo [1]",
+    "cr_steady_ci95_hi [1]",
+    "cr_steady [N/kN]",
+    "transient_term",
+    "transient [1]",
+    "transient_se [1]",
+    "warnings",
+    "source_system",
+    "trace_ids",
+    "external",
+];
+
+fn history_csv(entries: &[HistoryEntry]) -> Result<String, csv::Error> {
+    let mut writer = csv::Writer::from_writer(Vec::new());
+    writer.write_record(HISTORY_CSV_HEADER)?;
+    let number = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+    for e in entries {
+        let steady = e.steady.as_ref();
+        let transient = e.transient.as_ref();
+        writer.write_record([
+            match e.source {
+                EntrySource::Fit => "fit".to_owned(),
+                EntrySource::External => "external".to_owned(),
+            },
+            e.fit_id.map(|v| v.to_string()).unwrap_or_default(),
+            e.result_id.map(|v| v.to_string()).unwrap_or_default(),
+            e.method.clone(),
+            e.measured_at.clone(),
+            number(e.load_n),
+            number(e.pressure_kpa),
+            number(e.ambient_c),
+            number(e.speed_kmh),
+            steady.map(|p| p.name.clone()).unwrap_or_default(),
+            number(steady.map(|p| p.value)),
+            number(steady.map(|p| p.std_error)),
+            number(steady.map(|p| p.ci95[0])),
+            number(steady.map(|p| p.ci95[1])),
+            number(steady.map(|p| 1000.0 * p.value)),
+            transient.map(|p| p.name.clone()).unwrap_or_default(),
+            number(transient.map(|p| p.value)),
+            number(transient.map(|p| p.std_error)),
+            e.warnings
+                .iter()
+                .map(|w| w.code.as_str())
+                .collect::<Vec<_>>()
+                .join(" "),
+            e.source_system.clone().unwrap_or_default(),
+            e.trace_ids
+                .iter()
+                .map(i64::to_string)
+                .collect::<Vec<_>>()
+                .join(" "),
+            (e.source == EntrySource::External).to_string(),
+        ])?;
+    }
+    let bytes = writer.into_inner().map_err(|err| err.into_error())?;
+    Ok(String::from_utf8_lossy(&bytes).into_owned())
+}
+
+/// Post a result measured elsewhere.
+///
+/// It joins the tyre's history and comparisons, always marked external and never pooled
+/// with rrlab's own fits.
+#[utoipa::path(post, path = "/api/v1/results", tag = "history", request_body = NewResult,
+    responses(
+        (status = 201, description = "Stored", body = HistoryEntry),
+        (status = 415, description = "Body is not JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid fields, unknown tyre, or a trace of another tyre", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn post_result(
+    State(state): State<AppState>,
+    ApiJson(new): ApiJson<NewResult>,
+) -> ApiResult<Response> {
+    let valid = new.validate().map_err(|issues| ApiError::Validation {
+        detail: "The result cannot be stored as sent.".into(),
+        issues,
+    })?;
+    let mut issues = Vec::new();
+    if db::tyres::get(&state.db, &valid.result.tyre_id)
+        .await?
+        .is_none()
+    {
+        issues.push(Issue::field(
+            "tyre_id",
+            format!(
+                "no tyre '{}' is registered: register it with POST /api/v1/tyres first",
+                valid.result.tyre_id
+            ),
+        ));
+    }
+    if let Some(trace_id) = valid.result.trace_id {
+        match db::traces::get(&state.db, trace_id).await? {
+            None => issues.push(Issue::field(
+                "trace_id",
+                format!("there is no trace {trace_id}"),
+            )),
+            Some(trace) if trace.meta.tyre_id != valid.result.tyre_id => issues.push(Issue::field(
+                "trace_id",
+                format!(
+                    "trace {trace_id} is of tyre '{}', not '{}'",
+                    trace.meta.tyre_id, valid.result.tyre_id
+                ),
+            )),
+            Some(_) => {}
+        }
+    }
+    if !issues.is_empty() {
+        return Err(ApiError::Validation {
+            detail: "The result names things that do not exist or do not match.".into(),
+            issues,
+        });
+    }
+    let entry = db::history::insert_result(&state.db, &valid).await?;
+    let location = format!("/api/v1/tyres/{}/history", valid.result.tyre_id);
+    Ok(created(location, entry))
+}
+
+/// One tyre in a comparison.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ComparedTyre {
+    /// The tyre.
+    pub tyre: Tyre,
+    /// Its summaries per method, as in its history.
+    pub summaries: Vec<MethodSummary>,
+}
+
+/// The comparison of two tyres by one method.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct PairVerdict {
+    /// First tyre.
+    pub a: String,
+    /// Second tyre.
+    pub b: String,
+    /// The method both were measured with (external results compared separately).
+    pub method: String,
+    /// Whether these are external results.
+    pub external: bool,
+    /// `a − b` with its 95 % interval, when both have runs of this method.
+    pub difference: Option<Difference>,
+    /// The verdict in plain words.
+    pub verdict: String,
+}
+
+/// A comparison of tyres.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Comparison {
+    /// Each tyre's summaries.
+    pub tyres: Vec<ComparedTyre>,
+    /// Verdicts for every pair and every method.
+    pub pairs: Vec<PairVerdict>,
+}
+
+fn verdict(a: &str, b: &str, method: &str, difference: &Difference) -> String {
+    let d = difference.difference_n_per_kn;
+    let half = (difference.ci95_n_per_kn[1] - difference.ci95_n_per_kn[0]) / 2.0;
+    if !difference.significant {
+        return format!(
+            "{a} and {b} ({method}): no significant difference at 95 % ({d:+.2} ± {half:.2} N/kN)"
+        );
+    }
+    let (word, size) = if d < 0.0 {
+        ("lower", -d)
+    } else {
+        ("higher", d)
+    };
+    format!("{a} is {word} than {b} by {size:.2} ± {half:.2} N/kN ({method}, 95 %)")
+}
+
+/// Compares tyres: per tyre its summaries, per pair the difference of their steady-state
+/// coefficients by each method with a 95 % interval and a verdict in plain words.
+pub async fn load_comparison(state: &AppState, params: &HistoryParams) -> ApiResult<Comparison> {
+    let ids: Vec<String> = params
+        .tyre_ids
+        .as_deref()
+        .unwrap_or_default()
+        .split(',')
+        .map(|s| s.trim().to_owned())
+        .filter(|s| !s.is_empty())
+        .collect();
+    if ids.len() < 2 || ids.len() > 20 {
+        return Err(ApiError::invalid(
+            "Name the tyres to compare.",
+            Issue::field(
+                "tyre_ids",
+                "give 2 to 20 tyre ids, comma-separated: ?tyre_ids=A,B",
+            ),
+        ));
+    }
+    let mut tyres = Vec::with_capacity(ids.len());
+    for id in &ids {
+        let history = load_history(state, id, params).await?;
+        tyres.push(ComparedTyre {
+            tyre: history.tyre,
+            summaries: history.summaries,
+        });
+    }
+    let mut pairs = Vec::new();
+    for (i, a) in tyres.iter().enumerate() {
+        for b in &tyres[i + 1..] {
+            let (a_id, b_id) = (&a.tyre.tyre_id, &b.tyre.tyre_id);
+            let keys: std::collections::BTreeSet<(String, bool)> = a
+                .summaries
+                .iter()
+                .chain(&b.summaries)
+                .map(|s| (s.method.clone(), s.external))
+                .collect();
+            for (method, external) in keys {
+                fn find<'t>(
+                    t: &'t ComparedTyre,
+                    method: &str,
+                    external: bool,
+                ) -> Option<&'t MethodSummary> {
+                    t.summaries
+                        .iter()
+                        .find(|s| s.method == method && s.external == external)
+                }
+                let label = if external {
+                    format!("{method}, external")
+                } else {
+                    method.clone()
+                };
+                let (difference, text) = match (
+                    find(a, &method, external),
+                    find(b, &method, external),
+                ) {
+                    (Some(sa), Some(sb)) if sa.coefficient == sb.coefficient => {
+                        let d = summary::difference(&sa.summary, &sb.summary);
+                        let text = verdict(a_id, b_id, &label, &d);
+                        (Some(d), text)
+                    }
+                    (Some(sa), Some(sb)) => (
+                        None,
+                        format!(
+                            "not compared ({label}): {a_id} reports {}, {b_id} {}",
+                            sa.coefficient, sb.coefficient
+                        ),
+                    ),
+                    (Some(_), None) => (
+                        None,
+                        format!(
+                            "not compared ({label}): {b_id} has no {label} runs; results of different methods are not compared"
+                        ),
+                    ),
+                    (None, _) => (
+                        None,
+                        format!(
+                            "not compared ({label}): {a_id} has no {label} runs; results of different methods are not compared"
+                        ),
+                    ),
+                };
+                pairs.push(PairVerdict {
+                    a: a_id.clone(),
+                    b: b_id.clone(),
+                    method,
+                    external,
+                    difference,
+                    verdict: text,
+                });
+            }
+        }
+    }
+    Ok(Comparison { tyres, pairs })
+}
+
+/// Compare tyres.
+///
+/// For each tyre, the summaries of its history (same filters as the history); for each pair and
+/// each method, the difference of the steady-state coefficients with its 95 % interval and a
+/// verdict such as "A is lower than B by 0.40 ± 0.10 N/kN" or "no significant difference at
+/// 95 %". Results of different methods, or rrlab's fits and external results, are never
+/// compared with each other.
+#[utoipa::path(get, path = "/api/v1/compare", tag = "history", params(HistoryParams),
+    responses(
+        (status = 200, description = "The comparison", body = Comparison),
+        (status = 404, description = "A tyre does not exist", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Fewer than two tyres, or a filter is not valid", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn compare(
+    State(state): State<AppState>,
+    ApiQuery(params): ApiQuery<HistoryParams>,
+) -> ApiResult<Json<Comparison>> {
+    load_comparison(&state, &params).await.map(Json)
+}

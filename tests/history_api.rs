@@ -1,0 +1,280 @@
+//! A tyre's history (filters, CSV, summary arithmetic), external results, and comparisons.
+
+mod common;
+
+use common::TestApp;
+use rrlab::sim::pendulum::{PendulumSimConfig, simulate};
+use serde_json::{Value, json};
+
+async fn tyre(app: &TestApp, id: &str, class: &str) {
+    let (status, body) = app
+        .post_json(
+            "/api/v1/tyres",
+            &json!({"tyre_id": id, "class": class, "load_index": 156}),
+        )
+        .await;
+    assert_eq!(status, 201, "{body}");
+}
+
+async fn external(
+    app: &TestApp,
+    tyre_id: &str,
+    cr_n_per_kn: f64,
+    se_n_per_kn: f64,
+    measured_at: &str,
+    pressure: f64,
+) -> Value {
+    let (status, body) = app
+        .post_json(
+            "/api/v1/results",
+            &json!({"tyre_id": tyre_id, "method": "drum_coastdown", "cr": cr_n_per_kn / 1000.0,
+                    "cr_std_error": se_n_per_kn / 1000.0, "pressure_kpa": pressure, "load_n": 33354.0,
+                    "speed_kmh": 60.0, "source_system": "drum 2, ISO 28580 software", "measured_at": measured_at}),
+        )
+        .await;
+    assert_eq!(status, 201, "{body}");
+    body
+}
+
+fn summary<'a>(history: &'a Value, method: &str, external: bool) -> &'a Value {
+    history["summaries"]
+        .as_array()
+        .and_then(|all| {
+            all.iter()
+                .find(|s| s["method"] == method && s["external"] == external)
+        })
+        .unwrap_or(&Value::Null)
+}
+
+#[tokio::test]
+async fn external_results_are_summarised_by_hand_computable_arithmetic() {
+    let app = TestApp::spawn().await;
+    tyre(&app, "T1", "C3").await;
+    let first = external(&app, "T1", 5.0, 0.1, "2026-03-01T09:00:00Z", 850.0).await;
+    assert_eq!(first["source"], "external");
+    assert_eq!(first["source_system"], "drum 2, ISO 28580 software");
+    external(&app, "T1", 5.2, 0.2, "2026-03-02", 850.0).await;
+    external(&app, "T1", 5.1, 0.1, "2026-03-03T09:00:00Z", 900.0).await;
+    let (status, history) = app.get_json("/api/v1/tyres/T1/history").await;
+    assert_eq!(status, 200, "{history}");
+    assert_eq!(history["total"], 3);
+    assert_eq!(
+        history["entries"][0]["measured_at"], "2026-03-03T09:00:00.000Z",
+        "newest first"
+    );
+    let s = summary(&history, "drum_coastdown", true);
+    // w = 100, 25, 100: mean = (500 + 130 + 510) / 225; internal se = 1/15; sd = 0.1.
+    let close = |v: &Value, x: f64| (v.as_f64().unwrap_or(f64::NAN) - x).abs() < 1e-9;
+    assert!(close(&s["weighted_mean_n_per_kn"], 1140.0 / 225.0), "{s}");
+    assert!(close(&s["internal_std_error_n_per_kn"], 1.0 / 15.0));
+    assert!(close(&s["between_run_sd_n_per_kn"], 0.1));
+    assert_eq!(s["n_runs"], 3);
+    assert!(
+        close(&s["repeatability_target_n_per_kn"], 0.06),
+        "C3 target"
+    );
+    assert_eq!(s["meets_repeatability_target"], false);
+
+    // Filters: pressure, dates, method.
+    let (_, only) = app
+        .get_json("/api/v1/tyres/T1/history?pressure_min_kpa=880")
+        .await;
+    assert_eq!(only["total"], 1);
+    let (_, dated) = app
+        .get_json("/api/v1/tyres/T1/history?from=2026-03-02&to=2026-03-02")
+        .await;
+    assert_eq!(
+        dated["total"], 1,
+        "a bare date as `to` includes that whole day: {dated}"
+    );
+    let (_, none) = app
+        .get_json("/api/v1/tyres/T1/history?model=pendulum")
+        .await;
+    assert_eq!(none["total"], 0);
+    let (_, paged) = app.get_json("/api/v1/tyres/T1/history?limit=2").await;
+    assert_eq!(paged["entries"].as_array().map(Vec::len), Some(2));
+    assert_eq!(paged["next_offset"], 2);
+    assert_eq!(
+        paged["summaries"], history["summaries"],
+        "the summary covers every page"
+    );
+    let (status, problem) = app
+        .get_json("/api/v1/tyres/T1/history?from=last-week")
+        .await;
+    assert_eq!(status, 422);
+    assert_eq!(problem["errors"][0]["field"], "from");
+    let (status, _) = app.get_json("/api/v1/tyres/NOPE/history").await;
+    assert_eq!(status, 404);
+
+    let (status, problem) = app
+        .post_json(
+            "/api/v1/results",
+            &json!({"tyre_id": "T1", "method": "drum_coastdown", "cr": 5.3, "cr_std_error": 0.0,
+            "source_system": ""}),
+        )
+        .await;
+    assert_eq!(status, 422);
+    let fields: Vec<_> = problem["errors"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|e| e["field"].clone())
+        .collect();
+    assert_eq!(
+        fields,
+        [json!("cr"), json!("cr_std_error"), json!("source_system")],
+        "{problem}"
+    );
+}
+
+#[tokio::test]
+async fn history_exports_as_csv_with_units_and_parses_back() {
+    let app = TestApp::spawn().await;
+    tyre(&app, "T1", "C3").await;
+    external(&app, "T1", 5.0, 0.1, "2026-03-01T09:00:00Z", 850.0).await;
+    external(&app, "T1", 5.2, 0.2, "2026-03-02T09:00:00Z", 850.0).await;
+    let response = app
+        .client
+        .get(app.url("/api/v1/tyres/T1/history?format=csv"))
+        .send()
+        .await
+        .expect("csv");
+    assert!(
+        response.headers()["content-type"]
+            .to_str()
+            .unwrap_or_default()
+            .starts_with("text/csv")
+    );
+    let text = response.text().await.expect("text");
+    let mut reader = csv::Reader::from_reader(text.as_bytes());
+    let headers = reader.headers().expect("header").clone();
+    assert!(headers.iter().any(|h| h == "cr_steady [N/kN]"));
+    assert!(headers.iter().any(|h| h == "pressure [kPa]"));
+    let column = |name: &str| headers.iter().position(|h| h == name).unwrap_or(usize::MAX);
+    let rows: Vec<csv::StringRecord> = reader.records().collect::<Result<_, _>>().expect("rows");
+    assert_eq!(rows.len(), 2);
+    let value: f64 = rows[0][column("cr_steady [N/kN]")]
+        .parse()
+        .unwrap_or(f64::NAN);
+    assert!((value - 5.2).abs() < 1e-9);
+    assert_eq!(&rows[1][column("external")], "true");
+    let via_accept = app
+        .client
+        .get(app.url("/api/v1/tyres/T1/history"))
+        .header("accept", "text/csv")
+        .send()
+        .await
+        .expect("csv")
+        .text()
+        .await
+        .expect("text");
+    assert_eq!(via_accept, text);
+}
+
+#[tokio::test]
+async fn refitting_the_same_run_is_listed_but_counted_once() {
+    let app = TestApp::spawn().await;
+    app.seed_register().await;
+    let sim = simulate(&PendulumSimConfig::reference(21)).expect("sim");
+    let (status, _, body) = app
+        .upload_csv(
+            "kind=pendulum&tyre_id=T1&rig_id=P1&contact_patch_m=0.22&load_n=39227&pressure_kpa=850",
+            rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad),
+        )
+        .await;
+    assert_eq!(status, 201);
+    let trace_id = body["trace"]["trace_id"].as_i64().unwrap_or_default();
+    let (status, _) = app
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": [trace_id], "options": {"noise_sigma_rad": 2e-5}}),
+        )
+        .await;
+    assert_eq!(status, 201);
+    external(&app, "T1", 6.1, 0.05, "2026-01-01", 850.0).await;
+    let (_, history) = app.get_json("/api/v1/tyres/T1/history").await;
+    assert_eq!(history["total"], 3, "two fits and one external result");
+    let fits = summary(&history, "pendulum", false);
+    assert_eq!(
+        fits["n_runs"], 1,
+        "the same run fitted twice counts once: {history}"
+    );
+    assert_eq!(fits["coefficient"], "cr1");
+    assert!((fits["weighted_mean_n_per_kn"].as_f64().unwrap_or(0.0) - 5.0).abs() < 0.05);
+    let ext = summary(&history, "drum_coastdown", true);
+    assert_eq!(
+        ext["n_runs"], 1,
+        "external results are never pooled with fits"
+    );
+    let entry = &history["entries"][0];
+    assert_eq!(entry["source"], "fit");
+    assert_eq!(entry["steady"]["name"], "cr1");
+    assert_eq!(entry["transient"]["name"], "cr2");
+    assert_eq!(entry["load_n"], 39227.0);
+    let (_, loaded) = app
+        .get_json("/api/v1/tyres/T1/history?load_min_n=39000&load_max_n=40000")
+        .await;
+    assert_eq!(
+        loaded["total"], 2,
+        "the two fits carry 39227 N; the external result 33354 N"
+    );
+    let (_, heavy) = app
+        .get_json("/api/v1/tyres/T1/history?load_min_n=40000")
+        .await;
+    assert_eq!(heavy["total"], 0);
+}
+
+#[tokio::test]
+async fn comparison_gives_verdicts_for_different_and_equal_tyres() {
+    let app = TestApp::spawn().await;
+    for id in ["A", "B", "C"] {
+        tyre(&app, id, "C3").await;
+    }
+    for (day, (a, b, c)) in [(5.00, 5.40, 5.01), (5.02, 5.41, 4.99), (4.98, 5.39, 5.00)]
+        .iter()
+        .enumerate()
+    {
+        let at = format!("2026-02-0{}", day + 1);
+        external(&app, "A", *a, 0.02, &at, 850.0).await;
+        external(&app, "B", *b, 0.02, &at, 850.0).await;
+        external(&app, "C", *c, 0.02, &at, 850.0).await;
+    }
+    let (status, comparison) = app.get_json("/api/v1/compare?tyre_ids=A,B,C").await;
+    assert_eq!(status, 200, "{comparison}");
+    let pair = |a: &str, b: &str| {
+        comparison["pairs"]
+            .as_array()
+            .and_then(|p| p.iter().find(|v| v["a"] == a && v["b"] == b))
+            .cloned()
+            .unwrap_or_default()
+    };
+    let ab = pair("A", "B");
+    assert_eq!(ab["difference"]["significant"], true);
+    assert!(
+        (ab["difference"]["difference_n_per_kn"]
+            .as_f64()
+            .unwrap_or(0.0)
+            + 0.40)
+            .abs()
+            < 1e-9
+    );
+    assert!(
+        ab["verdict"]
+            .as_str()
+            .unwrap_or_default()
+            .starts_with("A is lower than B by 0.40 ±"),
+        "{ab}"
+    );
+    let ac = pair("A", "C");
+    assert_eq!(ac["difference"]["significant"], false);
+    assert!(
+        ac["verdict"]
+            .as_str()
+            .unwrap_or_default()
+            .contains("no significant difference at 95 %"),
+        "{ac}"
+    );
+    let (status, problem) = app.get_json("/api/v1/compare?tyre_ids=A").await;
+    assert_eq!(status, 422);
+    assert_eq!(problem["errors"][0]["field"], "tyre_ids");
+}
