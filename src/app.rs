@@ -69,9 +69,16 @@ pub fn router(state: AppState) -> Router {
         .route("/results", axum::routing::post(http::history::post_result))
         .route("/compare", get(http::history::compare))
         .route("/fits", axum::routing::post(http::fits::create))
-        .route("/fits/{fit_id}", get(http::fits::get));
+        .route("/fits/{fit_id}", get(http::fits::get))
+        .route("/fits/{fit_id}/plots/{name}", get(crate::web::fit_plot))
+        .route("/traces/{trace_id}/plot.svg", get(crate::web::trace_plot))
+        .route(
+            "/tyres/{tyre_id}/history.svg",
+            get(crate::web::history_plot),
+        );
     Router::new()
         .nest("/api/v1", api)
+        .merge(crate::web::pages())
         .fallback(no_route)
         .method_not_allowed_fallback(wrong_method)
         .layer(DefaultBodyLimit::max(state.config.max_upload_bytes))

@@ -12,6 +12,7 @@
 //! - [`sim`]: simulators of the rigs, for tests, benchmarks and the demo;
 //! - [`db`]: SQLite queries and migrations;
 //! - [`http`]: one handler module per resource;
+//! - [`web`]: HTML pages and SVG figures;
 //! - [`openapi`]: the generated API document.
 
 pub mod analysis;
@@ -27,3 +28,4 @@ pub mod issue;
 pub mod openapi;
 pub mod sim;
 pub mod trace;
+pub mod web;

@@ -34,6 +34,9 @@ use crate::{db, domain, error, http, issue, trace};
         http::history::history,
         http::history::post_result,
         http::history::compare,
+        crate::web::fit_plot,
+        crate::web::trace_plot,
+        crate::web::history_plot,
     ),
     components(schemas(
         error::Problem,
@@ -53,6 +56,7 @@ use crate::{db, domain, error, http, issue, trace};
         (name = "traces", description = "Uploaded runs, stored verbatim"),
         (name = "fits", description = "Estimations over stored traces"),
         (name = "history", description = "Tyre histories, external results and comparisons"),
+        (name = "figures", description = "SVG figures of traces, fits and histories"),
     )
 )]
 pub struct ApiDoc;

@@ -154,3 +154,13 @@ pub async fn get(db: &SqlitePool, fit_id: i64) -> DbResult<Option<Fit>> {
             .await?;
     Ok(Some(from_row(&row, trace_ids)?))
 }
+
+/// The fits that used a trace, newest first.
+pub async fn ids_for_trace(db: &SqlitePool, trace_id: i64) -> DbResult<Vec<i64>> {
+    Ok(
+        sqlx::query_scalar("select fit_id from fit_trace where trace_id = ? order by fit_id desc")
+            .bind(trace_id)
+            .fetch_all(db)
+            .await?,
+    )
+}

@@ -10,6 +10,7 @@
 //! Run these under `spawn_blocking`: a fit is CPU-bound.
 
 pub mod coastdown;
+pub mod curves;
 pub mod lsq;
 pub mod pendulum;
 pub mod report;

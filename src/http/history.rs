@@ -174,6 +174,11 @@ fn summaries(tyre: &Tyre, entries: &[HistoryEntry]) -> Vec<MethodSummary> {
         .collect()
 }
 
+/// The database filter of history parameters, checked.
+pub fn filter_of(params: &HistoryParams) -> ApiResult<HistoryFilter> {
+    params.filter()
+}
+
 async fn tyre_or_404(state: &AppState, tyre_id: &str) -> ApiResult<Tyre> {
     db::tyres::get(&state.db, tyre_id)
         .await?
@@ -428,9 +433,16 @@ pub struct Comparison {
 fn verdict(a: &str, b: &str, method: &str, difference: &Difference) -> String {
     let d = difference.difference_n_per_kn;
     let half = (difference.ci95_n_per_kn[1] - difference.ci95_n_per_kn[0]) / 2.0;
+    // Two decimals (0.1 N/kN is the reporting step), more when the interval is narrower, so
+    // the uncertainty never reads as "± 0.00".
+    let decimals = if half > 0.0 {
+        (1.0 - half.log10().floor()).clamp(2.0, 6.0) as usize
+    } else {
+        2
+    };
     if !difference.significant {
         return format!(
-            "{a} and {b} ({method}): no significant difference at 95 % ({d:+.2} ± {half:.2} N/kN)"
+            "{a} and {b} ({method}): no significant difference at 95 % ({d:+.decimals$} ± {half:.decimals$} N/kN)"
         );
     }
     let (word, size) = if d < 0.0 {
@@ -438,7 +450,7 @@ fn verdict(a: &str, b: &str, method: &str, difference: &Difference) -> String {
     } else {
         ("higher", d)
     };
-    format!("{a} is {word} than {b} by {size:.2} ± {half:.2} N/kN ({method}, 95 %)")
+    format!("{a} is {word} than {b} by {size:.decimals$} ± {half:.decimals$} N/kN ({method}, 95 %)")
 }
 
 /// Compares tyres: per tyre its summaries, per pair the difference of their steady-state

@@ -36,17 +36,26 @@ pub struct UploadResponse {
 }
 
 /// What an upload carried, before anything is checked.
-struct Upload {
-    meta: RawMeta,
-    body: Body,
-    format: UploadFormat,
-    file_name: Option<String>,
+pub struct Upload {
+    /// Metadata as sent.
+    pub meta: RawMeta,
+    /// The trace itself.
+    pub body: Body,
+    /// How it arrived.
+    pub format: UploadFormat,
+    /// The file name a form gave, if any.
+    pub file_name: Option<String>,
 }
 
-enum Body {
+/// The trace bytes of an upload.
+pub enum Body {
+    /// CSV text (a `text/csv` body or a form's file).
     Csv(Bytes),
+    /// A JSON upload: its bytes and its column arrays.
     Json {
+        /// The bytes as received.
         raw: Bytes,
+        /// Column arrays by header.
         columns: std::collections::BTreeMap<String, Vec<f64>>,
     },
 }
@@ -271,9 +280,24 @@ fn parse_samples(
 pub async fn upload(State(state): State<AppState>, req: Request) -> ApiResult<Response> {
     let mut issues = Issues::new();
     let upload = read_upload(&state, req, &mut issues).await?;
+    let stored = ingest(&state, upload, issues).await?;
+    Ok(super::created(
+        format!("/api/v1/traces/{}", stored.trace.trace_id),
+        stored,
+    ))
+}
+
+/// Validates, parses and stores an upload, then runs its default fit. `issues` may already
+/// hold problems found while reading the request; nothing is stored unless there are none.
+/// The web form uses this too, so both refuse and accept exactly the same uploads.
+pub async fn ingest(
+    state: &AppState,
+    upload: Upload,
+    mut issues: Issues,
+) -> ApiResult<UploadResponse> {
     let meta = upload.meta.validate(&mut issues);
     let (rig, tyre) = match &meta {
-        Some(meta) => lookup(&state, meta, &mut issues).await?,
+        Some(meta) => lookup(state, meta, &mut issues).await?,
         None => (None, None),
     };
     let rig_for_fit = rig.clone();
@@ -319,18 +343,15 @@ pub async fn upload(State(state): State<AppState>, req: Request) -> ApiResult<Re
                 summary: summary.clone(),
                 trace,
             }];
-            default_fit(&state, model, traces, rig, tyre).await
+            default_fit(state, model, traces, rig, tyre).await
         }
         _ => (None, vec![]),
     };
-    Ok(super::created(
-        format!("/api/v1/traces/{}", summary.trace_id),
-        UploadResponse {
-            trace: summary,
-            fit,
-            fit_problems,
-        },
-    ))
+    Ok(UploadResponse {
+        trace: summary,
+        fit,
+        fit_problems,
+    })
 }
 
 /// The default fit of a stored upload. The trace is stored whatever happens here, so a fit

@@ -1,0 +1,201 @@
+//! The figures of a trace, a fit and a tyre's history: from stored results to the plot
+//! inputs of [`super::plots`], and from there to SVG. No maths beyond unit conversion; model
+//! curves come from [`crate::estimate::curves`].
+
+use crate::db::history::HistoryEntry;
+use crate::estimate::coastdown::CoastdownDetails;
+use crate::estimate::pendulum::PendulumDetails;
+use crate::estimate::report::{FitReport, ModelDetails};
+use crate::trace::{Trace, TraceKind};
+
+use super::plots::{
+    self, CrCurve, ForceCurve, HistoryPoint, HistorySeries, PlotError, SpeedRun, SwingPoint,
+};
+
+/// The figures a fit page shows, by URL name.
+pub fn fit_figure_names(report: &FitReport) -> &'static [&'static str] {
+    match report.details {
+        ModelDetails::Pendulum(_) => &["trace", "apparent-cr", "residuals"],
+        ModelDetails::Coastdown(_) => &["speed", "force"],
+    }
+}
+
+/// A plain angle/speed plot of a trace without a fit.
+pub fn trace_figure(trace: &Trace) -> Result<String, PlotError> {
+    match trace.kind() {
+        TraceKind::Pendulum => plots::pendulum_trace(trace.time_s(), trace.signal(), &[]),
+        TraceKind::Coastdown => plots::coastdown_speed(&[SpeedRun {
+            label: "measured".into(),
+            time_s: trace.time_s().to_vec(),
+            measured_speed_m_s: trace.signal().to_vec(),
+            fitted_speed_m_s: None,
+        }]),
+    }
+}
+
+/// One figure of a fit; `traces` are the fit's traces in order. `None` for an unknown name.
+pub fn fit_figure(
+    report: &FitReport,
+    traces: &[Trace],
+    name: &str,
+) -> Option<Result<String, PlotError>> {
+    match (&report.details, name) {
+        (ModelDetails::Pendulum(details), "trace") => {
+            let trace = traces.first()?;
+            let marks: Vec<(f64, f64)> = details
+                .turning_points
+                .iter()
+                .map(|p| (p.time_s, p.angle_rad))
+                .collect();
+            Some(plots::pendulum_trace(
+                trace.time_s(),
+                trace.signal(),
+                &marks,
+            ))
+        }
+        (ModelDetails::Pendulum(details), "apparent-cr") => Some(apparent_cr(report, details)),
+        (ModelDetails::Pendulum(details), "residuals") => {
+            let index: Vec<f64> = (0..details.turning_points.len())
+                .map(|i| i as f64)
+                .collect();
+            let residual: Vec<f64> = details
+                .turning_points
+                .iter()
+                .map(|p| p.residual_j)
+                .collect();
+            Some(plots::residuals(&index, &residual, "energy residual [J]"))
+        }
+        (ModelDetails::Coastdown(details), "speed") => Some(coastdown_speed(details, traces)),
+        (ModelDetails::Coastdown(details), "force") => Some(coastdown_force(details)),
+        _ => None,
+    }
+}
+
+fn apparent_cr(report: &FitReport, details: &PendulumDetails) -> Result<String, PlotError> {
+    let swings: Vec<SwingPoint> = details
+        .swings
+        .iter()
+        .map(|s| SwingPoint {
+            length_m: s.length_m,
+            apparent_cr: s.apparent_cr,
+        })
+        .collect();
+    let covariance = |a: &str, b: &str| {
+        let names = &report.covariance.names;
+        let i = names.iter().position(|n| n == a)?;
+        let j = names.iter().position(|n| n == b)?;
+        report.covariance.matrix.get(i)?.get(j).copied()
+    };
+    let fit = match (report.parameter("cr1"), report.parameter("l2_m")) {
+        (Some(cr1), Some(l2)) => Some(CrCurve {
+            cr1: cr1.value,
+            l2_m: l2.value,
+            var_cr1: covariance("cr1", "cr1").unwrap_or(f64::NAN),
+            var_l2_m2: covariance("l2_m", "l2_m").unwrap_or(f64::NAN),
+            cov_cr1_l2_m: covariance("cr1", "l2_m").unwrap_or(f64::NAN),
+            // The half-width of cr1's interval over its SE is the t quantile the fit used.
+            t_95: (cr1.ci95[1] - cr1.value) / cr1.std_error,
+        }),
+        _ => None,
+    };
+    plots::pendulum_apparent_cr(&swings, fit, details.contact_patch_m)
+}
+
+fn coastdown_speed(details: &CoastdownDetails, traces: &[Trace]) -> Result<String, PlotError> {
+    let runs: Vec<SpeedRun> = traces
+        .iter()
+        .zip(&details.runs)
+        .map(|(trace, run)| SpeedRun {
+            label: format!("run {} ({:.0} N)", run.index + 1, run.load_n),
+            time_s: trace.time_s().to_vec(),
+            measured_speed_m_s: trace.signal().to_vec(),
+            fitted_speed_m_s: Some(crate::estimate::curves::coastdown_speed(
+                &details.force_model,
+                run,
+                trace.time_s(),
+            )),
+        })
+        .collect();
+    plots::coastdown_speed(&runs)
+}
+
+fn coastdown_force(details: &CoastdownDetails) -> Result<String, PlotError> {
+    let curves: Vec<ForceCurve> = details
+        .force_curves
+        .iter()
+        .map(|curve| ForceCurve {
+            label: format!("run {} ({:.0} N)", curve.run + 1, curve.load_n),
+            speed_m_s: curve.points.iter().map(|p| p.speed_m_s).collect(),
+            force_n: curve.points.iter().map(|p| p.value).collect(),
+            lo_n: curve.points.iter().map(|p| p.ci95[0]).collect(),
+            hi_n: curve.points.iter().map(|p| p.ci95[1]).collect(),
+        })
+        .collect();
+    plots::coastdown_force(&curves)
+}
+
+/// Seconds since 1970 of a stored UTC time `YYYY-MM-DDTHH:MM:SS.fffZ`.
+fn unix_seconds(stamp: &str) -> Option<f64> {
+    let num = |range: std::ops::Range<usize>| stamp.get(range)?.parse::<i64>().ok();
+    let (y, m, d) = (num(0..4)?, num(5..7)?, num(8..10)?);
+    let (hh, mm, ss) = (
+        num(11..13).unwrap_or(0),
+        num(14..16).unwrap_or(0),
+        num(17..19).unwrap_or(0),
+    );
+    let millis = num(20..23).unwrap_or(0);
+    // Days from civil (Howard Hinnant's algorithm).
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    let days = era * 146_097 + doe - 719_468;
+    Some((days * 86_400 + hh * 3600 + mm * 60 + ss) as f64 + millis as f64 / 1000.0)
+}
+
+/// The history chart: the steady-state coefficient ± its interval over time, one series per
+/// method (external results their own series).
+pub fn history_figure(entries: &[HistoryEntry]) -> Result<String, PlotError> {
+    let mut series: Vec<HistorySeries> = Vec::new();
+    for entry in entries {
+        let (Some(steady), Some(time)) = (&entry.steady, unix_seconds(&entry.measured_at)) else {
+            continue;
+        };
+        let external = entry.source == crate::db::history::EntrySource::External;
+        let label = if external {
+            format!("{} (external)", entry.method)
+        } else {
+            entry.method.clone()
+        };
+        let point = HistoryPoint {
+            time_unix_s: time,
+            value_n_per_kn: 1000.0 * steady.value,
+            lo_n_per_kn: 1000.0 * steady.ci95[0],
+            hi_n_per_kn: 1000.0 * steady.ci95[1],
+        };
+        match series.iter_mut().find(|s| s.label == label) {
+            Some(s) => s.points.push(point),
+            None => series.push(HistorySeries {
+                label,
+                points: vec![point],
+            }),
+        }
+    }
+    plots::history(&series)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unix_seconds_of_stored_times() {
+        assert_eq!(unix_seconds("1970-01-01T00:00:00.000Z"), Some(0.0));
+        assert_eq!(
+            unix_seconds("2000-03-01T00:00:01.500Z"),
+            Some(951_868_801.5)
+        );
+        assert_eq!(unix_seconds("nonsense"), None);
+    }
+}
