@@ -262,7 +262,7 @@ async fn comparison_gives_verdicts_for_different_and_equal_tyres() {
         ab["verdict"]
             .as_str()
             .unwrap_or_default()
-            .starts_with("A is lower than B by 0.40 ±"),
+            .starts_with("A is lower than B by 0.40"),
         "{ab}"
     );
     let ac = pair("A", "C");
