@@ -34,13 +34,20 @@ async fn readme_curl_examples_work_verbatim() {
     let app = TestApp::spawn().await;
     let address = app.base.trim_start_matches("http://").to_owned();
     let blocks = curl_blocks();
+    // Run where the README's relative paths work, without writing into the repository.
+    let work = tempfile::tempdir().expect("temp dir");
+    std::os::unix::fs::symlink(
+        concat!(env!("CARGO_MANIFEST_DIR"), "/examples"),
+        work.path().join("examples"),
+    )
+    .expect("symlink");
     assert!(blocks.len() >= 8, "found {} curl blocks", blocks.len());
     let mut outputs = Vec::new();
     for (heading, block) in &blocks {
         let script = block.replace("localhost:8080", &address);
         let output = tokio::process::Command::new("bash")
             .args(["-euo", "pipefail", "-c", &script])
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .current_dir(work.path())
             .output()
             .await
             .expect("bash");
@@ -89,4 +96,12 @@ async fn readme_curl_examples_work_verbatim() {
         all.contains("\"name\":\"tau_s\""),
         "the joint drum fit identified τ"
     );
+    assert!(
+        all.contains("TRK-0042 is lower than TRK-0043"),
+        "the comparison gave its verdict"
+    );
+    for figure in ["trace.svg", "swings.svg", "force.svg", "history.svg"] {
+        let svg = std::fs::read_to_string(work.path().join(figure)).unwrap_or_default();
+        assert!(svg.starts_with("<svg"), "{figure} is an SVG");
+    }
 }
