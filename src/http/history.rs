@@ -94,21 +94,7 @@ impl HistoryParams {
     }
 
     fn wants_csv(&self, headers: &HeaderMap) -> ApiResult<bool> {
-        match self.format.as_deref() {
-            Some("csv") => Ok(true),
-            Some("json") => Ok(false),
-            Some(other) => Err(ApiError::invalid(
-                "Unknown format.",
-                Issue::field(
-                    "format",
-                    format!("'{other}' is not a format: use csv or json"),
-                ),
-            )),
-            None => Ok(headers
-                .get(header::ACCEPT)
-                .and_then(|v| v.to_str().ok())
-                .is_some_and(|accept| accept.contains("text/csv"))),
-        }
+        super::wants_csv(self.format.as_deref(), headers)
     }
 }
 

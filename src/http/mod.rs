@@ -160,6 +160,26 @@ impl PageParams {
     }
 }
 
+/// Whether a response should be CSV: `?format=csv|json` decides, else an `Accept` that names
+/// `text/csv`.
+pub fn wants_csv(format: Option<&str>, headers: &axum::http::HeaderMap) -> Result<bool, ApiError> {
+    match format {
+        Some("csv") => Ok(true),
+        Some("json") => Ok(false),
+        Some(other) => Err(ApiError::invalid(
+            "Unknown format.",
+            Issue::field(
+                "format",
+                format!("'{other}' is not a format: use csv or json"),
+            ),
+        )),
+        None => Ok(headers
+            .get(header::ACCEPT)
+            .and_then(|v| v.to_str().ok())
+            .is_some_and(|accept| accept.contains("text/csv"))),
+    }
+}
+
 /// Answer 201 Created with a Location header.
 pub fn created(location: String, body: impl serde::Serialize) -> axum::response::Response {
     (

@@ -477,23 +477,7 @@ pub async fn samples(
     ApiQuery(params): ApiQuery<SamplesParams>,
     headers: HeaderMap,
 ) -> ApiResult<Response> {
-    let csv = match params.format.as_deref() {
-        Some("csv") => true,
-        Some("json") => false,
-        Some(other) => {
-            return Err(ApiError::invalid(
-                "Unknown sample format.",
-                Issue::field(
-                    "format",
-                    format!("'{other}' is not a format: use csv or json"),
-                ),
-            ));
-        }
-        None => headers
-            .get(header::ACCEPT)
-            .and_then(|v| v.to_str().ok())
-            .is_some_and(|accept| accept.contains("text/csv")),
-    };
+    let csv = super::wants_csv(params.format.as_deref(), &headers)?;
     let summary = summary(&state, &trace_id).await?;
     let trace = db::traces::samples(&state.db, &summary)
         .await?

@@ -249,21 +249,6 @@ pub fn upload_form(
     values: &[(String, String)],
     issues: &[Issue],
 ) -> Markup {
-    const FIELDS: &[&str] = &[
-        "kind",
-        "tyre_id",
-        "rig_id",
-        "load_n",
-        "pressure_kpa",
-        "ambient_c",
-        "contact_patch_m",
-        "tyre_inertia_kg_m2",
-        "tyre_rolling_radius_m",
-        "t_since_warmup_s",
-        "direction",
-        "operator",
-        "notes",
-    ];
     let tyre_options: Vec<(String, String)> = tyres
         .iter()
         .map(|t| {
@@ -295,7 +280,7 @@ pub fn upload_form(
             @if tyres.is_empty() || rigs.is_empty() {
                 p.warning { "Register a " a href="/tyres/new" { "tyre" } " and a " a href="/rigs/new" { "rig" } " first." }
             }
-            (general_errors(issues, FIELDS))
+            (general_errors(issues, crate::trace::meta::FIELDS))
             form.stack id="upload" method="post" action="/upload" enctype="multipart/form-data" {
                 label for="file" { "Trace file (CSV with a header naming units, e.g. t_s,angle_rad)" }
                 input id="file" type="file" name="file" accept=".csv,text/csv" required;
