@@ -60,40 +60,136 @@ pub fn router(state: AppState) -> Router {
         )
         .route(
             "/traces",
-            get(http::traces::list).post(http::traces::upload),
+            get(http::traces::list).post(http::traces::upload).layer(
+                axum::middleware::from_fn_with_state(state.clone(), http::idempotency::idempotent),
+            ),
         )
-        .route("/traces/{trace_id}", get(http::traces::get))
+        .route(
+            "/traces/{trace_id}",
+            get(http::traces::get).delete(http::tokens::delete_trace),
+        )
         .route("/traces/{trace_id}/samples", get(http::traces::samples))
         .route("/traces/{trace_id}/raw", get(http::traces::raw))
         .route("/tyres/{tyre_id}/history", get(http::history::history))
         .route("/results", axum::routing::post(http::history::post_result))
         .route("/compare", get(http::history::compare))
-        .route("/fits", axum::routing::post(http::fits::create))
-        .route("/fits/{fit_id}", get(http::fits::get))
+        .route(
+            "/fits",
+            axum::routing::post(http::fits::create).layer(axum::middleware::from_fn_with_state(
+                state.clone(),
+                http::idempotency::idempotent,
+            )),
+        )
+        .route(
+            "/fits/{fit_id}",
+            get(http::fits::get).delete(http::tokens::delete_fit),
+        )
+        .route(
+            "/tokens",
+            get(http::tokens::list).post(http::tokens::create),
+        )
+        .route(
+            "/tokens/{token_id}",
+            axum::routing::delete(http::tokens::revoke),
+        )
         .route("/fits/{fit_id}/plots/{name}", get(crate::web::fit_plot))
         .route("/traces/{trace_id}/plot.svg", get(crate::web::trace_plot))
         .route(
             "/tyres/{tyre_id}/history.svg",
             get(crate::web::history_plot),
-        );
+        )
+        .route_layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            http::auth::authorize,
+        ));
+    let pages = crate::web::pages().layer(axum::middleware::from_fn_with_state(
+        state.clone(),
+        crate::web::attach_session,
+    ));
     Router::new()
         .nest("/api/v1", api)
-        .merge(crate::web::pages())
+        .merge(pages)
         .fallback(no_route)
         .method_not_allowed_fallback(wrong_method)
         .layer(DefaultBodyLimit::max(state.config.max_upload_bytes))
+        .layer(tower_http::timeout::TimeoutLayer::with_status_code(
+            axum::http::StatusCode::REQUEST_TIMEOUT,
+            std::time::Duration::from_secs(state.config.request_timeout_s),
+        ))
         .layer(TraceLayer::new_for_http())
         .with_state(state)
 }
 
-/// Opens the database and serves on an already bound listener until `shutdown` resolves;
+/// The admin token made on a first start, and the owner-only file it was written to.
+pub struct Bootstrap {
+    /// The token (show it once; it is stored only as a hash).
+    pub token: String,
+    /// Where it was written.
+    pub file: std::path::PathBuf,
+}
+
+/// The file beside the database that holds the first-start admin token.
+pub fn admin_token_file(config: &Config) -> std::path::PathBuf {
+    let mut name = config.database.as_os_str().to_owned();
+    name.push(".admin-token");
+    std::path::PathBuf::from(name)
+}
+
+/// Opens the database; on a first start with no tokens, makes an admin token and writes it
+/// to [`admin_token_file`] with owner-only permissions. Refuses to go on when the server would
+/// listen beyond loopback without any token.
+pub async fn prepare(config: &Config) -> anyhow::Result<(SqlitePool, Option<Bootstrap>)> {
+    let db = crate::db::open(config).await?;
+    if crate::db::tokens::count(&db).await? > 0 {
+        return Ok((db, None));
+    }
+    if !config.bind.ip().is_loopback() {
+        anyhow::bail!(
+            "refusing to listen on {} without any access token: create one first with \
+             `rrlab --database {} token create --role admin --name \"lab admin\"`, or bind to 127.0.0.1",
+            config.bind,
+            config.database.display()
+        );
+    }
+    let token = crate::auth::new_token();
+    crate::db::tokens::create(
+        &db,
+        "bootstrap admin",
+        crate::auth::Role::Admin,
+        &token,
+        "rrlab first start",
+    )
+    .await?;
+    let file = admin_token_file(config);
+    write_owner_only(&file, &token)?;
+    tracing::info!(file = %file.display(), "first start: created an admin token and wrote it to this file (owner-only)");
+    Ok((db, Some(Bootstrap { token, file })))
+}
+
+fn write_owner_only(path: &std::path::Path, text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create(true).truncate(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.mode(0o600);
+    }
+    let mut file = options.open(path).map_err(|err| {
+        anyhow::anyhow!("cannot write the admin token to {}: {err}", path.display())
+    })?;
+    writeln!(file, "{text}")?;
+    Ok(())
+}
+
+/// Serves on an already bound listener over a prepared database until `shutdown` resolves;
 /// in-flight requests finish before it returns.
-pub async fn serve(
+pub async fn run(
     listener: TcpListener,
+    db: SqlitePool,
     config: Config,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
-    let db = crate::db::open(&config).await?;
     let demo = config.demo;
     let state = AppState::new(db.clone(), config);
     if demo {
@@ -104,6 +200,17 @@ pub async fn serve(
         .await?;
     db.close().await;
     Ok(())
+}
+
+/// [`prepare`] then [`run`]: what tests and embedders call. A first-start token goes to its
+/// file only, never to the output.
+pub async fn serve(
+    listener: TcpListener,
+    config: Config,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    let (db, _) = prepare(&config).await?;
+    run(listener, db, config, shutdown).await
 }
 
 /// Resolves on Ctrl-C or SIGTERM.

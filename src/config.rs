@@ -29,6 +29,12 @@ pub enum Command {
     Serve,
     /// Print the OpenAPI document generated from the code (what `api/openapi.json` holds).
     Openapi,
+    /// Manage access tokens (stored in the database as hashes).
+    Token {
+        /// What to do.
+        #[command(subcommand)]
+        action: TokenAction,
+    },
     /// Print a simulated pendulum trace as CSV: the reference truck rig of the tests
     /// (M 8000 kg on 2 tyres, e 0.25 m, J_cm 800 kg m², r_e 0.52 m, L_cp 0.22 m,
     /// Cr1 0.005, Cr2 0.004, θ₀ 0.6 rad, 500 Hz, 17-bit encoder).
@@ -46,6 +52,27 @@ pub enum Command {
         /// Random seed of the first run's sensor noise (the others follow).
         #[arg(long, default_value_t = 1)]
         seed: u64,
+    },
+}
+
+/// `rrlab token …`.
+#[derive(Debug, Clone, Subcommand)]
+pub enum TokenAction {
+    /// Create a token and print it once.
+    Create {
+        /// What it may do.
+        #[arg(long, value_enum)]
+        role: crate::auth::Role,
+        /// A name that says whose it is, e.g. "DAQ bench 3".
+        #[arg(long)]
+        name: String,
+    },
+    /// List tokens (never their values).
+    List,
+    /// Revoke a token by id or name.
+    Revoke {
+        /// The token's id or name.
+        token: String,
     },
 }
 
@@ -79,6 +106,22 @@ pub struct Config {
         global = true
     )]
     pub busy_timeout_ms: u64,
+    /// Longest a request may take before it is answered 408, in seconds.
+    #[arg(
+        long,
+        env = "RRLAB_REQUEST_TIMEOUT_S",
+        default_value_t = 300,
+        global = true
+    )]
+    pub request_timeout_s: u64,
+    /// How long an Idempotency-Key is remembered, in hours.
+    #[arg(
+        long,
+        env = "RRLAB_IDEMPOTENCY_TTL_HOURS",
+        default_value_t = 24,
+        global = true
+    )]
+    pub idempotency_ttl_hours: u32,
     /// Fill an empty database with simulated tyres, rigs and runs at start.
     #[arg(long, env = "RRLAB_DEMO", global = true)]
     pub demo: bool,
@@ -93,6 +136,8 @@ impl Config {
             database: database.into(),
             max_upload_bytes: 256 * 1024 * 1024,
             busy_timeout_ms: 10_000,
+            request_timeout_s: 300,
+            idempotency_ttl_hours: 24,
             demo: false,
         }
     }

@@ -38,7 +38,14 @@ const TYRES: &[(&str, &str, &str, &str, f64, f64)] = &[
     ),
 ];
 
-async fn call(state: &AppState, request: Request<Body>) -> anyhow::Result<(StatusCode, String)> {
+async fn call(
+    state: &AppState,
+    mut request: Request<Body>,
+) -> anyhow::Result<(StatusCode, String)> {
+    // The demo acts as the server itself: an in-process principal, no token involved.
+    request
+        .extensions_mut()
+        .insert(crate::auth::Principal::server("demo"));
     let response = router(state.clone()).oneshot(request).await?;
     let status = response.status();
     let bytes = axum::body::to_bytes(response.into_body(), usize::MAX).await?;

@@ -58,6 +58,8 @@ pub struct Tyre {
     pub model: Option<String>,
     /// When it was registered (UTC, RFC 3339).
     pub created_at: String,
+    /// The token name that created it (audit trail).
+    pub created_by: Option<String>,
 }
 
 /// A tyre as a client registers it.
@@ -339,6 +341,8 @@ pub struct Rig {
     pub calibration: RigCalibration,
     /// When it was registered (UTC, RFC 3339).
     pub created_at: String,
+    /// The token name that created it (audit trail).
+    pub created_by: Option<String>,
 }
 
 /// A rig as a client registers it: `rig_id`, optional `name`, `kind` and that kind's values.

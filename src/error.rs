@@ -77,6 +77,12 @@ pub enum ApiError {
     /// A fit that the data cannot support; each issue carries a reason code.
     #[error("fit refused")]
     FitRefused(Vec<Issue>),
+    /// No valid credentials: no token, an unknown one, or a revoked one.
+    #[error("unauthorized")]
+    Unauthorized(String),
+    /// Valid credentials without the right for this request.
+    #[error("forbidden")]
+    Forbidden(String),
     /// Too many fits are running; the client should retry after the given seconds.
     #[error("busy")]
     Busy(u64),
@@ -113,6 +119,8 @@ impl ApiError {
             Self::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
             Self::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             Self::FitRefused(_) => StatusCode::UNPROCESSABLE_ENTITY,
+            Self::Unauthorized(_) => StatusCode::UNAUTHORIZED,
+            Self::Forbidden(_) => StatusCode::FORBIDDEN,
             Self::Busy(_) => StatusCode::SERVICE_UNAVAILABLE,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -170,6 +178,8 @@ impl ApiError {
                     .to_owned(),
                 issues,
             ),
+            Self::Unauthorized(detail) => ("unauthorized", "Authentication required", detail, vec![]),
+            Self::Forbidden(detail) => ("forbidden", "Not allowed for this token", detail, vec![]),
             Self::Busy(seconds) => (
                 "busy",
                 "Server busy",
@@ -203,11 +213,18 @@ impl IntoResponse for ApiError {
             Self::Busy(seconds) => Some(*seconds),
             _ => None,
         };
+        let challenge = matches!(self, Self::Unauthorized(_));
         let body = self.problem();
         let mut response = (status, axum::Json(body)).into_response();
         response
             .headers_mut()
             .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
+        if challenge {
+            response.headers_mut().insert(
+                header::WWW_AUTHENTICATE,
+                HeaderValue::from_static("Bearer realm=\"rrlab\""),
+            );
+        }
         if let Some(seconds) = retry_after {
             response
                 .headers_mut()

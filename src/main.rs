@@ -3,7 +3,7 @@
 use clap::Parser;
 use tracing_subscriber::EnvFilter;
 
-use rrlab::config::{Cli, Command};
+use rrlab::config::{Cli, Command, TokenAction};
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
@@ -26,6 +26,7 @@ async fn main() -> anyhow::Result<()> {
             }
             return Ok(());
         }
+        Some(Command::Token { action }) => return token_command(&cli.config, action).await,
         Some(Command::Serve) | None => {}
     }
     tracing_subscriber::fmt()
@@ -43,5 +44,54 @@ async fn main() -> anyhow::Result<()> {
         database = %config.database.display(),
         "rrlab listening; API under /api/v1"
     );
-    rrlab::app::serve(listener, config, rrlab::app::shutdown_signal()).await
+    let (db, bootstrap) = rrlab::app::prepare(&config).await?;
+    if let Some(bootstrap) = bootstrap {
+        // Shown once, on the terminal, never through the log.
+        println!(
+            "\nFirst start: an admin token was created and written to {} (readable by you only):\n\n    {}\n\nUse it as `Authorization: Bearer <token>`; create more with `rrlab token create`.\n",
+            bootstrap.file.display(),
+            bootstrap.token
+        );
+    }
+    rrlab::app::run(listener, db, config, rrlab::app::shutdown_signal()).await
+}
+
+async fn token_command(config: &rrlab::config::Config, action: TokenAction) -> anyhow::Result<()> {
+    let db = rrlab::db::open(config).await?;
+    match action {
+        TokenAction::Create { role, name } => {
+            let token = rrlab::auth::new_token();
+            let info =
+                rrlab::db::tokens::create(&db, name.trim(), role, &token, "rrlab token create")
+                    .await?;
+            println!("{token}");
+            eprintln!(
+                "token {} '{}' ({}) created; it is shown only this once",
+                info.token_id,
+                info.name,
+                info.role.as_str()
+            );
+        }
+        TokenAction::List => {
+            for t in rrlab::db::tokens::list(&db).await? {
+                println!(
+                    "{}\t{}\t{}\tcreated {}\tlast used {}\t{}",
+                    t.token_id,
+                    t.role.as_str(),
+                    t.name,
+                    t.created_at,
+                    t.last_used_at.as_deref().unwrap_or("never"),
+                    t.revoked_at
+                        .map_or_else(|| "active".to_owned(), |at| format!("revoked {at}"))
+                );
+            }
+        }
+        TokenAction::Revoke { token } => {
+            let n = rrlab::db::tokens::revoke(&db, &token).await?;
+            anyhow::ensure!(n > 0, "no active token with id or name '{token}'");
+            eprintln!("revoked {n} token(s)");
+        }
+    }
+    db.close().await;
+    Ok(())
 }

@@ -37,7 +37,14 @@ use crate::{db, domain, error, http, issue, trace};
         crate::web::fit_plot,
         crate::web::trace_plot,
         crate::web::history_plot,
+        http::tokens::create,
+        http::tokens::list,
+        http::tokens::revoke,
+        http::tokens::delete_trace,
+        http::tokens::delete_fit,
     ),
+    modifiers(&BearerScheme),
+    security(("bearer" = [])),
     components(schemas(
         error::Problem,
         issue::Issue,
@@ -57,9 +64,24 @@ use crate::{db, domain, error, http, issue, trace};
         (name = "fits", description = "Estimations over stored traces"),
         (name = "history", description = "Tyre histories, external results and comparisons"),
         (name = "figures", description = "SVG figures of traces, fits and histories"),
+        (name = "access", description = "Tokens (admin). Roles: reader reads everything; technician also uploads traces, runs fits, registers tyres and posts results; admin also registers rigs and calibrations, manages tokens and deletes. Every route but health and this document needs `Authorization: Bearer <token>`: 401 without a valid token, 403 without the role."),
     )
 )]
 pub struct ApiDoc;
+
+/// Declares the bearer-token scheme every protected route uses.
+struct BearerScheme;
+
+impl utoipa::Modify for BearerScheme {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
+        let components = openapi.components.get_or_insert_with(Default::default);
+        components.add_security_scheme(
+            "bearer",
+            SecurityScheme::Http(Http::builder().scheme(HttpAuthScheme::Bearer).description(Some("An rrlab token: `rrlab token create`, or the first-start admin token file beside the database")).build()),
+        );
+    }
+}
 
 /// The document as pretty-printed JSON with a trailing newline, exactly as committed.
 pub fn document() -> String {

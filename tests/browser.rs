@@ -22,8 +22,27 @@ async fn a_new_lab_works_from_the_browser_alone() {
     let app = TestApp::spawn().await;
     let files = tempfile::tempdir().expect("temp dir");
 
-    // A tyre, through its form.
+    // Signing in: a page without a session leads to the sign-in form, a wrong token is
+    // refused there, a valid token opens a session and returns to the page.
+    let admin = app.token("admin", "lab admin at the bench").await;
     browser.goto(&app.url("/tyres/new")).await;
+    browser.wait_for("#signin", Duration::from_secs(10)).await;
+    browser.fill("#token", "rrlab_not_a_token").await;
+    browser.click("#signin button[type=submit]").await;
+    let refused = browser
+        .wait_for("#signin-error", Duration::from_secs(10))
+        .await;
+    assert!(refused.text().await.unwrap_or_default().contains("unknown"));
+    browser.fill("#token", &admin).await;
+    browser.screenshot("00-sign-in").await;
+    browser.click("#signin button[type=submit]").await;
+    browser.wait_for("#new-tyre", Duration::from_secs(10)).await;
+    assert!(
+        browser.current_url().await.ends_with("/tyres/new"),
+        "back where the browser wanted to go"
+    );
+
+    // A tyre, through its form.
     browser.fill("#tyre_id", "BT-1").await;
     browser.select_option("#class", "C3").await;
     browser.fill("#load_index", "156").await;
@@ -140,6 +159,13 @@ async fn a_new_lab_works_from_the_browser_alone() {
         "entered values are kept"
     );
     browser.screenshot("05-bad-file").await;
+
+    // Signing out ends the session: pages lead to the sign-in form again.
+    browser.goto(&app.url("/signout")).await;
+    browser.click("#signout button[type=submit]").await;
+    browser.wait_for("#signin", Duration::from_secs(10)).await;
+    browser.goto(&app.url("/tyres/BT-1")).await;
+    browser.wait_for("#signin", Duration::from_secs(10)).await;
     browser.close().await;
     assert_eq!(
         app.stored_rows().await,

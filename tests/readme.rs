@@ -42,21 +42,38 @@ async fn readme_curl_examples_work_verbatim() {
     )
     .expect("symlink");
     assert!(blocks.len() >= 8, "found {} curl blocks", blocks.len());
-    let mut outputs = Vec::new();
-    for (heading, block) in &blocks {
-        let script = block.replace("localhost:8080", &address);
-        let output = tokio::process::Command::new("bash")
-            .args(["-euo", "pipefail", "-c", &script])
-            .current_dir(work.path())
-            .output()
-            .await
-            .expect("bash");
-        let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
-        assert!(
-            output.status.success(),
-            "{heading}\n{block}\nfailed: {}",
-            String::from_utf8_lossy(&output.stderr)
-        );
+    // The README's blocks run in one shell, in order, as a user pastes them; a marker line
+    // between them splits the output again.
+    std::fs::write(
+        work.path().join("rrlab.sqlite.admin-token"),
+        format!("{}\n", app.admin_token),
+    )
+    .expect("token file");
+    const MARK: &str = "=====rrlab-readme-block=====";
+    let script: String = blocks
+        .iter()
+        .map(|(_, block)| {
+            format!(
+                "{}\necho\necho {MARK}\n",
+                block.replace("localhost:8080", &address)
+            )
+        })
+        .collect();
+    let output = tokio::process::Command::new("bash")
+        .args(["-euo", "pipefail", "-c", &script])
+        .current_dir(work.path())
+        .output()
+        .await
+        .expect("bash");
+    let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
+    assert!(
+        output.status.success(),
+        "the README's commands failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let outputs: Vec<String> = stdout.split(MARK).map(str::to_owned).collect();
+    assert_eq!(outputs.len(), blocks.len() + 1, "every block ran");
+    for ((heading, block), stdout) in blocks.iter().zip(&outputs) {
         let problem = stdout
             .find("\"type\":\"urn:rrlab:problem")
             .map(|at| &stdout[at.saturating_sub(20)..(at + 400).min(stdout.len())]);
@@ -75,7 +92,6 @@ async fn readme_curl_examples_work_verbatim() {
                 "{heading}\n{block}\nanswered with a problem: {problem:?}"
             );
         }
-        outputs.push(stdout);
     }
     let all = outputs.join("\n");
     let example = std::fs::read(concat!(

@@ -35,6 +35,8 @@ pub struct Fit {
     pub standards: Option<StandardsSummary>,
     /// When the fit ran (UTC, RFC 3339).
     pub created_at: String,
+    /// The token name that ran it (audit trail).
+    pub created_by: Option<String>,
 }
 
 /// What is stored for a new fit.
@@ -55,6 +57,8 @@ pub struct NewFit<'a> {
     pub conditions: [Option<f64>; 3],
     /// When the runs were made (the newest trace's upload time).
     pub measured_at: &'a str,
+    /// The token name running it.
+    pub created_by: &'a str,
 }
 
 fn from_row(row: &SqliteRow, trace_ids: Vec<i64>) -> Result<Fit, sqlx::Error> {
@@ -72,6 +76,7 @@ fn from_row(row: &SqliteRow, trace_ids: Vec<i64>) -> Result<Fit, sqlx::Error> {
         report: json_column(row, "report")?,
         standards: json_column(row, "standards")?,
         created_at: row.try_get("created_at")?,
+        created_by: row.try_get("created_by")?,
     })
 }
 
@@ -95,8 +100,8 @@ pub async fn insert(db: &SqlitePool, new: NewFit<'_>) -> DbResult<Fit> {
         "insert into fit (model, model_version, tyre_id, rig_id, options, rig_snapshot, report, standards,
              trace_key, load_n, pressure_kpa, ambient_c, measured_at,
              steady_name, cr_steady, cr_steady_se, cr_steady_lo, cr_steady_hi,
-             transient_name, transient, transient_se, transient_lo, transient_hi, warnings)
-         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning *",
+             transient_name, transient, transient_se, transient_lo, transient_hi, warnings, created_by)
+         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning *",
     )
     .bind(new.model.as_str())
     .bind(&new.outcome.report.model_version)
@@ -122,6 +127,7 @@ pub async fn insert(db: &SqlitePool, new: NewFit<'_>) -> DbResult<Fit> {
     .bind(transient.map(|p| p.ci95[0]))
     .bind(transient.map(|p| p.ci95[1]))
     .bind(to_json(&new.outcome.report.warnings)?)
+    .bind(new.created_by)
     .fetch_one(&mut *tx)
     .await?;
     let fit_id: i64 = row.try_get("fit_id")?;
@@ -140,7 +146,7 @@ pub async fn insert(db: &SqlitePool, new: NewFit<'_>) -> DbResult<Fit> {
 
 /// One fit by id.
 pub async fn get(db: &SqlitePool, fit_id: i64) -> DbResult<Option<Fit>> {
-    let Some(row) = sqlx::query("select * from fit where fit_id = ?")
+    let Some(row) = sqlx::query("select * from fit where fit_id = ? and deleted_at is null")
         .bind(fit_id)
         .fetch_optional(db)
         .await?

@@ -74,7 +74,7 @@ const ENTRY_COLUMNS: &str = "
            steady_name, cr_steady, cr_steady_se, cr_steady_lo, cr_steady_hi,
            transient_name, transient, transient_se, transient_lo, transient_hi,
            warnings, null as source_system
-      from fit where tyre_id = ?1 and {filter}
+      from fit where tyre_id = ?1 and deleted_at is null and {filter}
     union all
     select 'external', result_id, method, measured_at, coalesce(cast(trace_id as text), ''),
            load_n, pressure_kpa, ambient_c, speed_kmh,

@@ -5,6 +5,7 @@ mod blob;
 pub mod fits;
 pub mod history;
 pub mod rigs;
+pub mod tokens;
 pub mod traces;
 pub mod tyres;
 

@@ -13,19 +13,21 @@ fn from_row(row: &SqliteRow) -> Result<Rig, sqlx::Error> {
         name: row.try_get("name")?,
         calibration: json_column::<RigCalibration>(row, "calibration")?,
         created_at: row.try_get("created_at")?,
+        created_by: row.try_get("created_by")?,
     })
 }
 
 /// Registers a rig; [`DbError::Duplicate`] when the id is taken.
-pub async fn insert(db: &SqlitePool, rig: &ValidRig) -> DbResult<Rig> {
+pub async fn insert(db: &SqlitePool, rig: &ValidRig, created_by: &str) -> DbResult<Rig> {
     let calibration = to_json(&rig.calibration)?;
     let row = sqlx::query(
-        "insert into rig (rig_id, kind, name, calibration) values (?, ?, ?, ?) returning *",
+        "insert into rig (rig_id, kind, name, calibration, created_by) values (?, ?, ?, ?, ?) returning *",
     )
     .bind(&rig.rig_id)
     .bind(rig.calibration.kind().as_str())
     .bind(&rig.name)
     .bind(calibration)
+    .bind(created_by)
     .fetch_one(db)
     .await
     .map_err(|err| {

@@ -69,6 +69,8 @@ pub struct TraceSummary {
     pub raw_bytes: i64,
     /// When it was stored (UTC, RFC 3339).
     pub uploaded_at: String,
+    /// The token name that uploaded it (audit trail).
+    pub created_by: Option<String>,
 }
 
 /// Everything stored for one upload.
@@ -87,6 +89,8 @@ pub struct NewTrace<'a> {
     pub content_type: &'a str,
     /// File name, if given.
     pub file_name: Option<&'a str>,
+    /// The token name uploading it.
+    pub created_by: &'a str,
 }
 
 fn from_row(row: &SqliteRow) -> Result<TraceSummary, sqlx::Error> {
@@ -122,6 +126,7 @@ fn from_row(row: &SqliteRow) -> Result<TraceSummary, sqlx::Error> {
         raw_sha256: row.try_get("raw_sha256")?,
         raw_bytes: row.try_get("raw_bytes")?,
         uploaded_at: row.try_get("uploaded_at")?,
+        created_by: row.try_get("created_by")?,
     })
 }
 
@@ -136,8 +141,8 @@ pub async fn insert(db: &SqlitePool, new: NewTrace<'_>) -> DbResult<TraceSummary
         "insert into trace (kind, tyre_id, rig_id, load_n, pressure_kpa, ambient_c, contact_patch_m,
              tyre_inertia_kg_m2, tyre_rolling_radius_m, t_since_warmup_s, direction, operator, notes,
              upload_format, content_type, file_name, source_columns, sample_count, t_start_s,
-             duration_s, sample_rate_hz, raw_sha256, raw_bytes)
-         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning *",
+             duration_s, sample_rate_hz, raw_sha256, raw_bytes, created_by)
+         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning *",
     )
     .bind(meta.kind.as_str())
     .bind(&meta.tyre_id)
@@ -162,6 +167,7 @@ pub async fn insert(db: &SqlitePool, new: NewTrace<'_>) -> DbResult<TraceSummary
     .bind(new.trace.sample_rate_hz())
     .bind(new.raw_sha256)
     .bind(raw_len)
+    .bind(new.created_by)
     .fetch_one(&mut *tx)
     .await?;
     let summary = from_row(&row)?;
@@ -199,7 +205,7 @@ pub async fn insert(db: &SqlitePool, new: NewTrace<'_>) -> DbResult<TraceSummary
 
 /// One trace's summary.
 pub async fn get(db: &SqlitePool, trace_id: i64) -> DbResult<Option<TraceSummary>> {
-    let row = sqlx::query("select * from trace where trace_id = ?")
+    let row = sqlx::query("select * from trace where trace_id = ? and deleted_at is null")
         .bind(trace_id)
         .fetch_optional(db)
         .await?;
@@ -253,7 +259,7 @@ pub async fn list(
 ) -> DbResult<Vec<TraceSummary>> {
     let rows = sqlx::query(
         "select * from trace
-         where (?1 is null or tyre_id = ?1) and (?2 is null or kind = ?2) and trace_id < ?3
+         where deleted_at is null and (?1 is null or tyre_id = ?1) and (?2 is null or kind = ?2) and trace_id < ?3
          order by trace_id desc limit ?4",
     )
     .bind(&filter.tyre_id)

@@ -17,14 +17,15 @@ fn from_row(row: &SqliteRow) -> Result<Tyre, sqlx::Error> {
         manufacturer: row.try_get("manufacturer")?,
         model: row.try_get("model")?,
         created_at: row.try_get("created_at")?,
+        created_by: row.try_get("created_by")?,
     })
 }
 
 /// Registers a tyre; [`DbError::Duplicate`] when the id is taken.
-pub async fn insert(db: &SqlitePool, tyre: &ValidTyre) -> DbResult<Tyre> {
+pub async fn insert(db: &SqlitePool, tyre: &ValidTyre, created_by: &str) -> DbResult<Tyre> {
     let row = sqlx::query(
-        "insert into tyre (tyre_id, designation, class, load_index, manufacturer, model)
-         values (?, ?, ?, ?, ?, ?) returning *",
+        "insert into tyre (tyre_id, designation, class, load_index, manufacturer, model, created_by)
+         values (?, ?, ?, ?, ?, ?, ?) returning *",
     )
     .bind(&tyre.tyre_id)
     .bind(&tyre.designation)
@@ -32,6 +33,7 @@ pub async fn insert(db: &SqlitePool, tyre: &ValidTyre) -> DbResult<Tyre> {
     .bind(tyre.load_index.map(i64::from))
     .bind(&tyre.manufacturer)
     .bind(&tyre.model)
+    .bind(created_by)
     .fetch_one(db)
     .await
     .map_err(|err| {

@@ -2,15 +2,16 @@
 
 use std::time::Duration;
 
-use axum::Json;
 use axum::extract::{Path, State};
 use axum::response::Response;
+use axum::{Extension, Json};
 use serde::Deserialize;
 use utoipa::ToSchema;
 
 use super::{ApiJson, created};
 use crate::analysis::{self, FitInput, FitRefusal, FitTrace, Model};
 use crate::app::AppState;
+use crate::auth::Principal;
 use crate::db::fits::{Fit, NewFit};
 use crate::db::{self};
 use crate::domain::{Rig, RigCalibration, Tyre};
@@ -74,14 +75,28 @@ pub fn refusal_error(refusal: FitRefusal) -> ApiError {
 }
 
 /// Runs a fit off the async runtime, bounded by the fit workers, and stores it.
-pub async fn fit_and_store(
-    state: &AppState,
-    model: Model,
-    traces: Vec<FitTrace>,
-    rig: Rig,
-    tyre: Tyre,
-    options: serde_json::Value,
-) -> ApiResult<Fit> {
+/// One fit to run: the model, its traces with their rig and tyre, and the options as sent.
+pub struct FitJob {
+    /// The model.
+    pub model: Model,
+    /// The traces, in the order given.
+    pub traces: Vec<FitTrace>,
+    /// Their rig.
+    pub rig: Rig,
+    /// Their tyre.
+    pub tyre: Tyre,
+    /// Options as sent (`null` or `{}` for defaults).
+    pub options: serde_json::Value,
+}
+
+pub async fn fit_and_store(state: &AppState, job: FitJob, created_by: &str) -> ApiResult<Fit> {
+    let FitJob {
+        model,
+        traces,
+        rig,
+        tyre,
+        options,
+    } = job;
     let trace_ids: Vec<i64> = traces.iter().map(|t| t.summary.trace_id).collect();
     let Some(first) = traces.first().map(|t| &t.summary.meta) else {
         return Err(ApiError::invalid(
@@ -128,6 +143,7 @@ pub async fn fit_and_store(
             trace_ids: &trace_ids,
             conditions,
             measured_at: &measured_at,
+            created_by,
         },
     )
     .await?;
@@ -233,6 +249,7 @@ pub async fn load_traces(
     ))]
 pub async fn create(
     State(state): State<AppState>,
+    Extension(principal): Extension<Principal>,
     ApiJson(request): ApiJson<FitRequest>,
 ) -> ApiResult<Response> {
     let (traces, rig, tyre) = load_traces(&state, &request.trace_ids).await?;
@@ -249,7 +266,14 @@ pub async fn create(
             )
         })?,
     };
-    let fit = fit_and_store(&state, model, traces, rig, tyre, request.options).await?;
+    let job = FitJob {
+        model,
+        traces,
+        rig,
+        tyre,
+        options: request.options,
+    };
+    let fit = fit_and_store(&state, job, &principal.name).await?;
     Ok(created(format!("/api/v1/fits/{}", fit.fit_id), fit))
 }
 

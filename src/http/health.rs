@@ -21,7 +21,7 @@ pub struct Health {
 }
 
 /// Liveness and database check.
-#[utoipa::path(get, path = "/api/v1/health", tag = "service",
+#[utoipa::path(get, path = "/api/v1/health", tag = "service", security(()),
     responses((status = 200, description = "The server and its database answer", body = Health)))]
 pub async fn health(State(state): State<AppState>) -> ApiResult<Json<Health>> {
     let sqlite_version: String = sqlx::query_scalar("select sqlite_version()")
@@ -36,7 +36,7 @@ pub async fn health(State(state): State<AppState>) -> ApiResult<Json<Health>> {
 }
 
 /// The OpenAPI document of this server (the same as `api/openapi.json`).
-#[utoipa::path(get, path = "/api/v1/openapi.json", tag = "service",
+#[utoipa::path(get, path = "/api/v1/openapi.json", tag = "service", security(()),
     responses((status = 200, description = "OpenAPI 3.1 document", content_type = "application/json")))]
 pub async fn openapi() -> impl IntoResponse {
     Json(crate::openapi::ApiDoc::openapi())

@@ -1,10 +1,13 @@
 //! HTTP handlers, one file per resource. A handler extracts, validates, calls and responds:
 //! no SQL (that is `db`) and no maths (that is `estimate`).
 
+pub mod auth;
 pub mod fits;
 pub mod health;
 pub mod history;
+pub mod idempotency;
 pub mod rigs;
+pub mod tokens;
 pub mod traces;
 pub mod tyres;
 

@@ -1,14 +1,15 @@
 //! `/api/v1/rigs`: the rig register.
 
-use axum::Json;
 use axum::extract::{Path, State};
 use axum::response::Response;
+use axum::{Extension, Json};
 use serde::Serialize;
 use utoipa::ToSchema;
 
 use super::{ApiJson, ApiQuery, PageParams, created};
 use crate::analysis;
 use crate::app::AppState;
+use crate::auth::Principal;
 use crate::db::rigs::RigParasitic;
 use crate::db::{self, Page};
 use crate::domain::{NewRig, Rig};
@@ -34,13 +35,14 @@ pub struct RigList {
     ))]
 pub async fn create(
     State(state): State<AppState>,
+    Extension(principal): Extension<Principal>,
     ApiJson(new): ApiJson<NewRig>,
 ) -> ApiResult<Response> {
     let rig = new.validate().map_err(|issues| ApiError::Validation {
         detail: "The rig cannot be registered as sent.".into(),
         issues,
     })?;
-    let rig = db::rigs::insert(&state.db, &rig).await?;
+    let rig = db::rigs::insert(&state.db, &rig, &principal.name).await?;
     Ok(created(format!("/api/v1/rigs/{}", rig.rig_id), rig))
 }
 

@@ -1,17 +1,19 @@
 //! `/api/v1/traces`: upload in three forms, summaries, samples and the raw bytes.
 
-use axum::Json;
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Multipart, Path, Query, Request, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
+use axum::{Extension, Json};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use utoipa::{IntoParams, ToSchema};
 
+use super::fits::FitJob;
 use super::{ApiQuery, has_media_type, read_body};
 use crate::analysis::{FitTrace, Model};
 use crate::app::AppState;
+use crate::auth::Principal;
 use crate::db::fits::Fit;
 use crate::db::traces::{NewTrace, TraceFilter, TraceSummary, UploadFormat};
 use crate::db::{self, Page};
@@ -277,10 +279,14 @@ fn parse_samples(
         (status = 415, description = "Not CSV, JSON or a multipart form", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid metadata or samples; each error names its line/column or field", body = Problem, content_type = "application/problem+json"),
     ))]
-pub async fn upload(State(state): State<AppState>, req: Request) -> ApiResult<Response> {
+pub async fn upload(
+    State(state): State<AppState>,
+    Extension(principal): Extension<Principal>,
+    req: Request,
+) -> ApiResult<Response> {
     let mut issues = Issues::new();
     let upload = read_upload(&state, req, &mut issues).await?;
-    let stored = ingest(&state, upload, issues).await?;
+    let stored = ingest(&state, upload, issues, &principal).await?;
     Ok(super::created(
         format!("/api/v1/traces/{}", stored.trace.trace_id),
         stored,
@@ -294,6 +300,7 @@ pub async fn ingest(
     state: &AppState,
     upload: Upload,
     mut issues: Issues,
+    principal: &Principal,
 ) -> ApiResult<UploadResponse> {
     let meta = upload.meta.validate(&mut issues);
     let (rig, tyre) = match &meta {
@@ -329,6 +336,7 @@ pub async fn ingest(
             upload_format: upload.format,
             content_type,
             file_name: upload.file_name.as_deref(),
+            created_by: &principal.name,
         },
     )
     .await?;
@@ -343,7 +351,14 @@ pub async fn ingest(
                 summary: summary.clone(),
                 trace,
             }];
-            default_fit(state, model, traces, rig, tyre).await
+            let job = FitJob {
+                model,
+                traces,
+                rig,
+                tyre,
+                options: serde_json::json!({}),
+            };
+            default_fit(state, job, &principal.name).await
         }
         _ => (None, vec![]),
     };
@@ -356,14 +371,8 @@ pub async fn ingest(
 
 /// The default fit of a stored upload. The trace is stored whatever happens here, so a fit
 /// that cannot be made is reported beside it, never as a failed upload.
-async fn default_fit(
-    state: &AppState,
-    model: Model,
-    traces: Vec<FitTrace>,
-    rig: Rig,
-    tyre: Tyre,
-) -> (Option<Fit>, Vec<Issue>) {
-    match super::fits::fit_and_store(state, model, traces, rig, tyre, serde_json::json!({})).await {
+async fn default_fit(state: &AppState, job: FitJob, created_by: &str) -> (Option<Fit>, Vec<Issue>) {
+    match super::fits::fit_and_store(state, job, created_by).await {
         Ok(fit) => (Some(fit), vec![]),
         Err(ApiError::FitRefused(issues) | ApiError::Validation { issues, .. }) => (None, issues),
         Err(ApiError::Busy(_)) => (

@@ -1,13 +1,14 @@
 //! `/api/v1/tyres`: the tyre register.
 
-use axum::Json;
 use axum::extract::{Path, State};
 use axum::response::Response;
+use axum::{Extension, Json};
 use serde::Serialize;
 use utoipa::ToSchema;
 
 use super::{ApiJson, ApiQuery, PageParams, created};
 use crate::app::AppState;
+use crate::auth::Principal;
 use crate::db::{self, Page};
 use crate::domain::{NewTyre, Tyre};
 use crate::error::{ApiError, ApiResult, Problem};
@@ -31,13 +32,14 @@ pub struct TyreList {
     ))]
 pub async fn create(
     State(state): State<AppState>,
+    Extension(principal): Extension<Principal>,
     ApiJson(new): ApiJson<NewTyre>,
 ) -> ApiResult<Response> {
     let tyre = new.validate().map_err(|issues| ApiError::Validation {
         detail: "The tyre cannot be registered as sent.".into(),
         issues,
     })?;
-    let tyre = db::tyres::insert(&state.db, &tyre).await?;
+    let tyre = db::tyres::insert(&state.db, &tyre, &principal.name).await?;
     Ok(created(format!("/api/v1/tyres/{}", tyre.tyre_id), tyre))
 }
 

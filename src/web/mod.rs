@@ -16,6 +16,7 @@ use axum::routing::get;
 use maud::{Markup, html};
 
 use crate::app::AppState;
+use crate::auth::{Principal, Role};
 use crate::db::traces::UploadFormat;
 use crate::db::{self, Page};
 use crate::domain::{NewRig, NewTyre, RigCalibration};
@@ -80,13 +81,15 @@ pub fn pages() -> Router<AppState> {
         .route("/traces/{trace_id}", get(trace_page))
         .route("/fits/{fit_id}", get(fit_page))
         .route("/compare", get(compare_page))
+        .route("/signin", get(signin_form).post(signin_submit))
+        .route("/signout", get(signout_form).post(signout_submit))
 }
 
 fn page(markup: Markup) -> Response {
     markup.into_response()
 }
 
-async fn home(State(state): State<AppState>) -> PageResult {
+async fn home(SignedIn(_): SignedIn, State(state): State<AppState>) -> PageResult {
     let traces = db::traces::list(
         &state.db,
         &Default::default(),
@@ -129,12 +132,22 @@ async fn register(
     Ok((tyres, rigs))
 }
 
-async fn upload_form(State(state): State<AppState>) -> PageResult {
+async fn upload_form(SignedIn(session): SignedIn, State(state): State<AppState>) -> PageResult {
     let (tyres, rigs) = register(&state).await?;
-    Ok(page(pages::upload_form(&tyres, &rigs, &[], &[])))
+    Ok(page(pages::upload_form(
+        &session.csrf,
+        &tyres,
+        &rigs,
+        &[],
+        &[],
+    )))
 }
 
-async fn upload_submit(State(state): State<AppState>, mut form: Multipart) -> PageResult {
+async fn upload_submit(
+    SignedIn(session): SignedIn,
+    State(state): State<AppState>,
+    mut form: Multipart,
+) -> PageResult {
     let mut values: Vec<(String, String)> = Vec::new();
     let mut file: Option<(axum::body::Bytes, Option<String>)> = None;
     let malformed = |err: axum::extract::multipart::MultipartError| {
@@ -156,6 +169,8 @@ async fn upload_submit(State(state): State<AppState>, mut form: Multipart) -> Pa
             values.push((name, field.text().await.map_err(malformed)?));
         }
     }
+    session.check(&values, Role::Technician)?;
+    values.retain(|(k, _)| k != "csrf");
     let mut issues = Issues::new();
     let meta = RawMeta::from_pairs(
         values.iter().map(|(k, v)| (k.as_str(), v.as_str())),
@@ -175,7 +190,7 @@ async fn upload_submit(State(state): State<AppState>, mut form: Multipart) -> Pa
                 format: UploadFormat::Multipart,
                 file_name: file_name.filter(|n| !n.is_empty()),
             };
-            crate::http::traces::ingest(&state, upload, issues).await
+            crate::http::traces::ingest(&state, upload, issues, &session.principal).await
         }
     };
     match outcome {
@@ -187,7 +202,7 @@ async fn upload_submit(State(state): State<AppState>, mut form: Multipart) -> Pa
             let (tyres, rigs) = register(&state).await?;
             Ok((
                 StatusCode::UNPROCESSABLE_ENTITY,
-                pages::upload_form(&tyres, &rigs, &values, &issues),
+                pages::upload_form(&session.csrf, &tyres, &rigs, &values, &issues),
             )
                 .into_response())
         }
@@ -195,8 +210,8 @@ async fn upload_submit(State(state): State<AppState>, mut form: Multipart) -> Pa
     }
 }
 
-async fn tyre_form() -> Response {
-    page(pages::tyre_form(&[], &[]))
+async fn tyre_form(SignedIn(session): SignedIn) -> Response {
+    page(pages::tyre_form(&session.csrf, &[], &[]))
 }
 
 fn value<'a>(values: &'a [(String, String)], name: &str) -> Option<&'a str> {
@@ -222,9 +237,11 @@ fn number<T: std::str::FromStr>(
 }
 
 async fn tyre_submit(
+    SignedIn(session): SignedIn,
     State(state): State<AppState>,
     axum::Form(values): axum::Form<Vec<(String, String)>>,
 ) -> PageResult {
+    session.check(&values, Role::Technician)?;
     let mut issues = Issues::new();
     let load_index = number::<i64>(&values, "load_index", &mut issues);
     let new = NewTyre {
@@ -236,7 +253,7 @@ async fn tyre_submit(
         model: value(&values, "model").map(str::to_owned),
     };
     let result = match (new.validate(), issues.is_empty()) {
-        (Ok(valid), true) => db::tyres::insert(&state.db, &valid)
+        (Ok(valid), true) => db::tyres::insert(&state.db, &valid, &session.principal.name)
             .await
             .map_err(ApiError::from),
         (Ok(_), false) => Err(ApiError::Validation {
@@ -252,26 +269,28 @@ async fn tyre_submit(
         Ok(tyre) => Ok(Redirect::to(&format!("/tyres/{}", tyre.tyre_id)).into_response()),
         Err(ApiError::Validation { issues, .. }) => Ok((
             StatusCode::UNPROCESSABLE_ENTITY,
-            pages::tyre_form(&values, &issues),
+            pages::tyre_form(&session.csrf, &values, &issues),
         )
             .into_response()),
         Err(ApiError::Conflict(detail)) => Ok((
             StatusCode::CONFLICT,
-            pages::tyre_form(&values, &[Issue::field("tyre_id", detail)]),
+            pages::tyre_form(&session.csrf, &values, &[Issue::field("tyre_id", detail)]),
         )
             .into_response()),
         Err(other) => Err(other.into()),
     }
 }
 
-async fn rig_form() -> Response {
-    page(pages::rig_form(&[], &[]))
+async fn rig_form(SignedIn(session): SignedIn) -> Response {
+    page(pages::rig_form(&session.csrf, &[], &[]))
 }
 
 async fn rig_submit(
+    SignedIn(session): SignedIn,
     State(state): State<AppState>,
     axum::Form(values): axum::Form<Vec<(String, String)>>,
 ) -> PageResult {
+    session.check(&values, Role::Admin)?;
     let mut issues = Issues::new();
     let required = |name: &str, issues: &mut Issues| {
         let v = number::<f64>(&values, name, issues);
@@ -309,7 +328,7 @@ async fn rig_submit(
                 calibration,
             };
             match new.validate() {
-                Ok(valid) => db::rigs::insert(&state.db, &valid)
+                Ok(valid) => db::rigs::insert(&state.db, &valid, &session.principal.name)
                     .await
                     .map_err(ApiError::from),
                 Err(found) => Err(ApiError::Validation {
@@ -327,12 +346,12 @@ async fn rig_submit(
         Ok(_) => Ok(Redirect::to("/upload").into_response()),
         Err(ApiError::Validation { issues, .. }) => Ok((
             StatusCode::UNPROCESSABLE_ENTITY,
-            pages::rig_form(&values, &issues),
+            pages::rig_form(&session.csrf, &values, &issues),
         )
             .into_response()),
         Err(ApiError::Conflict(detail)) => Ok((
             StatusCode::CONFLICT,
-            pages::rig_form(&values, &[Issue::field("rig_id", detail)]),
+            pages::rig_form(&session.csrf, &values, &[Issue::field("rig_id", detail)]),
         )
             .into_response()),
         Err(other) => Err(other.into()),
@@ -346,7 +365,11 @@ fn not_found(what: &'static str, id: &str) -> PageError {
     })
 }
 
-async fn trace_page(State(state): State<AppState>, Path(trace_id): Path<String>) -> PageResult {
+async fn trace_page(
+    SignedIn(_): SignedIn,
+    State(state): State<AppState>,
+    Path(trace_id): Path<String>,
+) -> PageResult {
     let id: i64 = trace_id
         .parse()
         .map_err(|_| not_found("trace", &trace_id))?;
@@ -396,7 +419,11 @@ async fn load_fit(
     Ok((fit, traces))
 }
 
-async fn fit_page(State(state): State<AppState>, Path(fit_id): Path<String>) -> PageResult {
+async fn fit_page(
+    SignedIn(_): SignedIn,
+    State(state): State<AppState>,
+    Path(fit_id): Path<String>,
+) -> PageResult {
     let (fit, traces) = load_fit(&state, &fit_id).await?;
     let report = std::sync::Arc::new(fit.report.clone());
     let traces = std::sync::Arc::new(traces);
@@ -418,6 +445,7 @@ async fn fit_page(State(state): State<AppState>, Path(fit_id): Path<String>) -> 
 }
 
 async fn tyre_page(
+    SignedIn(_): SignedIn,
     State(state): State<AppState>,
     Path(tyre_id): Path<String>,
     ApiQuery(params): ApiQuery<HistoryParams>,
@@ -434,6 +462,7 @@ async fn tyre_page(
 }
 
 async fn compare_page(
+    SignedIn(_): SignedIn,
     State(state): State<AppState>,
     ApiQuery(params): ApiQuery<HistoryParams>,
 ) -> PageResult {
@@ -547,4 +576,167 @@ pub async fn history_plot(
         Ok(entries) => svg_response(render(move || figures::history_figure(&entries)).await),
         Err(err) => err.into_response(),
     }
+}
+
+/// The cookie that carries a browser session id.
+pub const SESSION_COOKIE: &str = "rrlab_session";
+
+/// How long a browser session lasts.
+const SESSION_HOURS: u32 = 12;
+
+/// A signed-in browser: who, and the CSRF value its forms must echo.
+#[derive(Debug, Clone)]
+pub struct Session {
+    /// The token the browser signed in with.
+    pub principal: Principal,
+    /// The per-session value every form post carries in its `csrf` field.
+    pub csrf: String,
+}
+
+fn session_id(headers: &axum::http::HeaderMap) -> Option<String> {
+    headers
+        .get_all(header::COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .filter_map(|pair| pair.trim().split_once('='))
+        .find(|(name, _)| *name == SESSION_COOKIE)
+        .map(|(_, value)| value.to_owned())
+}
+
+/// Attaches the [`Session`] of a signed-in browser to page requests.
+pub async fn attach_session(
+    State(state): State<AppState>,
+    mut req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    if let Some(id) = session_id(req.headers()) {
+        match db::tokens::session(&state.db, &id).await {
+            Ok(Some((principal, csrf))) => {
+                req.extensions_mut().insert(Session { principal, csrf });
+            }
+            Ok(None) => {}
+            Err(err) => return PageError::from(err).into_response(),
+        }
+    }
+    next.run(req).await
+}
+
+/// A page that needs a signed-in browser; otherwise the browser is sent to sign in.
+pub struct SignedIn(pub Session);
+
+impl<S: Send + Sync> axum::extract::FromRequestParts<S> for SignedIn {
+    type Rejection = Response;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        _state: &S,
+    ) -> Result<Self, Self::Rejection> {
+        match parts.extensions.get::<Session>() {
+            Some(session) => Ok(Self(session.clone())),
+            None => {
+                let next = parts.uri.path_and_query().map_or("/", |p| p.as_str());
+                let target: String = form_urlencoded_component(next);
+                Err(Redirect::to(&format!("/signin?next={target}")).into_response())
+            }
+        }
+    }
+}
+
+fn form_urlencoded_component(text: &str) -> String {
+    text.bytes()
+        .map(|b| match b {
+            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'_' | b'.' | b'~' | b'/' => {
+                (b as char).to_string()
+            }
+            _ => format!("%{b:02X}"),
+        })
+        .collect()
+}
+
+impl Session {
+    /// Checks a form post: its `csrf` field must be this session's, and the token's role must
+    /// suffice.
+    pub fn check(&self, values: &[(String, String)], required: Role) -> Result<(), PageError> {
+        let sent = values
+            .iter()
+            .find(|(k, _)| k == "csrf")
+            .map(|(_, v)| v.as_str());
+        if sent != Some(self.csrf.as_str()) {
+            return Err(PageError(ApiError::Forbidden(
+                "This form did not come from this server's page (CSRF check failed): reload the page and send it again.".into(),
+            )));
+        }
+        if self.principal.role < required {
+            return Err(PageError(ApiError::Forbidden(format!(
+                "This needs the {} role; you are signed in as '{}', a {}.",
+                required.as_str(),
+                self.principal.name,
+                self.principal.role.as_str()
+            ))));
+        }
+        Ok(())
+    }
+}
+
+#[derive(serde::Deserialize)]
+struct NextParam {
+    next: Option<String>,
+}
+
+/// Only same-site paths are followed after sign-in.
+fn safe_next(next: Option<&str>) -> String {
+    match next {
+        Some(path) if path.starts_with('/') && !path.starts_with("//") => path.to_owned(),
+        _ => "/".to_owned(),
+    }
+}
+
+async fn signin_form(axum::extract::Query(params): axum::extract::Query<NextParam>) -> Response {
+    page(pages::signin_form(&safe_next(params.next.as_deref()), None))
+}
+
+async fn signin_submit(
+    State(state): State<AppState>,
+    axum::Form(values): axum::Form<Vec<(String, String)>>,
+) -> PageResult {
+    let next = safe_next(value(&values, "next"));
+    let token = value(&values, "token").unwrap_or_default();
+    let Some((principal, _)) = db::tokens::authenticate(&state.db, token).await? else {
+        return Ok((
+            StatusCode::UNAUTHORIZED,
+            page(pages::signin_form(
+                &next,
+                Some("This token is unknown or has been revoked."),
+            )),
+        )
+            .into_response());
+    };
+    let id = crate::auth::new_secret("rrlab_s_");
+    let csrf = crate::auth::new_secret("");
+    db::tokens::open_session(&state.db, &id, principal.token_id, &csrf, SESSION_HOURS).await?;
+    tracing::info!(token = %principal.name, "browser signed in");
+    let cookie = format!(
+        "{SESSION_COOKIE}={id}; HttpOnly; SameSite=Strict; Path=/; Max-Age={}",
+        SESSION_HOURS * 3600
+    );
+    Ok(([(header::SET_COOKIE, cookie)], Redirect::to(&next)).into_response())
+}
+
+async fn signout_form(SignedIn(session): SignedIn) -> Response {
+    page(pages::signout_form(&session))
+}
+
+async fn signout_submit(
+    State(state): State<AppState>,
+    SignedIn(session): SignedIn,
+    headers: axum::http::HeaderMap,
+    axum::Form(values): axum::Form<Vec<(String, String)>>,
+) -> PageResult {
+    session.check(&values, Role::Reader)?;
+    if let Some(id) = session_id(&headers) {
+        db::tokens::close_session(&state.db, &id).await?;
+    }
+    let cookie = format!("{SESSION_COOKIE}=; HttpOnly; SameSite=Strict; Path=/; Max-Age=0");
+    Ok(([(header::SET_COOKIE, cookie)], Redirect::to("/signin")).into_response())
 }

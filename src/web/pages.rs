@@ -46,6 +46,7 @@ pub fn layout(title: &str, body: Markup) -> Markup {
                     a href="/rigs/new" { "New rig" }
                     a href="/compare" { "Compare tyres" }
                     a href="/api/v1/openapi.json" { "API" }
+                    a href="/signout" { "Sign out" }
                 }
                 main { h1 { (title) } (body) }
             }
@@ -244,6 +245,7 @@ fn general_errors(issues: &[Issue], known_fields: &[&str]) -> Markup {
 
 /// The upload form.
 pub fn upload_form(
+    csrf: &str,
     tyres: &[Tyre],
     rigs: &[Rig],
     values: &[(String, String)],
@@ -282,6 +284,7 @@ pub fn upload_form(
             }
             (general_errors(issues, crate::trace::meta::FIELDS))
             form.stack id="upload" method="post" action="/upload" enctype="multipart/form-data" {
+                input type="hidden" name="csrf" value=(csrf);
                 label for="file" { "Trace file (CSV with a header naming units, e.g. t_s,angle_rad)" }
                 input id="file" type="file" name="file" accept=".csv,text/csv" required;
                 @if !issues.is_empty() { span.muted { " choose the file again after fixing the problems" } }
@@ -305,7 +308,7 @@ pub fn upload_form(
 }
 
 /// The new-tyre form.
-pub fn tyre_form(values: &[(String, String)], issues: &[Issue]) -> Markup {
+pub fn tyre_form(csrf: &str, values: &[(String, String)], issues: &[Issue]) -> Markup {
     let classes = [
         ("C1", "C1 passenger car"),
         ("C2", "C2 light truck"),
@@ -317,6 +320,7 @@ pub fn tyre_form(values: &[(String, String)], issues: &[Issue]) -> Markup {
         html! {
             (general_errors(issues, &["tyre_id", "class", "load_index", "designation", "manufacturer", "model"]))
             form.stack id="new-tyre" method="post" action="/tyres/new" {
+                input type="hidden" name="csrf" value=(csrf);
                 (input("tyre_id", "Tyre id", values, issues, "letters, digits, . _ -"))
                 (select("class", "Class", &classes, values, issues))
                 (input("designation", "Designation", values, issues, "e.g. 315/80R22.5 156/150L"))
@@ -330,7 +334,7 @@ pub fn tyre_form(values: &[(String, String)], issues: &[Issue]) -> Markup {
 }
 
 /// The new-rig form.
-pub fn rig_form(values: &[(String, String)], issues: &[Issue]) -> Markup {
+pub fn rig_form(csrf: &str, values: &[(String, String)], issues: &[Issue]) -> Markup {
     let kinds = [
         ("pendulum", "rolling pendulum"),
         ("drum", "drum"),
@@ -342,6 +346,7 @@ pub fn rig_form(values: &[(String, String)], issues: &[Issue]) -> Markup {
         html! {
             (general_errors(issues, &["rig_id", "name", "kind", "mass_kg", "cg_offset_m", "inertia_cm_kg_m2", "rolling_radius_m", "test_tyres", "drum_radius_m", "drum_inertia_kg_m2", "rotating_mass_kg"]))
             form.stack id="new-rig" method="post" action="/rigs/new" {
+                input type="hidden" name="csrf" value=(csrf);
                 (input("rig_id", "Rig id", values, issues, ""))
                 (input("name", "Name", values, issues, ""))
                 (select("kind", "Kind", &kinds, values, issues))
@@ -531,6 +536,37 @@ pub fn compare_page(tyre_ids: &str, comparison: Option<&Comparison>, issues: &[I
                     h2 { a href={ "/tyres/" (t.tyre.tyre_id) } { (t.tyre.tyre_id) } }
                     (summaries_table(&t.summaries))
                 }
+            }
+        },
+    )
+}
+
+/// The sign-in page: a token in, a session cookie out.
+pub fn signin_form(next: &str, error: Option<&str>) -> Markup {
+    layout(
+        "Sign in",
+        html! {
+            p { "Sign in with your rrlab token (ask the lab's administrator; they create tokens with " code { "rrlab token create" } ")." }
+            @if let Some(error) = error { p.error id="signin-error" role="alert" { (error) } }
+            form.stack id="signin" method="post" action="/signin" {
+                input type="hidden" name="next" value=(next);
+                label for="token" { "Token" }
+                input id="token" name="token" type="password" autocomplete="current-password" required;
+                button type="submit" { "Sign in" }
+            }
+        },
+    )
+}
+
+/// The sign-out page.
+pub fn signout_form(session: &super::Session) -> Markup {
+    layout(
+        "Sign out",
+        html! {
+            p { "Signed in as " strong { (session.principal.name) } " (" (session.principal.role.as_str()) ")." }
+            form id="signout" method="post" action="/signout" {
+                input type="hidden" name="csrf" value=(session.csrf);
+                button type="submit" { "Sign out" }
             }
         },
     )

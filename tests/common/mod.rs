@@ -16,8 +16,10 @@ use tokio::sync::oneshot;
 pub struct TestApp {
     /// `http://127.0.0.1:port`.
     pub base: String,
-    /// An HTTP client.
+    /// An HTTP client that sends the first-start admin token.
     pub client: reqwest::Client,
+    /// The first-start admin token (read from its file, as an operator would).
+    pub admin_token: String,
     /// The SQLite file the server uses.
     pub database: PathBuf,
     stop: Option<oneshot::Sender<()>>,
@@ -45,9 +47,35 @@ impl TestApp {
         let server = tokio::spawn(rrlab::app::serve(listener, config, async {
             let _ = stopped.await;
         }));
+        // The server writes its first-start admin token beside the database; wait for it.
+        let token_file =
+            rrlab::app::admin_token_file(&rrlab::config::Config::for_database(&database));
+        let mut admin_token = String::new();
+        for _ in 0..500 {
+            let text = std::fs::read_to_string(&token_file).unwrap_or_default();
+            if !text.trim().is_empty() {
+                admin_token = text.trim().to_owned();
+                break;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+        }
+        assert!(
+            !admin_token.is_empty(),
+            "the server wrote no admin token file"
+        );
+        let mut headers = reqwest::header::HeaderMap::new();
+        headers.insert(
+            reqwest::header::AUTHORIZATION,
+            format!("Bearer {admin_token}").parse().expect("header"),
+        );
+        let client = reqwest::Client::builder()
+            .default_headers(headers)
+            .build()
+            .expect("client");
         let app = Self {
             base,
-            client: reqwest::Client::new(),
+            client,
+            admin_token,
             database,
             stop: Some(stop),
             server: Some(server),
@@ -120,6 +148,15 @@ impl TestApp {
             content_type,
             response.json().await.unwrap_or(Value::Null),
         )
+    }
+
+    /// Creates a token with `role` through the admin API and returns its value.
+    pub async fn token(&self, role: &str, name: &str) -> String {
+        let (status, body) = self
+            .post_json("/api/v1/tokens", &json!({"name": name, "role": role}))
+            .await;
+        assert_eq!(status, 201, "{body}");
+        body["token"].as_str().unwrap_or_default().to_owned()
     }
 
     /// Registers the standard tyre `T1` (C3), pendulum rig `P1` and drum rig `D1`.

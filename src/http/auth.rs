@@ -1,0 +1,92 @@
+//! Authentication and the role matrix: `Authorization: Bearer <token>` on every API route but
+//! the health check and the API description.
+
+use axum::extract::{MatchedPath, Request, State};
+use axum::http::{Method, header};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+
+use crate::app::AppState;
+use crate::auth::{Principal, Role};
+use crate::db;
+use crate::error::ApiError;
+
+/// The role a route needs; `None` for the public ones. `route` is the matched route template
+/// below `/api/v1` (e.g. `/traces/{trace_id}`). This table is the whole access policy.
+pub fn required_role(method: &Method, route: &str) -> Option<Role> {
+    let route = route.strip_prefix("/api/v1").unwrap_or(route);
+    match (method.as_str(), route) {
+        ("GET", "/health" | "/openapi.json") => None,
+        (_, "/tokens" | "/tokens/{token_id}") => Some(Role::Admin),
+        ("POST", "/rigs" | "/rigs/{rig_id}/parasitic-calibration") => Some(Role::Admin),
+        ("DELETE", _) => Some(Role::Admin),
+        ("POST", _) => Some(Role::Technician),
+        _ => Some(Role::Reader),
+    }
+}
+
+/// The bearer token of a request, if it sends one.
+pub fn bearer(headers: &axum::http::HeaderMap) -> Option<&str> {
+    let value = headers.get(header::AUTHORIZATION)?.to_str().ok()?;
+    let (scheme, token) = value.split_once(' ')?;
+    scheme
+        .eq_ignore_ascii_case("bearer")
+        .then(|| token.trim())
+        .filter(|t| !t.is_empty())
+}
+
+/// Checks the token against the route's role and attaches the [`Principal`] to the request.
+pub async fn authorize(
+    State(state): State<AppState>,
+    matched: Option<MatchedPath>,
+    mut req: Request,
+    next: Next,
+) -> Response {
+    // In-process callers (the demo seeding) arrive with a principal already; the network
+    // cannot set request extensions.
+    if req.extensions().get::<Principal>().is_some() {
+        return next.run(req).await;
+    }
+    let route = matched
+        .as_ref()
+        .map_or_else(|| req.uri().path().to_owned(), |m| m.as_str().to_owned());
+    let Some(required) = required_role(req.method(), &route) else {
+        return next.run(req).await;
+    };
+    let Some(token) = bearer(req.headers()) else {
+        return ApiError::Unauthorized(
+            "Send a token: Authorization: Bearer <token>. An admin creates tokens with `rrlab token create`.".into(),
+        )
+        .into_response();
+    };
+    let principal = match db::tokens::authenticate(&state.db, token).await {
+        Ok(Some((principal, stale))) => {
+            if stale {
+                // Recording the last use is bookkeeping: a failure must not fail the request.
+                let (db, id) = (state.db.clone(), principal.token_id);
+                tokio::spawn(async move {
+                    if let Err(err) = db::tokens::touch(&db, id).await {
+                        tracing::warn!(%err, token_id = id, "could not record token use");
+                    }
+                });
+            }
+            principal
+        }
+        Ok(None) => {
+            return ApiError::Unauthorized("This token is unknown or has been revoked.".into())
+                .into_response();
+        }
+        Err(err) => return ApiError::from(err).into_response(),
+    };
+    if principal.role < required {
+        return ApiError::Forbidden(format!(
+            "This needs the {} role; token '{}' is a {}.",
+            required.as_str(),
+            principal.name,
+            principal.role.as_str()
+        ))
+        .into_response();
+    }
+    req.extensions_mut().insert(principal);
+    next.run(req).await
+}
