@@ -75,6 +75,35 @@ struct BearerScheme;
 impl utoipa::Modify for BearerScheme {
     fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
         use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
+        // Each operation says which role it needs, from the one table the server enforces.
+        for (path, item) in openapi.paths.paths.iter_mut() {
+            let operations = [
+                ("GET", item.get.as_mut()),
+                ("POST", item.post.as_mut()),
+                ("DELETE", item.delete.as_mut()),
+                ("PUT", item.put.as_mut()),
+            ];
+            for (method, operation) in operations {
+                let (Some(operation), Ok(method)) =
+                    (operation, method.parse::<axum::http::Method>())
+                else {
+                    continue;
+                };
+                let note = match crate::http::auth::required_role(&method, path) {
+                    None => "Public: no token needed.".to_owned(),
+                    Some(role) => format!(
+                        "Needs a token with role `{}` or higher (401 without a valid token, 403 without the role).",
+                        role.as_str()
+                    ),
+                };
+                let text = operation.description.take().unwrap_or_default();
+                operation.description = Some(if text.is_empty() {
+                    note
+                } else {
+                    format!("{text}\n\n{note}")
+                });
+            }
+        }
         let components = openapi.components.get_or_insert_with(Default::default);
         components.add_security_scheme(
             "bearer",

@@ -386,7 +386,7 @@ pub fn trace_page(trace: &TraceSummary, fit_ids: &[i64], figure_markup: Markup) 
                     @if let Some(v) = value { tr { th { (name) } td { (v) } } }
                 }
                 tr { th { "SHA-256" } td { code { (trace.raw_sha256) } } }
-                tr { th { "uploaded" } td { (trace.uploaded_at) } }
+                tr { th { "uploaded" } td { (trace.uploaded_at) " by " (trace.created_by.as_deref().unwrap_or("unknown")) } }
             }
             p {
                 a href={ "/api/v1/traces/" (trace.trace_id) "/raw" } { "raw bytes" } " · "
@@ -410,7 +410,7 @@ pub fn fit_page(fit: &Fit, figures: Markup) -> Markup {
             p {
                 "Tyre " a href={ "/tyres/" (fit.tyre_id) } { (fit.tyre_id) } " on rig " (fit.rig_id) ", traces "
                 @for (i, id) in fit.trace_ids.iter().enumerate() { @if i > 0 { ", " } a href={ "/traces/" (id) } { (id) } }
-                ". Model " code { (report.model_version) } ", " (fit.created_at) "."
+                ". Model " code { (report.model_version) } ", " (fit.created_at) " by " (fit.created_by.as_deref().unwrap_or("unknown")) "."
             }
             h2 { "Coefficients" }
             (parameters_table(&report.parameters))
@@ -504,6 +504,7 @@ pub fn tyre_page(history: &History, chart: Markup) -> Markup {
     layout(
         &format!("Tyre {}", t.tyre_id),
         html! {
+            p.muted { "registered " (t.created_at) " by " (t.created_by.as_deref().unwrap_or("unknown")) }
             p { (t.class.as_str()) " · " (t.designation.as_deref().unwrap_or("")) " · " (t.manufacturer.as_deref().unwrap_or("")) " " (t.model.as_deref().unwrap_or("")) }
             p { a href={ "/api/v1/tyres/" (t.tyre_id) "/history?format=csv" } { "history as CSV" } " · " a href={ "/compare?tyre_ids=" (t.tyre_id) "," } { "compare with…" } }
             h2 { "Summary" }
