@@ -87,6 +87,19 @@ pub async fn revoke(db: &SqlitePool, id_or_name: &str) -> DbResult<u64> {
     Ok(done.rows_affected())
 }
 
+/// The principal of a row with `token_id`, `name` and `role`; `None` for an unknown role.
+fn principal_of(row: &SqliteRow) -> Result<Option<Principal>, sqlx::Error> {
+    let role: String = row.try_get("role")?;
+    let Some(role) = Role::parse(&role) else {
+        return Ok(None);
+    };
+    Ok(Some(Principal {
+        token_id: row.try_get("token_id")?,
+        name: row.try_get("name")?,
+        role,
+    }))
+}
+
 /// The principal of a live token, and whether its last-used time is older than a minute.
 pub async fn authenticate(db: &SqlitePool, token: &str) -> DbResult<Option<(Principal, bool)>> {
     let row = sqlx::query(
@@ -98,19 +111,8 @@ pub async fn authenticate(db: &SqlitePool, token: &str) -> DbResult<Option<(Prin
     .fetch_optional(db)
     .await?;
     let Some(row) = row else { return Ok(None) };
-    let role: String = row.try_get("role")?;
-    let Some(role) = Role::parse(&role) else {
-        return Ok(None);
-    };
     let stale: bool = row.try_get("stale")?;
-    Ok(Some((
-        Principal {
-            token_id: row.try_get("token_id")?,
-            name: row.try_get("name")?,
-            role,
-        },
-        stale,
-    )))
+    Ok(principal_of(&row)?.map(|principal| (principal, stale)))
 }
 
 /// Records that a token was used (called at most once a minute per token, so reads stay reads).
@@ -156,18 +158,8 @@ pub async fn session(db: &SqlitePool, session_id: &str) -> DbResult<Option<(Prin
     .fetch_optional(db)
     .await?;
     let Some(row) = row else { return Ok(None) };
-    let role: String = row.try_get("role")?;
-    let Some(role) = Role::parse(&role) else {
-        return Ok(None);
-    };
-    Ok(Some((
-        Principal {
-            token_id: row.try_get("token_id")?,
-            name: row.try_get("name")?,
-            role,
-        },
-        row.try_get("csrf")?,
-    )))
+    let csrf: String = row.try_get("csrf")?;
+    Ok(principal_of(&row)?.map(|principal| (principal, csrf)))
 }
 
 /// Ends a browser session.
