@@ -29,6 +29,11 @@ pub enum Command {
     Serve,
     /// Print the OpenAPI document generated from the code (what `api/openapi.json` holds).
     Openapi,
+    /// Write a consistent copy of the database to a new file, also while the server runs.
+    Backup {
+        /// The file to write (must not exist).
+        file: PathBuf,
+    },
     /// Manage access tokens (stored in the database as hashes).
     Token {
         /// What to do.

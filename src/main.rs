@@ -27,6 +27,17 @@ async fn main() -> anyhow::Result<()> {
             return Ok(());
         }
         Some(Command::Token { action }) => return token_command(&cli.config, action).await,
+        Some(Command::Backup { file }) => {
+            let db = rrlab::db::open(&cli.config).await?;
+            rrlab::db::backup(&db, &file).await?;
+            db.close().await;
+            eprintln!(
+                "backup of {} written to {}",
+                cli.config.database.display(),
+                file.display()
+            );
+            return Ok(());
+        }
         Some(Command::Serve) | None => {}
     }
     tracing_subscriber::fmt()

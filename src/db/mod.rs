@@ -95,3 +95,19 @@ pub struct Page<K> {
     /// Rows wanted.
     pub limit: u32,
 }
+
+/// Writes a consistent copy of the whole database to `target` while the server may keep
+/// running (`VACUUM INTO` reads one snapshot; writers are not blocked in WAL mode). The target
+/// must not exist.
+pub async fn backup(db: &SqlitePool, target: &std::path::Path) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        !target.exists(),
+        "{} exists already: choose a new file for the backup",
+        target.display()
+    );
+    let path = target.to_str().ok_or_else(|| {
+        anyhow::anyhow!("the backup path {} is not valid UTF-8", target.display())
+    })?;
+    sqlx::query("vacuum into ?").bind(path).execute(db).await?;
+    Ok(())
+}
