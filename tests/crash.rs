@@ -1,0 +1,332 @@
+//! Crash safety: the real server binary is killed with SIGKILL while 8 clients upload 200
+//! traces (and while multi-run fits run); after a restart every upload that was answered 201
+//! is there with identical raw bytes and samples, no trace is half-stored, and SQLite's
+//! integrity check passes.
+
+use std::process::Stdio;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Duration;
+
+use serde_json::{Value, json};
+use sha2::{Digest, Sha256};
+use tokio::process::{Child, Command};
+
+struct Server {
+    child: Child,
+    base: String,
+}
+
+async fn start(database: &std::path::Path) -> Server {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("port");
+    let child = Command::new(env!("CARGO_BIN_EXE_rrlab"))
+        .arg("--database")
+        .arg(database)
+        .arg("--bind")
+        .arg(format!("127.0.0.1:{port}"))
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .expect("start rrlab");
+    let base = format!("http://127.0.0.1:{port}");
+    let client = reqwest::Client::new();
+    for _ in 0..500 {
+        if client
+            .get(format!("{base}/api/v1/health"))
+            .send()
+            .await
+            .is_ok_and(|r| r.status().is_success())
+        {
+            return Server { child, base };
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    panic!("rrlab did not start");
+}
+
+fn csv(rows: usize, seed: usize) -> String {
+    let mut out = String::from("t_s,angle_rad\n");
+    for i in 0..rows {
+        let t = i as f64 * 0.002;
+        out.push_str(&format!(
+            "{t},{}\n",
+            0.4 * (t * (1.0 + seed as f64 * 0.01)).cos()
+        ));
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigkill_during_uploads_loses_no_answered_trace() {
+    let dir = tempfile::tempdir().expect("dir");
+    let database = dir.path().join("crash.sqlite");
+    let mut server = start(&database).await;
+    let token = std::fs::read_to_string(rrlab::app::admin_token_file(
+        &rrlab::config::Config::for_database(&database),
+    ))
+    .expect("token")
+    .trim()
+    .to_owned();
+    let client = reqwest::Client::builder()
+        .default_headers(
+            [(
+                reqwest::header::AUTHORIZATION,
+                format!("Bearer {token}").parse().expect("h"),
+            )]
+            .into_iter()
+            .collect(),
+        )
+        .timeout(Duration::from_secs(30))
+        .build()
+        .expect("client");
+    for (path, body) in [
+        ("/api/v1/tyres", json!({"tyre_id": "T1", "class": "C3"})),
+        (
+            "/api/v1/rigs",
+            json!({"rig_id": "P1", "kind": "pendulum", "mass_kg": 8000.0, "cg_offset_m": 0.25, "inertia_cm_kg_m2": 800.0, "rolling_radius_m": 0.52, "test_tyres": 2}),
+        ),
+    ] {
+        let status = client
+            .post(format!("{}{path}", server.base))
+            .json(&body)
+            .send()
+            .await
+            .expect("post")
+            .status();
+        assert_eq!(status, 201);
+    }
+
+    let answered: Arc<std::sync::Mutex<Vec<(i64, String, usize)>>> = Arc::default();
+    let done = Arc::new(AtomicUsize::new(0));
+    let mut clients = Vec::new();
+    for c in 0..8 {
+        let (client, base, answered, done) = (
+            client.clone(),
+            server.base.clone(),
+            answered.clone(),
+            done.clone(),
+        );
+        clients.push(tokio::spawn(async move {
+            for k in 0..25 {
+                let rows = 200 + 97 * ((c * 25 + k) % 20);
+                let body = csv(rows, c * 25 + k);
+                let sha = hex::encode(Sha256::digest(body.as_bytes()));
+                let sent = client
+                    .post(format!(
+                        "{base}/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1"
+                    ))
+                    .header("content-type", "text/csv")
+                    .body(body)
+                    .send()
+                    .await;
+                // After the kill, requests fail: that is the point.
+                let Ok(response) = sent else { break };
+                if response.status() != 201 {
+                    break;
+                }
+                let Ok(answer) = response.json::<Value>().await else {
+                    break;
+                };
+                let id = answer["trace"]["trace_id"].as_i64().unwrap_or_default();
+                if let Ok(mut list) = answered.lock() {
+                    list.push((id, sha, rows));
+                }
+                done.fetch_add(1, Ordering::SeqCst);
+            }
+        }));
+    }
+    // Kill mid-way: after 80 of the 200 answers.
+    while done.load(Ordering::SeqCst) < 80 {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    server.child.start_kill().expect("SIGKILL");
+    let _ = server.child.wait().await;
+    for c in clients {
+        let _ = c.await;
+    }
+    let answered = answered.lock().map(|a| a.clone()).unwrap_or_default();
+    assert!(
+        answered.len() >= 80 && answered.len() < 200,
+        "killed mid-way ({} answered)",
+        answered.len()
+    );
+
+    let server = start(&database).await;
+    for (id, sha, rows) in &answered {
+        let summary: Value = client
+            .get(format!("{}/api/v1/traces/{id}", server.base))
+            .send()
+            .await
+            .expect("get")
+            .json()
+            .await
+            .expect("json");
+        assert_eq!(summary["raw_sha256"], sha.as_str(), "trace {id}");
+        assert_eq!(summary["sample_count"], *rows as i64, "trace {id}");
+        let raw = client
+            .get(format!("{}/api/v1/traces/{id}/raw", server.base))
+            .send()
+            .await
+            .expect("raw")
+            .bytes()
+            .await
+            .expect("bytes");
+        assert_eq!(
+            hex::encode(Sha256::digest(&raw)),
+            *sha,
+            "raw bytes of trace {id}"
+        );
+    }
+    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", database.display()))
+        .await
+        .expect("open");
+    let half: i64 = sqlx::query_scalar(
+        "select count(*) from trace t where not exists (select 1 from trace_raw r where r.trace_id = t.trace_id)
+            or not exists (select 1 from trace_samples s where s.trace_id = t.trace_id)",
+    )
+    .fetch_one(&pool)
+    .await
+    .expect("count");
+    assert_eq!(half, 0, "no half-stored trace");
+    let torn: i64 = sqlx::query_scalar("select count(*) from trace t join trace_samples s using (trace_id) where length(s.samples) != 16 * t.sample_count")
+        .fetch_one(&pool)
+        .await
+        .expect("count");
+    assert_eq!(torn, 0, "every sample blob is whole");
+    let check: String = sqlx::query_scalar("pragma integrity_check")
+        .fetch_one(&pool)
+        .await
+        .expect("check");
+    assert_eq!(check, "ok");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigkill_during_multi_run_fits_leaves_whole_fits_only() {
+    let dir = tempfile::tempdir().expect("dir");
+    let database = dir.path().join("crash-fit.sqlite");
+    let mut server = start(&database).await;
+    let token = std::fs::read_to_string(rrlab::app::admin_token_file(
+        &rrlab::config::Config::for_database(&database),
+    ))
+    .expect("token")
+    .trim()
+    .to_owned();
+    let client = reqwest::Client::builder()
+        .default_headers(
+            [(
+                reqwest::header::AUTHORIZATION,
+                format!("Bearer {token}").parse().expect("h"),
+            )]
+            .into_iter()
+            .collect(),
+        )
+        .timeout(Duration::from_secs(60))
+        .build()
+        .expect("client");
+    for (path, body) in [
+        (
+            "/api/v1/tyres",
+            json!({"tyre_id": "TRK-0042", "class": "C3", "load_index": 156}),
+        ),
+        (
+            "/api/v1/rigs",
+            json!({"rig_id": "drum-2m", "kind": "drum", "drum_radius_m": 1.0, "drum_inertia_kg_m2": 1000.0}),
+        ),
+    ] {
+        assert_eq!(
+            client
+                .post(format!("{}{path}", server.base))
+                .json(&body)
+                .send()
+                .await
+                .expect("post")
+                .status(),
+            201
+        );
+    }
+    let mut ids = Vec::new();
+    for (_, upload) in rrlab::sim::drum_reference_set(11).expect("sim") {
+        let answer: Value = client
+            .post(format!("{}/api/v1/traces", server.base))
+            .json(&upload)
+            .send()
+            .await
+            .expect("up")
+            .json()
+            .await
+            .expect("json");
+        ids.push(answer["trace"]["trace_id"].as_i64().unwrap_or_default());
+    }
+    let answered = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let mut fits = Vec::new();
+    for _ in 0..6 {
+        let (client, base, ids, answered) = (
+            client.clone(),
+            server.base.clone(),
+            ids.clone(),
+            answered.clone(),
+        );
+        fits.push(tokio::spawn(async move {
+            let sent = client
+                .post(format!("{base}/api/v1/fits"))
+                .json(&json!({"trace_ids": ids, "options": {"transient": true}}))
+                .send()
+                .await;
+            let Ok(response) = sent else { return };
+            let Ok(fit) = response.json::<Value>().await else {
+                return;
+            };
+            if let (Some(id), Ok(mut list)) = (fit["fit_id"].as_i64(), answered.lock()) {
+                list.push(id);
+            }
+        }));
+    }
+    while answered.lock().map(|a| a.len()).unwrap_or(0) < 1 {
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    server.child.start_kill().expect("SIGKILL");
+    let _ = server.child.wait().await;
+    for f in fits {
+        let _ = f.await;
+    }
+    let answered = answered.lock().map(|a| a.clone()).unwrap_or_default();
+    assert!(!answered.is_empty() && answered.len() < 6, "killed while fits ran ({} of 6 answered)", answered.len());
+    let server = start(&database).await;
+    for id in &answered {
+        let fit: Value = client
+            .get(format!("{}/api/v1/fits/{id}", server.base))
+            .send()
+            .await
+            .expect("get")
+            .json()
+            .await
+            .expect("json");
+        assert_eq!(
+            fit["trace_ids"].as_array().map(Vec::len),
+            Some(4),
+            "fit {id} is whole"
+        );
+    }
+    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", database.display()))
+        .await
+        .expect("open");
+    // A fit is whole when its trace rows are exactly the runs it names (`trace_key`).
+    let partial: i64 = sqlx::query_scalar(
+        "select count(*) from fit f where f.trace_key is not (select group_concat(trace_id, ',') from
+            (select trace_id from fit_trace t where t.fit_id = f.fit_id order by trace_id))",
+    )
+        .fetch_one(&pool)
+        .await
+        .expect("count");
+    assert_eq!(partial, 0, "no fit without all its traces");
+    let check: String = sqlx::query_scalar("pragma integrity_check")
+        .fetch_one(&pool)
+        .await
+        .expect("check");
+    assert_eq!(check, "ok");
+}
