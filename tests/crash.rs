@@ -295,7 +295,11 @@ async fn sigkill_during_multi_run_fits_leaves_whole_fits_only() {
         let _ = f.await;
     }
     let answered = answered.lock().map(|a| a.clone()).unwrap_or_default();
-    assert!(!answered.is_empty() && answered.len() < 6, "killed while fits ran ({} of 6 answered)", answered.len());
+    assert!(
+        !answered.is_empty() && answered.len() < 6,
+        "killed while fits ran ({} of 6 answered)",
+        answered.len()
+    );
     let server = start(&database).await;
     for id in &answered {
         let fit: Value = client

@@ -316,3 +316,61 @@ async fn oversized_body_is_413_and_stores_nothing() {
     assert_eq!(status, 201, "a body under the limit still goes through");
     assert_eq!(app.stored_rows().await, [1, 1, 1]);
 }
+
+#[tokio::test]
+async fn pathological_bodies_get_clear_answers() {
+    let app = TestApp::spawn().await;
+    app.seed_register().await;
+    // Deeply nested JSON: refused with a place, never a stack overflow.
+    let nested = format!("{}{}", "[".repeat(100_000), "]".repeat(100_000));
+    let response = app
+        .client
+        .post(app.url("/api/v1/traces"))
+        .header("content-type", "application/json")
+        .body(nested)
+        .send()
+        .await
+        .expect("request");
+    // The shape is wrong from the first byte, so the answer comes before any deep parsing.
+    assert_eq!(response.status(), 422);
+    let body: Value = response.json().await.unwrap_or_default();
+    assert_eq!(body["errors"][0]["line"], 1, "{body}");
+    let nested_member = format!(
+        "{{\"kind\": \"pendulum\", \"notes\": {}{}}}",
+        "[".repeat(100_000),
+        "]".repeat(100_000)
+    );
+    let response = app
+        .client
+        .post(app.url("/api/v1/traces"))
+        .header("content-type", "application/json")
+        .body(nested_member)
+        .send()
+        .await
+        .expect("request");
+    assert!(response.status().is_client_error(), "{}", response.status());
+    // One row.
+    let (status, _, body) = app
+        .upload_csv(PENDULUM_QUERY, "t_s,angle_rad\n0,0.5\n")
+        .await;
+    assert_eq!(status, 422);
+    assert!(body.to_string().contains("at least 20"), "{body}");
+    // Huge but finite values are data; beyond f64 they are refused.
+    let mut huge = String::from("t_s,speed_kmh\n");
+    for i in 0..30 {
+        huge.push_str(&format!("{i},1e300\n"));
+    }
+    let (status, _, body) = app
+        .upload_csv("kind=coastdown&tyre_id=T1&rig_id=D1", huge.clone())
+        .await;
+    assert_eq!(status, 201, "{body}");
+    let (status, _, body) = app
+        .upload_csv(
+            "kind=coastdown&tyre_id=T1&rig_id=D1",
+            huge.replace("1e300", "1e400"),
+        )
+        .await;
+    assert_eq!(status, 422);
+    assert!(body.to_string().contains("not a finite number"), "{body}");
+    assert_eq!(app.stored_rows().await, [1, 1, 1]);
+}

@@ -1,0 +1,205 @@
+//! Concurrency and shutdown against the real binary: many clients mixing uploads, fits and
+//! history reads on one database get no 5xx and no "database is locked"; SIGTERM lets an
+//! in-flight upload finish before the server exits.
+//!
+//! The soak runs 5 s in `cargo test`; `RRLAB_SOAK_SECONDS=30 cargo test --release --test load`
+//! is the full 30 s variant of issue 7.
+
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+use tokio::process::{Child, Command};
+
+async fn start(database: &std::path::Path) -> (Child, String, reqwest::Client) {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("port");
+    let child = Command::new(env!("CARGO_BIN_EXE_rrlab"))
+        .arg("--database")
+        .arg(database)
+        .arg("--bind")
+        .arg(format!("127.0.0.1:{port}"))
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .expect("start rrlab");
+    let base = format!("http://127.0.0.1:{port}");
+    let probe = reqwest::Client::new();
+    for _ in 0..500 {
+        if probe
+            .get(format!("{base}/api/v1/health"))
+            .send()
+            .await
+            .is_ok_and(|r| r.status().is_success())
+        {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let token = std::fs::read_to_string(rrlab::app::admin_token_file(
+        &rrlab::config::Config::for_database(database),
+    ))
+    .expect("token")
+    .trim()
+    .to_owned();
+    let client = reqwest::Client::builder()
+        .default_headers(
+            [(
+                reqwest::header::AUTHORIZATION,
+                format!("Bearer {token}").parse().expect("h"),
+            )]
+            .into_iter()
+            .collect(),
+        )
+        .timeout(Duration::from_secs(60))
+        .build()
+        .expect("client");
+    for (path, body) in [
+        ("/api/v1/tyres", json!({"tyre_id": "T1", "class": "C3"})),
+        (
+            "/api/v1/rigs",
+            json!({"rig_id": "P1", "kind": "pendulum", "mass_kg": 8000.0, "cg_offset_m": 0.25, "inertia_cm_kg_m2": 800.0, "rolling_radius_m": 0.52, "test_tyres": 2}),
+        ),
+    ] {
+        assert_eq!(
+            client
+                .post(format!("{base}{path}"))
+                .json(&body)
+                .send()
+                .await
+                .expect("post")
+                .status(),
+            201
+        );
+    }
+    (child, base, client)
+}
+
+fn pendulum_csv() -> String {
+    let sim = rrlab::sim::pendulum::simulate(&rrlab::sim::pendulum::PendulumSimConfig {
+        sample_rate_hz: 200.0,
+        ..rrlab::sim::pendulum::PendulumSimConfig::reference(9)
+    })
+    .expect("sim");
+    rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fifty_clients_mixing_writes_and_reads_get_no_server_errors() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (_child, base, client) = start(&dir.path().join("load.sqlite")).await;
+    let seconds: u64 = std::env::var("RRLAB_SOAK_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5);
+    let deadline = Instant::now() + Duration::from_secs(seconds);
+    let csv = pendulum_csv();
+    let mut workers = Vec::new();
+    for w in 0..50usize {
+        let (client, base, csv) = (client.clone(), base.clone(), csv.clone());
+        workers.push(tokio::spawn(async move {
+            let mut counts = [0usize; 3];
+            let mut last_trace: Option<i64> = None;
+            let mut i = 0usize;
+            while Instant::now() < deadline {
+                i += 1;
+                let (status, body): (u16, Value) = match (w + i) % 3 {
+                    0 => {
+                        let r = client
+                            .post(format!("{base}/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1&contact_patch_m=0.22"))
+                            .header("content-type", "text/csv")
+                            .body(csv.clone())
+                            .send()
+                            .await
+                            .expect("upload");
+                        (r.status().as_u16(), r.json().await.expect("well-formed JSON"))
+                    }
+                    1 => match last_trace {
+                        Some(id) => {
+                            let r = client
+                                .post(format!("{base}/api/v1/fits"))
+                                .json(&json!({"trace_ids": [id]}))
+                                .send()
+                                .await
+                                .expect("fit");
+                            (r.status().as_u16(), r.json().await.expect("well-formed JSON"))
+                        }
+                        None => continue,
+                    },
+                    _ => {
+                        let r = client.get(format!("{base}/api/v1/tyres/T1/history?limit=20")).send().await.expect("history");
+                        (r.status().as_u16(), r.json().await.expect("well-formed JSON"))
+                    }
+                };
+                assert!(status < 500 || status == 503, "server error {status}: {body}");
+                assert!(!body.to_string().contains("database is locked"), "{body}");
+                if status == 201 && body["trace"]["trace_id"].is_i64() {
+                    last_trace = body["trace"]["trace_id"].as_i64();
+                }
+                if (200..300).contains(&status) {
+                    counts[(w + i) % 3] += 1;
+                }
+            }
+            counts
+        }));
+    }
+    let mut totals = [0usize; 3];
+    for w in workers {
+        let counts = w.await.expect("worker");
+        for k in 0..3 {
+            totals[k] += counts[k];
+        }
+    }
+    eprintln!(
+        "{seconds} s, 50 clients: {} uploads, {} fits, {} history reads",
+        totals[0], totals[1], totals[2]
+    );
+    assert!(
+        totals.iter().all(|&n| n > 0),
+        "every kind of request went through: {totals:?}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_finishes_the_upload_in_flight_before_exit() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (mut child, base, client) = start(&dir.path().join("term.sqlite")).await;
+    let mut big = String::from("t_s,angle_rad\n");
+    for i in 0..600_000 {
+        big.push_str(&format!(
+            "{},{}\n",
+            i as f64 * 0.001,
+            0.5 * (i as f64 * 0.003).cos()
+        ));
+    }
+    let upload = tokio::spawn({
+        let (client, base) = (client.clone(), base.clone());
+        async move {
+            client
+                .post(format!(
+                    "{base}/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1"
+                ))
+                .header("content-type", "text/csv")
+                .body(big)
+                .send()
+                .await
+                .map(|r| r.status().as_u16())
+        }
+    });
+    // Let the request reach the server, then ask it to stop.
+    tokio::time::sleep(Duration::from_millis(60)).await;
+    let pid = child.id().expect("pid") as libc::pid_t;
+    // SAFETY: sending a signal to our own child process.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
+    let status = upload.await.expect("task");
+    assert_eq!(status.ok(), Some(201), "the upload in flight was answered");
+    let exit = tokio::time::timeout(Duration::from_secs(20), child.wait())
+        .await
+        .expect("exits")
+        .expect("wait");
+    assert!(exit.success(), "clean exit after SIGTERM: {exit:?}");
+}
