@@ -96,6 +96,10 @@ impl utoipa::Modify for BearerScheme {
                         role.as_str()
                     ),
                 };
+                add_common_responses(
+                    operation,
+                    crate::http::auth::required_role(&method, path).is_some(),
+                );
                 let text = operation.description.take().unwrap_or_default();
                 operation.description = Some(if text.is_empty() {
                     note
@@ -109,6 +113,58 @@ impl utoipa::Modify for BearerScheme {
             "bearer",
             SecurityScheme::Http(Http::builder().scheme(HttpAuthScheme::Bearer).description(Some("An rrlab token: `rrlab token create`, or the first-start admin token file beside the database")).build()),
         );
+    }
+}
+
+/// The answers any operation can give besides its own: every one is a problem+json body. A
+/// malformed query or body is 400 or 422 anywhere, a protected route is 401/403 without the
+/// right token, any body can exceed the limit (413), any request the time limit (408), and the
+/// server can fail (500).
+fn add_common_responses(operation: &mut utoipa::openapi::path::Operation, protected: bool) {
+    use utoipa::openapi::{ContentBuilder, Ref, ResponseBuilder};
+    let mut common = vec![
+        (
+            "400",
+            "The request could not be read (query string or body)",
+        ),
+        (
+            "408",
+            "The request took longer than the server's time limit",
+        ),
+        ("413", "The body is larger than the server's limit"),
+        (
+            "422",
+            "A parameter or the body is not valid; each error names its field, or line and column",
+        ),
+        ("500", "The server failed; the cause is in its log"),
+    ];
+    if protected {
+        common.push(("401", "No valid token: send Authorization: Bearer <token>"));
+        common.push(("403", "The token's role does not allow this"));
+    }
+    if operation.request_body.is_some() {
+        common.push((
+            "415",
+            "The body's media type is not one this operation reads",
+        ));
+    }
+    for (status, description) in common {
+        if operation.responses.responses.contains_key(status) {
+            continue;
+        }
+        let response = ResponseBuilder::new()
+            .description(description)
+            .content(
+                crate::error::PROBLEM_JSON,
+                ContentBuilder::new()
+                    .schema(Some(Ref::from_schema_name("Problem")))
+                    .build(),
+            )
+            .build();
+        operation
+            .responses
+            .responses
+            .insert(status.to_owned(), response.into());
     }
 }
 
