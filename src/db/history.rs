@@ -8,6 +8,7 @@ use utoipa::ToSchema;
 use super::{DbResult, json_column};
 use crate::domain::ValidResult;
 use crate::estimate::report::{Parameter, Warning};
+use crate::estimate::summary::RunTotals;
 
 /// Where a history entry comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
@@ -134,6 +135,52 @@ fn from_row(row: &SqliteRow) -> Result<HistoryEntry, sqlx::Error> {
     })
 }
 
+/// Binds the tyre (`?1`) and the filters (`?2`–`?8`) of [`FILTER`].
+fn bind_filter<'q, Q: Bindable<'q>>(query: Q, tyre_id: &'q str, filter: &'q HistoryFilter) -> Q {
+    query
+        .bind_text(tyre_id)
+        .bind_opt_text(filter.method.as_deref())
+        .bind_opt_text(filter.from.as_deref())
+        .bind_opt_text(filter.to.as_deref())
+        .bind_opt_real(filter.load_n[0])
+        .bind_opt_real(filter.load_n[1])
+        .bind_opt_real(filter.pressure_kpa[0])
+        .bind_opt_real(filter.pressure_kpa[1])
+}
+
+/// The bind calls [`bind_filter`] needs, for both row and scalar queries.
+trait Bindable<'q>: Sized {
+    fn bind_text(self, value: &'q str) -> Self;
+    fn bind_opt_text(self, value: Option<&'q str>) -> Self;
+    fn bind_opt_real(self, value: Option<f64>) -> Self;
+}
+
+impl<'q> Bindable<'q> for sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments> {
+    fn bind_text(self, value: &'q str) -> Self {
+        self.bind(value)
+    }
+    fn bind_opt_text(self, value: Option<&'q str>) -> Self {
+        self.bind(value)
+    }
+    fn bind_opt_real(self, value: Option<f64>) -> Self {
+        self.bind(value)
+    }
+}
+
+impl<'q, O> Bindable<'q>
+    for sqlx::query::QueryScalar<'q, sqlx::Sqlite, O, sqlx::sqlite::SqliteArguments>
+{
+    fn bind_text(self, value: &'q str) -> Self {
+        self.bind(value)
+    }
+    fn bind_opt_text(self, value: Option<&'q str>) -> Self {
+        self.bind(value)
+    }
+    fn bind_opt_real(self, value: Option<f64>) -> Self {
+        self.bind(value)
+    }
+}
+
 /// The tyre's history, newest first: `limit` entries after skipping `offset`, or all of them
 /// with `limit = None`.
 pub async fn entries(
@@ -147,15 +194,7 @@ pub async fn entries(
         "{} order by measured_at desc, source desc, id desc limit ?9 offset ?10",
         ENTRY_COLUMNS.replace("{filter}", FILTER)
     );
-    let rows = sqlx::query(sqlx::AssertSqlSafe(sql))
-        .bind(tyre_id)
-        .bind(&filter.method)
-        .bind(&filter.from)
-        .bind(&filter.to)
-        .bind(filter.load_n[0])
-        .bind(filter.load_n[1])
-        .bind(filter.pressure_kpa[0])
-        .bind(filter.pressure_kpa[1])
+    let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), tyre_id, filter)
         .bind(limit.map_or(-1, i64::from))
         .bind(i64::try_from(offset).unwrap_or(i64::MAX))
         .fetch_all(db)
@@ -204,4 +243,65 @@ pub async fn insert_result(db: &SqlitePool, valid: &ValidResult) -> DbResult<His
         .fetch_one(db)
         .await?;
     Ok(from_row(&row)?)
+}
+
+/// Per method (external results apart) and steady coefficient, the sums of the runs'
+/// coefficients in N/kN, each set of runs counted once with its newest fit: what a summary
+/// needs, aggregated in SQLite so a tyre with many thousands of fits costs one scan.
+pub async fn totals(
+    db: &SqlitePool,
+    tyre_id: &str,
+    filter: &HistoryFilter,
+) -> DbResult<Vec<(String, bool, String, RunTotals)>> {
+    let sql = format!(
+        "with runs as (
+             select model as method, 0 as external, steady_name as coefficient,
+                    1000.0 * cr_steady as x, 1000.0 * cr_steady_se as s,
+                    row_number() over (partition by model, trace_key order by fit_id desc) as newest
+               from fit
+              where tyre_id = ?1 and deleted_at is null and cr_steady is not null and cr_steady_se > 0 and {filter}
+             union all
+             select method, 1, 'cr', 1000.0 * cr, 1000.0 * cr_se, 1
+               from result where tyre_id = ?1 and {filter})
+         select method, external, coefficient, count(*) as n, sum(1.0 / (s * s)) as sum_w,
+                sum(x / (s * s)) as sum_wx, sum(x) as sum_x, sum(x * x) as sum_xx
+           from runs where newest = 1 group by method, external, coefficient order by method, external, coefficient",
+        filter = FILTER
+    );
+    let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), tyre_id, filter)
+        .fetch_all(db)
+        .await?;
+    let mut out = Vec::with_capacity(rows.len());
+    for row in &rows {
+        let n: i64 = row.try_get("n")?;
+        out.push((
+            row.try_get("method")?,
+            row.try_get::<i64, _>("external")? == 1,
+            row.try_get("coefficient")?,
+            RunTotals {
+                n: usize::try_from(n).unwrap_or(0),
+                sum_w: row.try_get("sum_w")?,
+                sum_wx: row.try_get("sum_wx")?,
+                sum_x: row.try_get("sum_x")?,
+                sum_xx: row.try_get("sum_xx")?,
+            },
+        ));
+    }
+    Ok(out)
+}
+
+/// How many entries match the filters.
+pub async fn count(db: &SqlitePool, tyre_id: &str, filter: &HistoryFilter) -> DbResult<u64> {
+    let sql = format!(
+        "select count(*) from ({})",
+        ENTRY_COLUMNS.replace("{filter}", FILTER)
+    );
+    let n: i64 = bind_filter(
+        sqlx::query_scalar(sqlx::AssertSqlSafe(sql)),
+        tyre_id,
+        filter,
+    )
+    .fetch_one(db)
+    .await?;
+    Ok(u64::try_from(n).unwrap_or(0))
 }

@@ -54,23 +54,59 @@ pub fn repeatability_target_n_per_kn(class: TyreClass) -> f64 {
 /// Two-sided 95 % normal quantile.
 const Z95: f64 = 1.959_963_984_540_054;
 
+/// The sums a summary needs, so a database can aggregate them without sending every run:
+/// `n`, `Σw`, `Σwx`, `Σx`, `Σx²` with `w = 1/s²` (x and s in N/kN).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RunTotals {
+    /// Number of runs.
+    pub n: usize,
+    /// Σ 1/s².
+    pub sum_w: f64,
+    /// Σ x/s².
+    pub sum_wx: f64,
+    /// Σ x.
+    pub sum_x: f64,
+    /// Σ x².
+    pub sum_xx: f64,
+}
+
+impl RunTotals {
+    /// Adds one run.
+    pub fn add(&mut self, x: f64, s: f64) {
+        let w = 1.0 / (s * s);
+        self.n += 1;
+        self.sum_w += w;
+        self.sum_wx += w * x;
+        self.sum_x += x;
+        self.sum_xx += x * x;
+    }
+}
+
 /// Summarises runs given as `(value, std_error)` in N/kN; `None` when there are none or an
 /// error is not positive and finite.
 pub fn summarise_runs(runs: &[(f64, f64)], class: TyreClass) -> Option<RunSummary> {
-    let n = runs.len();
-    if n == 0
-        || runs
-            .iter()
-            .any(|(x, s)| !x.is_finite() || !s.is_finite() || *s <= 0.0)
+    if runs
+        .iter()
+        .any(|(x, s)| !x.is_finite() || !s.is_finite() || *s <= 0.0)
     {
         return None;
     }
-    let weight_sum: f64 = runs.iter().map(|(_, s)| 1.0 / (s * s)).sum();
-    let mean = runs.iter().map(|(x, s)| x / (s * s)).sum::<f64>() / weight_sum;
-    let internal = 1.0 / weight_sum.sqrt();
+    let mut totals = RunTotals::default();
+    runs.iter().for_each(|(x, s)| totals.add(*x, *s));
+    summarise_totals(&totals, class)
+}
+
+/// Summarises runs from their [`RunTotals`]; `None` without runs or weight.
+pub fn summarise_totals(t: &RunTotals, class: TyreClass) -> Option<RunSummary> {
+    let n = t.n;
+    if n == 0 || !(t.sum_w.is_finite() && t.sum_w > 0.0) {
+        return None;
+    }
+    let mean = t.sum_wx / t.sum_w;
+    let internal = 1.0 / t.sum_w.sqrt();
     let between = (n >= 2).then(|| {
-        let plain = runs.iter().map(|(x, _)| x).sum::<f64>() / n as f64;
-        (runs.iter().map(|(x, _)| (x - plain).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+        let nf = n as f64;
+        ((t.sum_xx - t.sum_x * t.sum_x / nf).max(0.0) / (nf - 1.0)).sqrt()
     });
     let se = between.map_or(internal, |sd| internal.max(sd / (n as f64).sqrt()));
     let target = repeatability_target_n_per_kn(class);

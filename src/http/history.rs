@@ -1,7 +1,5 @@
 //! A tyre's history, external results, and tyre-vs-tyre comparison.
 
-use std::collections::BTreeMap;
-
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, header};
@@ -124,40 +122,9 @@ pub struct History {
     /// This page of entries, newest first.
     pub entries: Vec<HistoryEntry>,
     /// Matching entries in all pages.
-    pub total: usize,
+    pub total: u64,
     /// Pass as `offset` for the next page; absent on the last page.
     pub next_offset: Option<u64>,
-}
-
-/// Groups entries by (method, external, coefficient) and summarises each group, counting a
-/// set of runs once (the newest fit of it: entries arrive newest first).
-fn summaries(tyre: &Tyre, entries: &[HistoryEntry]) -> Vec<MethodSummary> {
-    let mut groups: BTreeMap<(String, bool, String), Vec<(f64, f64)>> = BTreeMap::new();
-    let mut seen = std::collections::HashSet::new();
-    for entry in entries {
-        let Some(steady) = &entry.steady else {
-            continue;
-        };
-        let external = entry.source == EntrySource::External;
-        if !external && !seen.insert((entry.method.clone(), entry.trace_ids.clone())) {
-            continue;
-        }
-        groups
-            .entry((entry.method.clone(), external, steady.name.clone()))
-            .or_default()
-            .push((1000.0 * steady.value, 1000.0 * steady.std_error));
-    }
-    groups
-        .into_iter()
-        .filter_map(|((method, external, coefficient), runs)| {
-            summary::summarise_runs(&runs, tyre.class).map(|summary| MethodSummary {
-                method,
-                external,
-                coefficient,
-                summary,
-            })
-        })
-        .collect()
 }
 
 /// The database filter of history parameters, checked.
@@ -187,19 +154,28 @@ pub async fn load_history(
         after: None,
     }
     .limit()?;
-    let all = db::history::entries(&state.db, tyre_id, &filter, None, 0).await?;
     let offset = params.offset.unwrap_or(0);
-    let total = all.len();
-    let summaries = summaries(&tyre, &all);
-    let start = usize::try_from(offset).unwrap_or(usize::MAX).min(total);
-    let end = (start + limit as usize).min(total);
-    let entries = all[start..end].to_vec();
+    let entries = db::history::entries(&state.db, tyre_id, &filter, Some(limit), offset).await?;
+    let total = db::history::count(&state.db, tyre_id, &filter).await?;
+    let summaries = db::history::totals(&state.db, tyre_id, &filter)
+        .await?
+        .into_iter()
+        .filter_map(|(method, external, coefficient, totals)| {
+            summary::summarise_totals(&totals, tyre.class).map(|summary| MethodSummary {
+                method,
+                external,
+                coefficient,
+                summary,
+            })
+        })
+        .collect();
+    let end = offset + entries.len() as u64;
     Ok(History {
         tyre,
         summaries,
         entries,
         total,
-        next_offset: (end < total).then_some(end as u64),
+        next_offset: (end < total).then_some(end),
     })
 }
 

@@ -27,6 +27,9 @@ use crate::http::traces::{Body, Upload};
 use crate::issue::{Issue, Issues};
 use crate::trace::meta::RawMeta;
 
+/// The newest entries a history chart draws; older ones stay in the table and the CSV.
+const CHART_POINTS: u32 = 10_000;
+
 /// An error on an HTML page: the API error, shown as a page with the same status.
 pub struct PageError(ApiError);
 
@@ -451,7 +454,14 @@ async fn tyre_page(
     ApiQuery(params): ApiQuery<HistoryParams>,
 ) -> PageResult {
     let history = crate::http::history::load_history(&state, &tyre_id, &params).await?;
-    let all = db::history::entries(&state.db, &tyre_id, &Default::default(), None, 0).await?;
+    let all = db::history::entries(
+        &state.db,
+        &tyre_id,
+        &Default::default(),
+        Some(CHART_POINTS),
+        0,
+    )
+    .await?;
     let svg = render(move || figures::history_figure(&all)).await;
     let chart = pages::figure(
         &svg,
@@ -570,7 +580,9 @@ pub async fn history_plot(
     let loaded = async {
         crate::http::history::load_history(&state, &tyre_id, &history).await?;
         let filter = crate::http::history::filter_of(&history)?;
-        Ok::<_, ApiError>(db::history::entries(&state.db, &tyre_id, &filter, None, 0).await?)
+        Ok::<_, ApiError>(
+            db::history::entries(&state.db, &tyre_id, &filter, Some(CHART_POINTS), 0).await?,
+        )
     };
     match loaded.await {
         Ok(entries) => svg_response(render(move || figures::history_figure(&entries)).await),
