@@ -143,7 +143,7 @@ async fn main() -> anyhow::Result<()> {
         .execute(&pool)
         .await?;
     }
-    let columns = "model, model_version, tyre_id, rig_id, options, rig_snapshot, report, standards, trace_key, load_n, pressure_kpa, ambient_c, measured_at, steady_name, cr_steady, cr_steady_se, cr_steady_lo, cr_steady_hi, transient_name, transient, transient_se, transient_lo, transient_hi, warnings, created_by";
+    let columns = "model, model_version, tyre_id, rig_id, trace_key, load_n, pressure_kpa, ambient_c, measured_at, steady_name, cr_steady, cr_steady_se, cr_steady_lo, cr_steady_hi, transient_name, transient, transient_se, transient_lo, transient_hi, warnings, created_by";
     let copy = |tyre: &str, n: usize| {
         let select = columns
             .replace("tyre_id", &format!("'{tyre}' as tyre_id"))

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Peak memory of the server during a 1,000,000-row (about 25 MB) pendulum CSV upload.
+# Peak memory of the server during a 1,000,000-row (about 20 MB) pendulum CSV upload
+# (ROWS=10000000 for the 10⁷-row pathological case).
 # Starts the release server on a fresh database, uploads once, prints VmHWM (peak RSS) of the
 # server process before and after, and the upload's wall time as curl saw it.
 #   bash benches/upload_rss.sh
@@ -15,11 +16,11 @@ for _ in $(seq 100); do curl -sf "localhost:$port/api/v1/health" >/dev/null && b
 curl -sf -X POST "localhost:$port/api/v1/tyres" -H 'content-type: application/json' -d '{"tyre_id":"T1","class":"C3"}' >/dev/null
 curl -sf -X POST "localhost:$port/api/v1/rigs" -H 'content-type: application/json' \
   -d '{"rig_id":"P1","kind":"pendulum","mass_kg":8000,"cg_offset_m":0.25,"inertia_cm_kg_m2":800,"rolling_radius_m":0.52,"test_tyres":2}' >/dev/null
-python3 - "$dir/big.csv" <<'PY'
+python3 - "$dir/big.csv" "${ROWS:-1000000}" <<'PY'
 import math, sys
 with open(sys.argv[1], "w") as f:
     f.write("t_s,angle_rad\n")
-    for i in range(1_000_000):
+    for i in range(int(sys.argv[2])):
         t = i * 0.001
         f.write(f"{t:.4f},{0.6 * math.exp(-0.02 * t) * math.cos(2 * math.pi * t / 1.8):.8f}\n")
 PY

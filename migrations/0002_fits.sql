@@ -1,21 +1,13 @@
 -- rrlab schema, part 2: fits.
 
--- One estimation over one or more traces. The full report (parameters, covariance,
--- diagnostics, warnings, per-swing or per-run details) is kept as JSON; the steady-state
--- coefficient is also a column so a tyre's history can be queried without parsing JSON.
--- `rig_snapshot` is the rig's calibration as it was when the fit ran: recalibrating a rig
--- never rewrites history.
+-- One estimation over one or more traces: its headline values, small enough that a tyre's
+-- history scans thousands of fits quickly. The full report lives in `fit_detail`.
 create table fit (
     fit_id         integer primary key autoincrement,
     model          text not null check (model in ('pendulum', 'drum_coastdown', 'vehicle_coastdown')),
     model_version  text not null,
     tyre_id        text not null references tyre (tyre_id),
     rig_id         text not null references rig (rig_id),
-    options        text not null check (json_valid(options)),
-    rig_snapshot   text not null check (json_valid(rig_snapshot)),
-    report         text not null check (json_valid(report)),
-    -- the steady-state value against the standards (N/kN, 2 m drum, 25 °C, label class)
-    standards      text check (standards is null or json_valid(standards)),
     -- the traces as a sorted list `1,4,7`: fits of the same runs share it, so a summary
     -- counts each set of runs once (its newest fit)
     trace_key      text not null,
@@ -43,6 +35,18 @@ create table fit (
 ) strict;
 
 create index fit_by_tyre on fit (tyre_id, measured_at, fit_id);
+
+-- The full result of a fit, as JSON: options with defaults filled in, the rig's calibration
+-- as it was when the fit ran (recalibrating a rig never rewrites history), the report
+-- (parameters, covariance, diagnostics, warnings, per-swing or per-run details) and the
+-- steady-state value against the standards. Kept apart from `fit` because it is large.
+create table fit_detail (
+    fit_id       integer primary key references fit (fit_id),
+    options      text not null check (json_valid(options)),
+    rig_snapshot text not null check (json_valid(rig_snapshot)),
+    report       text not null check (json_valid(report)),
+    standards    text check (standards is null or json_valid(standards))
+) strict;
 
 -- Which traces a fit used, in the order given.
 create table fit_trace (

@@ -97,20 +97,15 @@ pub async fn insert(db: &SqlitePool, new: NewFit<'_>) -> DbResult<Fit> {
     let transient = new.outcome.transient.as_ref();
     let mut tx = db.begin().await?;
     let row = sqlx::query(
-        "insert into fit (model, model_version, tyre_id, rig_id, options, rig_snapshot, report, standards,
-             trace_key, load_n, pressure_kpa, ambient_c, measured_at,
+        "insert into fit (model, model_version, tyre_id, rig_id, trace_key, load_n, pressure_kpa, ambient_c, measured_at,
              steady_name, cr_steady, cr_steady_se, cr_steady_lo, cr_steady_hi,
              transient_name, transient, transient_se, transient_lo, transient_hi, warnings, created_by)
-         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning *",
+         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning fit_id",
     )
     .bind(new.model.as_str())
     .bind(&new.outcome.report.model_version)
     .bind(new.tyre_id)
     .bind(new.rig_id)
-    .bind(options)
-    .bind(snapshot)
-    .bind(report)
-    .bind(standards)
     .bind(trace_key(new.trace_ids))
     .bind(new.conditions[0])
     .bind(new.conditions[1])
@@ -131,6 +126,14 @@ pub async fn insert(db: &SqlitePool, new: NewFit<'_>) -> DbResult<Fit> {
     .fetch_one(&mut *tx)
     .await?;
     let fit_id: i64 = row.try_get("fit_id")?;
+    sqlx::query("insert into fit_detail (fit_id, options, rig_snapshot, report, standards) values (?, ?, ?, ?, ?)")
+        .bind(fit_id)
+        .bind(options)
+        .bind(snapshot)
+        .bind(report)
+        .bind(standards)
+        .execute(&mut *tx)
+        .await?;
     for (position, trace_id) in new.trace_ids.iter().enumerate() {
         sqlx::query("insert into fit_trace (fit_id, trace_id, position) values (?, ?, ?)")
             .bind(fit_id)
@@ -139,14 +142,15 @@ pub async fn insert(db: &SqlitePool, new: NewFit<'_>) -> DbResult<Fit> {
             .execute(&mut *tx)
             .await?;
     }
-    let fit = from_row(&row, new.trace_ids.to_vec())?;
     tx.commit().await?;
-    Ok(fit)
+    get(db, fit_id)
+        .await?
+        .ok_or_else(|| super::DbError::Other(sqlx::Error::RowNotFound))
 }
 
 /// One fit by id.
 pub async fn get(db: &SqlitePool, fit_id: i64) -> DbResult<Option<Fit>> {
-    let Some(row) = sqlx::query("select * from fit where fit_id = ? and deleted_at is null")
+    let Some(row) = sqlx::query("select * from fit join fit_detail using (fit_id) where fit_id = ? and deleted_at is null")
         .bind(fit_id)
         .fetch_optional(db)
         .await?
