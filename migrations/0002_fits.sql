@@ -35,6 +35,8 @@ create table fit (
 ) strict;
 
 create index fit_by_tyre on fit (tyre_id, measured_at, fit_id);
+-- a tyre's runs, for the newest fit of each set of runs
+create index fit_by_run on fit (tyre_id, model, trace_key, fit_id);
 
 -- The full result of a fit, as JSON: options with defaults filled in, the rig's calibration
 -- as it was when the fit ran (recalibrating a rig never rewrites history), the report

@@ -150,10 +150,12 @@ pub async fn insert(db: &SqlitePool, new: NewFit<'_>) -> DbResult<Fit> {
 
 /// One fit by id.
 pub async fn get(db: &SqlitePool, fit_id: i64) -> DbResult<Option<Fit>> {
-    let Some(row) = sqlx::query("select * from fit join fit_detail using (fit_id) where fit_id = ? and deleted_at is null")
-        .bind(fit_id)
-        .fetch_optional(db)
-        .await?
+    let Some(row) = sqlx::query(
+        "select * from fit join fit_detail using (fit_id) where fit_id = ? and deleted_at is null",
+    )
+    .bind(fit_id)
+    .fetch_optional(db)
+    .await?
     else {
         return Ok(None);
     };

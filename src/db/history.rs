@@ -75,14 +75,38 @@ const ENTRY_COLUMNS: &str = "
            steady_name, cr_steady, cr_steady_se, cr_steady_lo, cr_steady_hi,
            transient_name, transient, transient_se, transient_lo, transient_hi,
            warnings, null as source_system
-      from fit where tyre_id = ?1 and deleted_at is null and {filter}
+      from fit where tyre_id = ?1 and deleted_at is null and {filter} {fit_order}
     union all
     select 'external', result_id, method, measured_at, coalesce(cast(trace_id as text), ''),
            load_n, pressure_kpa, ambient_c, speed_kmh,
            'cr', cr, cr_se, cr - 1.959963984540054 * cr_se, cr + 1.959963984540054 * cr_se,
            null, null, null, null, null,
            '[]', source_system
-      from result where tyre_id = ?1 and {filter}";
+      from result where tyre_id = ?1 and {filter} {result_order}";
+
+/// Fills the placeholders of [`ENTRY_COLUMNS`]: the filter, and for `newest` the newest `?11`
+/// rows of each side, which the index on (tyre, time) serves directly without a sort.
+fn entry_sql(filter: &str, newest: bool) -> String {
+    let (fit_order, result_order) = if newest {
+        (
+            "order by measured_at desc, fit_id desc limit ?11",
+            "order by measured_at desc, result_id desc limit ?11",
+        )
+    } else {
+        ("", "")
+    };
+    let sides = ENTRY_COLUMNS
+        .replace("{filter}", filter)
+        .replace("{fit_order}", fit_order)
+        .replace("{result_order}", result_order);
+    match (newest, sides.split_once("union all")) {
+        // Each side as its own subquery, so its ORDER BY … LIMIT applies before the union.
+        (true, Some((fits, results))) => {
+            format!("select * from ({fits}) union all select * from ({results})")
+        }
+        _ => sides,
+    }
+}
 
 const FILTER: &str = "(?2 is null or method = ?2) and (?3 is null or measured_at >= ?3)
     and (?4 is null or measured_at <= ?4) and (?5 is null or load_n >= ?5) and (?6 is null or load_n <= ?6)
@@ -191,12 +215,15 @@ pub async fn entries(
     offset: u64,
 ) -> DbResult<Vec<HistoryEntry>> {
     let sql = format!(
-        "{} order by measured_at desc, source desc, id desc limit ?9 offset ?10",
-        ENTRY_COLUMNS.replace("{filter}", FILTER)
+        "select * from ({}) order by measured_at desc, source desc, id desc limit ?9 offset ?10",
+        entry_sql(FILTER, true)
     );
     let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), tyre_id, filter)
         .bind(limit.map_or(-1, i64::from))
         .bind(i64::try_from(offset).unwrap_or(i64::MAX))
+        .bind(limit.map_or(-1, |l| {
+            i64::from(l).saturating_add(i64::try_from(offset).unwrap_or(i64::MAX))
+        }))
         .fetch_all(db)
         .await?;
     Ok(rows.iter().map(from_row).collect::<Result<_, _>>()?)
@@ -228,7 +255,7 @@ pub async fn insert_result(db: &SqlitePool, valid: &ValidResult) -> DbResult<His
     let result_id: i64 = row.try_get("result_id")?;
     let sql = format!(
         "select * from ({}) where source = 'external' and id = ?9",
-        ENTRY_COLUMNS.replace("{filter}", "1")
+        entry_sql("1", false)
     );
     let row = sqlx::query(sqlx::AssertSqlSafe(sql))
         .bind(&r.tyre_id)
@@ -254,12 +281,14 @@ pub async fn totals(
     filter: &HistoryFilter,
 ) -> DbResult<Vec<(String, bool, String, RunTotals)>> {
     let sql = format!(
-        "with runs as (
-             select model as method, 0 as external, steady_name as coefficient,
-                    1000.0 * cr_steady as x, 1000.0 * cr_steady_se as s,
-                    row_number() over (partition by model, trace_key order by fit_id desc) as newest
-               from fit
+        "with newest as (
+             select max(fit_id) as fit_id, model as method from fit
               where tyre_id = ?1 and deleted_at is null and cr_steady is not null and cr_steady_se > 0 and {filter}
+              group by model, trace_key),
+         runs as (
+             select model as method, 0 as external, steady_name as coefficient,
+                    1000.0 * cr_steady as x, 1000.0 * cr_steady_se as s, 1 as newest
+               from fit join newest using (fit_id)
              union all
              select method, 1, 'cr', 1000.0 * cr, 1000.0 * cr_se, 1
                from result where tyre_id = ?1 and {filter})
@@ -292,10 +321,7 @@ pub async fn totals(
 
 /// How many entries match the filters.
 pub async fn count(db: &SqlitePool, tyre_id: &str, filter: &HistoryFilter) -> DbResult<u64> {
-    let sql = format!(
-        "select count(*) from ({})",
-        ENTRY_COLUMNS.replace("{filter}", FILTER)
-    );
+    let sql = format!("select count(*) from ({})", entry_sql(FILTER, false));
     let n: i64 = bind_filter(
         sqlx::query_scalar(sqlx::AssertSqlSafe(sql)),
         tyre_id,
