@@ -13,8 +13,9 @@ port=18080
 ./target/release/rrlab --database "$dir/rss.sqlite" --bind "127.0.0.1:$port" >"$dir/server.log" 2>&1 &
 pid=$!
 for _ in $(seq 100); do curl -sf "localhost:$port/api/v1/health" >/dev/null && break; sleep 0.1; done
-curl -sf -X POST "localhost:$port/api/v1/tyres" -H 'content-type: application/json' -d '{"tyre_id":"T1","class":"C3"}' >/dev/null
-curl -sf -X POST "localhost:$port/api/v1/rigs" -H 'content-type: application/json' \
+auth="Authorization: Bearer $(cat "$dir/rss.sqlite.admin-token")"
+curl -sf -X POST "localhost:$port/api/v1/tyres" -H "$auth" -H 'content-type: application/json' -d '{"tyre_id":"T1","class":"C3"}' >/dev/null
+curl -sf -X POST "localhost:$port/api/v1/rigs" -H "$auth" -H 'content-type: application/json' \
   -d '{"rig_id":"P1","kind":"pendulum","mass_kg":8000,"cg_offset_m":0.25,"inertia_cm_kg_m2":800,"rolling_radius_m":0.52,"test_tyres":2}' >/dev/null
 python3 - "$dir/big.csv" "${ROWS:-1000000}" <<'PY'
 import math, sys
@@ -26,7 +27,7 @@ with open(sys.argv[1], "w") as f:
 PY
 size=$(stat -c %s "$dir/big.csv")
 before=$(awk '/VmHWM/ {print $2}' "/proc/$pid/status")
-time_s=$(curl -s -o "$dir/answer.json" -w '%{time_total}' -X POST \
+time_s=$(curl -s -o "$dir/answer.json" -w '%{time_total}' -X POST -H "$auth" \
   "localhost:$port/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1" -H 'content-type: text/csv' --data-binary @"$dir/big.csv")
 after=$(awk '/VmHWM/ {print $2}' "/proc/$pid/status")
 grep -q '"trace_id"' "$dir/answer.json" || { echo "upload failed: $(head -c 300 "$dir/answer.json")"; exit 1; }
