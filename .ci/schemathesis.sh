@@ -6,12 +6,16 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 command -v st >/dev/null 2>&1 || python3 -m pip install -q schemathesis
 cargo build --quiet
+bin="${CARGO_TARGET_DIR:-target}/debug/rrlab"
 dir=$(mktemp -d)
 port=18181
-./target/debug/rrlab --database "$dir/contract.sqlite" --bind "127.0.0.1:$port" >"$dir/server.log" 2>&1 &
+"$bin" --database "$dir/contract.sqlite" --bind "127.0.0.1:$port" >"$dir/server.log" 2>&1 &
 pid=$!
 trap 'kill "$pid" 2>/dev/null || true; rm -rf "$dir"' EXIT
-for _ in $(seq 200); do curl -sf "127.0.0.1:$port/api/v1/health" >/dev/null && break; sleep 0.1; done
+for _ in $(seq 300); do curl -sf "127.0.0.1:$port/api/v1/health" >/dev/null && break; sleep 0.1; done
+if [ ! -s "$dir/contract.sqlite.admin-token" ]; then
+  echo "the server did not start; its log:"; cat "$dir/server.log"; exit 1
+fi
 token=$(cat "$dir/contract.sqlite.admin-token")
 auth=(-H "Authorization: Bearer $token")
 curl -sf "${auth[@]}" -X POST "127.0.0.1:$port/api/v1/tyres" -H 'content-type: application/json' -d '{"tyre_id":"T1","class":"C3"}' >/dev/null

@@ -3,50 +3,19 @@
 //! is there with identical raw bytes and samples, no trace is half-stored, and SQLite's
 //! integrity check passes.
 
-use std::process::Stdio;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use serde_json::{Value, json};
 use sha2::{Digest, Sha256};
-use tokio::process::{Child, Command};
 
-struct Server {
-    child: Child,
-    base: String,
-}
+mod common;
 
-async fn start(database: &std::path::Path) -> Server {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("port");
-    let child = Command::new(env!("CARGO_BIN_EXE_rrlab"))
-        .arg("--database")
-        .arg(database)
-        .arg("--bind")
-        .arg(format!("127.0.0.1:{port}"))
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .kill_on_drop(true)
-        .spawn()
-        .expect("start rrlab");
-    let base = format!("http://127.0.0.1:{port}");
-    let client = reqwest::Client::new();
-    for _ in 0..500 {
-        if client
-            .get(format!("{base}/api/v1/health"))
-            .send()
-            .await
-            .is_ok_and(|r| r.status().is_success())
-        {
-            return Server { child, base };
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    panic!("rrlab did not start");
+use common::process::{ServerProcess, start};
+
+async fn start_server(database: &std::path::Path) -> ServerProcess {
+    start(env!("CARGO_BIN_EXE_rrlab"), database).await
 }
 
 fn csv(rows: usize, seed: usize) -> String {
@@ -65,25 +34,8 @@ fn csv(rows: usize, seed: usize) -> String {
 async fn sigkill_during_uploads_loses_no_answered_trace() {
     let dir = tempfile::tempdir().expect("dir");
     let database = dir.path().join("crash.sqlite");
-    let mut server = start(&database).await;
-    let token = std::fs::read_to_string(rrlab::app::admin_token_file(
-        &rrlab::config::Config::for_database(&database),
-    ))
-    .expect("token")
-    .trim()
-    .to_owned();
-    let client = reqwest::Client::builder()
-        .default_headers(
-            [(
-                reqwest::header::AUTHORIZATION,
-                format!("Bearer {token}").parse().expect("h"),
-            )]
-            .into_iter()
-            .collect(),
-        )
-        .timeout(Duration::from_secs(30))
-        .build()
-        .expect("client");
+    let mut server = start_server(&database).await;
+    let client = server.client.clone();
     for (path, body) in [
         ("/api/v1/tyres", json!({"tyre_id": "T1", "class": "C3"})),
         (
@@ -156,7 +108,7 @@ async fn sigkill_during_uploads_loses_no_answered_trace() {
         answered.len()
     );
 
-    let server = start(&database).await;
+    let server = start_server(&database).await;
     for (id, sha, rows) in &answered {
         let summary: Value = client
             .get(format!("{}/api/v1/traces/{id}", server.base))
@@ -209,25 +161,8 @@ async fn sigkill_during_uploads_loses_no_answered_trace() {
 async fn sigkill_during_multi_run_fits_leaves_whole_fits_only() {
     let dir = tempfile::tempdir().expect("dir");
     let database = dir.path().join("crash-fit.sqlite");
-    let mut server = start(&database).await;
-    let token = std::fs::read_to_string(rrlab::app::admin_token_file(
-        &rrlab::config::Config::for_database(&database),
-    ))
-    .expect("token")
-    .trim()
-    .to_owned();
-    let client = reqwest::Client::builder()
-        .default_headers(
-            [(
-                reqwest::header::AUTHORIZATION,
-                format!("Bearer {token}").parse().expect("h"),
-            )]
-            .into_iter()
-            .collect(),
-        )
-        .timeout(Duration::from_secs(60))
-        .build()
-        .expect("client");
+    let mut server = start_server(&database).await;
+    let client = server.client.clone();
     for (path, body) in [
         (
             "/api/v1/tyres",
@@ -300,7 +235,7 @@ async fn sigkill_during_multi_run_fits_leaves_whole_fits_only() {
         "killed while fits ran ({} of 6 answered)",
         answered.len()
     );
-    let server = start(&database).await;
+    let server = start_server(&database).await;
     for id in &answered {
         let fit: Value = client
             .get(format!("{}/api/v1/fits/{id}", server.base))

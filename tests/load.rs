@@ -5,59 +5,18 @@
 //! The soak runs 5 s in `cargo test`; `RRLAB_SOAK_SECONDS=30 cargo test --release --test load`
 //! is the full 30 s variant of issue 7.
 
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
-use tokio::process::{Child, Command};
 
-async fn start(database: &std::path::Path) -> (Child, String, reqwest::Client) {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("port");
-    let child = Command::new(env!("CARGO_BIN_EXE_rrlab"))
-        .arg("--database")
-        .arg(database)
-        .arg("--bind")
-        .arg(format!("127.0.0.1:{port}"))
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .kill_on_drop(true)
-        .spawn()
-        .expect("start rrlab");
-    let base = format!("http://127.0.0.1:{port}");
-    let probe = reqwest::Client::new();
-    for _ in 0..500 {
-        if probe
-            .get(format!("{base}/api/v1/health"))
-            .send()
-            .await
-            .is_ok_and(|r| r.status().is_success())
-        {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    let token = std::fs::read_to_string(rrlab::app::admin_token_file(
-        &rrlab::config::Config::for_database(database),
-    ))
-    .expect("token")
-    .trim()
-    .to_owned();
-    let client = reqwest::Client::builder()
-        .default_headers(
-            [(
-                reqwest::header::AUTHORIZATION,
-                format!("Bearer {token}").parse().expect("h"),
-            )]
-            .into_iter()
-            .collect(),
-        )
-        .timeout(Duration::from_secs(60))
-        .build()
-        .expect("client");
+mod common;
+
+async fn start(database: &std::path::Path) -> (tokio::process::Child, String, reqwest::Client) {
+    let common::process::ServerProcess {
+        child,
+        base,
+        client,
+    } = common::process::start(env!("CARGO_BIN_EXE_rrlab"), database).await;
     for (path, body) in [
         ("/api/v1/tyres", json!({"tyre_id": "T1", "class": "C3"})),
         (

@@ -1,0 +1,77 @@
+//! The real `rrlab` binary as a child process, for tests that kill or signal it (and the
+//! budget bench): start it on a database, wait until it answers, and get a client that sends
+//! its first-start admin token.
+
+use std::process::Stdio;
+use std::time::Duration;
+
+use tokio::process::{Child, Command};
+
+/// A running server process.
+pub struct ServerProcess {
+    /// The child; killed when dropped.
+    pub child: Child,
+    /// `http://127.0.0.1:port`.
+    pub base: String,
+    /// A client that sends the admin token.
+    pub client: reqwest::Client,
+}
+
+/// Starts `binary` (pass `env!("CARGO_BIN_EXE_rrlab")`) on `database` at a free loopback port.
+pub async fn start(binary: &str, database: &std::path::Path) -> ServerProcess {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("port");
+    let child = Command::new(binary)
+        .arg("--database")
+        .arg(database)
+        .arg("--bind")
+        .arg(format!("127.0.0.1:{port}"))
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .expect("start rrlab");
+    let base = format!("http://127.0.0.1:{port}");
+    let probe = reqwest::Client::new();
+    let mut up = false;
+    for _ in 0..500 {
+        if probe
+            .get(format!("{base}/api/v1/health"))
+            .send()
+            .await
+            .is_ok_and(|r| r.status().is_success())
+        {
+            up = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(up, "rrlab did not start");
+    let token = std::fs::read_to_string(rrlab::app::admin_token_file(
+        &rrlab::config::Config::for_database(database),
+    ))
+    .expect("token file")
+    .trim()
+    .to_owned();
+    let client = reqwest::Client::builder()
+        .default_headers(
+            [(
+                reqwest::header::AUTHORIZATION,
+                format!("Bearer {token}").parse().expect("header"),
+            )]
+            .into_iter()
+            .collect(),
+        )
+        .timeout(Duration::from_secs(60))
+        .pool_max_idle_per_host(32)
+        .build()
+        .expect("client");
+    ServerProcess {
+        child,
+        base,
+        client,
+    }
+}
