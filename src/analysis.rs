@@ -214,20 +214,15 @@ fn run_pendulum(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
     // Without separation the combined value is all there is; it is not the steady state.
     let steady = report.parameter("cr1").cloned();
     let transient = report.parameter("cr2").cloned();
-    let standards = steady
-        .as_ref()
-        .map(|p| (p.value, p.std_error))
-        .map(|(cr, se)| {
-            summarise(
-                "cr1",
-                cr,
-                se,
-                None,
-                input.tyre,
-                trace.summary.meta.ambient_c,
-                trace.summary.meta.tyre_rolling_radius_m,
-            )
-        });
+    let standards = steady.as_ref().map(|steady| {
+        summarise(
+            steady,
+            None,
+            input.tyre,
+            trace.summary.meta.ambient_c,
+            trace.summary.meta.tyre_rolling_radius_m,
+        )
+    });
     Ok(FitOutcome {
         report,
         standards,
@@ -240,16 +235,14 @@ fn run_pendulum(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
 /// Puts a coefficient measured on a flat floor (`drum_radius_m = None`) or a drum against
 /// the standards: N/kN, 2 m drum, 25 °C, indicative label class.
 pub fn summarise(
-    parameter: &str,
-    cr: f64,
-    std_error: f64,
+    steady: &Parameter,
     drum_radius_m: Option<f64>,
     tyre: &Tyre,
     ambient_c: Option<f64>,
     tyre_radius_m: Option<f64>,
 ) -> StandardsSummary {
     let mut notes = Vec::new();
-    let measured = standards::cr_to_n_per_kn(cr);
+    let measured = standards::cr_to_n_per_kn(steady.value);
     let drum_2m = match (tyre_radius_m, drum_radius_m) {
         (Some(r_t), None) => standards::flat_to_drum(measured, r_t, 1.0).ok(),
         (Some(r_t), Some(r_drum)) => standards::drum_to_drum(measured, r_drum, 1.0, r_t).ok(),
@@ -282,9 +275,9 @@ pub fn summarise(
     };
     let reported = corrected.unwrap_or(base);
     StandardsSummary {
-        parameter: parameter.to_owned(),
+        parameter: steady.name.clone(),
         cr_n_per_kn: measured,
-        cr_n_per_kn_std_error: 1000.0 * std_error,
+        cr_n_per_kn_std_error: 1000.0 * steady.std_error,
         surface: match drum_radius_m {
             None => "flat".to_owned(),
             Some(r) => format!("drum, radius {r} m"),
@@ -463,20 +456,15 @@ fn run_drum(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
             }
         });
     let transient = report.parameter("d").cloned();
-    let standards = steady
-        .as_ref()
-        .map(|p| (p.value, p.std_error))
-        .map(|(cr, se)| {
-            summarise(
-                "cr_at_reference_speed",
-                cr,
-                se,
-                Some(rig.drum_radius_m),
-                input.tyre,
-                options.ambient_c,
-                Some(rig.tyre_rolling_radius_m),
-            )
-        });
+    let standards = steady.as_ref().map(|steady| {
+        summarise(
+            steady,
+            Some(rig.drum_radius_m),
+            input.tyre,
+            options.ambient_c,
+            Some(rig.tyre_rolling_radius_m),
+        )
+    });
     Ok(FitOutcome {
         report,
         standards,

@@ -12,7 +12,7 @@ use sha2::{Digest, Sha256};
 
 mod common;
 
-use common::process::{ServerProcess, start};
+use common::process::{ServerProcess, pendulum_register, start};
 
 async fn start_server(database: &std::path::Path) -> ServerProcess {
     start(env!("CARGO_BIN_EXE_rrlab"), database).await
@@ -36,22 +36,7 @@ async fn sigkill_during_uploads_loses_no_answered_trace() {
     let database = dir.path().join("crash.sqlite");
     let mut server = start_server(&database).await;
     let client = server.client.clone();
-    for (path, body) in [
-        ("/api/v1/tyres", json!({"tyre_id": "T1", "class": "C3"})),
-        (
-            "/api/v1/rigs",
-            json!({"rig_id": "P1", "kind": "pendulum", "mass_kg": 8000.0, "cg_offset_m": 0.25, "inertia_cm_kg_m2": 800.0, "rolling_radius_m": 0.52, "test_tyres": 2}),
-        ),
-    ] {
-        let status = client
-            .post(format!("{}{path}", server.base))
-            .json(&body)
-            .send()
-            .await
-            .expect("post")
-            .status();
-        assert_eq!(status, 201);
-    }
+    server.register(&pendulum_register()).await;
 
     let answered: Arc<std::sync::Mutex<Vec<(i64, String, usize)>>> = Arc::default();
     let done = Arc::new(AtomicUsize::new(0));
@@ -163,27 +148,12 @@ async fn sigkill_during_multi_run_fits_leaves_whole_fits_only() {
     let database = dir.path().join("crash-fit.sqlite");
     let mut server = start_server(&database).await;
     let client = server.client.clone();
-    for (path, body) in [
-        (
-            "/api/v1/tyres",
-            json!({"tyre_id": "TRK-0042", "class": "C3", "load_index": 156}),
-        ),
-        (
-            "/api/v1/rigs",
-            json!({"rig_id": "drum-2m", "kind": "drum", "drum_radius_m": 1.0, "drum_inertia_kg_m2": 1000.0}),
-        ),
-    ] {
-        assert_eq!(
-            client
-                .post(format!("{}{path}", server.base))
-                .json(&body)
-                .send()
-                .await
-                .expect("post")
-                .status(),
-            201
-        );
-    }
+    server
+        .register(&[
+            ("/api/v1/tyres", json!({"tyre_id": "TRK-0042", "class": "C3", "load_index": 156})),
+            ("/api/v1/rigs", json!({"rig_id": "drum-2m", "kind": "drum", "drum_radius_m": 1.0, "drum_inertia_kg_m2": 1000.0})),
+        ])
+        .await;
     let mut ids = Vec::new();
     for (_, upload) in rrlab::sim::drum_reference_set(11).expect("sim") {
         let answer: Value = client

@@ -12,30 +12,9 @@ use serde_json::{Value, json};
 mod common;
 
 async fn start(database: &std::path::Path) -> (tokio::process::Child, String, reqwest::Client) {
-    let common::process::ServerProcess {
-        child,
-        base,
-        client,
-    } = common::process::start(env!("CARGO_BIN_EXE_rrlab"), database).await;
-    for (path, body) in [
-        ("/api/v1/tyres", json!({"tyre_id": "T1", "class": "C3"})),
-        (
-            "/api/v1/rigs",
-            json!({"rig_id": "P1", "kind": "pendulum", "mass_kg": 8000.0, "cg_offset_m": 0.25, "inertia_cm_kg_m2": 800.0, "rolling_radius_m": 0.52, "test_tyres": 2}),
-        ),
-    ] {
-        assert_eq!(
-            client
-                .post(format!("{base}{path}"))
-                .json(&body)
-                .send()
-                .await
-                .expect("post")
-                .status(),
-            201
-        );
-    }
-    (child, base, client)
+    let server = common::process::start(env!("CARGO_BIN_EXE_rrlab"), database).await;
+    server.register(&common::process::pendulum_register()).await;
+    (server.child, server.base, server.client)
 }
 
 fn pendulum_csv() -> String {

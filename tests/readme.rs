@@ -116,6 +116,15 @@ async fn readme_curl_examples_work_verbatim() {
         all.contains("TRK-0042 is lower than TRK-0043"),
         "the comparison gave its verdict"
     );
+    assert!(
+        all.contains("\"name\":\"DAQ bench 3\""),
+        "the token API answered"
+    );
+    assert_eq!(
+        all.matches("\"trace_id\":7,").count(),
+        2,
+        "the retried upload answered trace 7 twice"
+    );
     for figure in ["trace.svg", "swings.svg", "force.svg", "history.svg"] {
         let svg = std::fs::read_to_string(work.path().join(figure)).unwrap_or_default();
         assert!(svg.starts_with("<svg"), "{figure} is an SVG");

@@ -75,3 +75,35 @@ pub async fn start(binary: &str, database: &std::path::Path) -> ServerProcess {
         client,
     }
 }
+
+impl ServerProcess {
+    /// Registers what a test needs (tyres, rigs), asserting each is created.
+    pub async fn register(&self, items: &[(&str, serde_json::Value)]) {
+        for (path, body) in items {
+            let status = self
+                .client
+                .post(format!("{}{path}", self.base))
+                .json(body)
+                .send()
+                .await
+                .expect("post")
+                .status();
+            assert_eq!(status, 201, "{path}");
+        }
+    }
+}
+
+/// The standard pendulum set-up of the process tests: tyre `T1` and pendulum rig `P1`.
+pub fn pendulum_register() -> Vec<(&'static str, serde_json::Value)> {
+    vec![
+        (
+            "/api/v1/tyres",
+            serde_json::json!({"tyre_id": "T1", "class": "C3"}),
+        ),
+        (
+            "/api/v1/rigs",
+            serde_json::json!({"rig_id": "P1", "kind": "pendulum", "mass_kg": 8000.0, "cg_offset_m": 0.25,
+                "inertia_cm_kg_m2": 800.0, "rolling_radius_m": 0.52, "test_tyres": 2}),
+        ),
+    ]
+}
