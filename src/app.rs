@@ -1,41 +1,19 @@
-//! Application state, the router, and serving with graceful shutdown.
-
-use std::sync::Arc;
+//! The router (declared once with its OpenAPI operations), first-start preparation, and
+//! serving with graceful shutdown.
 
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
 use axum::http::Uri;
-use axum::routing::get;
 use sqlx::SqlitePool;
 use tokio::net::TcpListener;
 use tower_http::trace::TraceLayer;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use crate::config::Config;
 use crate::error::ApiError;
 use crate::http;
-
-/// What every handler can reach.
-#[derive(Clone)]
-pub struct AppState {
-    /// The database pool.
-    pub db: SqlitePool,
-    /// The configuration the server started with.
-    pub config: Arc<Config>,
-    /// Bounds the fits running at once: a fit is CPU-bound, so more than the cores only queue.
-    pub fit_workers: Arc<tokio::sync::Semaphore>,
-}
-
-impl AppState {
-    /// State over an open database.
-    pub fn new(db: SqlitePool, config: Config) -> Self {
-        let workers = std::thread::available_parallelism().map_or(2, std::num::NonZeroUsize::get);
-        Self {
-            db,
-            config: Arc::new(config),
-            fit_workers: Arc::new(tokio::sync::Semaphore::new(workers)),
-        }
-    }
-}
+pub use crate::state::AppState;
 
 async fn no_route(uri: Uri) -> ApiError {
     ApiError::NoRoute(uri.path().to_owned())
@@ -45,69 +23,59 @@ async fn wrong_method() -> ApiError {
     ApiError::MethodNotAllowed
 }
 
+/// Every API route with its OpenAPI operation, declared once: the router serves these and the
+/// document ([`crate::openapi::document`]) describes these. The second router holds the routes
+/// that honour `Idempotency-Key`, which [`router`] wraps in that middleware.
+pub fn api_routes() -> (OpenApiRouter<AppState>, OpenApiRouter<AppState>) {
+    let plain = OpenApiRouter::new()
+        .routes(routes!(http::health::health))
+        .routes(routes!(http::health::openapi))
+        .routes(routes!(http::tyres::list, http::tyres::create))
+        .routes(routes!(http::tyres::get))
+        .routes(routes!(http::rigs::list, http::rigs::create))
+        .routes(routes!(http::rigs::get))
+        .routes(routes!(
+            http::rigs::current_calibration,
+            http::rigs::calibrate
+        ))
+        .routes(routes!(http::traces::get, http::traces::delete_trace))
+        .routes(routes!(http::traces::samples))
+        .routes(routes!(http::traces::raw))
+        .routes(routes!(http::history::history))
+        .routes(routes!(http::history::post_result))
+        .routes(routes!(http::history::compare))
+        .routes(routes!(http::fits::get, http::fits::delete_fit))
+        .routes(routes!(http::tokens::list, http::tokens::create))
+        .routes(routes!(http::tokens::revoke))
+        .routes(routes!(http::figures::fit_plot))
+        .routes(routes!(http::figures::trace_plot))
+        .routes(routes!(http::figures::history_plot));
+    let idempotent = OpenApiRouter::new()
+        .routes(routes!(http::traces::list, http::traces::upload))
+        .routes(routes!(http::fits::create));
+    (plain, idempotent)
+}
+
 /// The whole application: every route, the body limit, tracing, and problem+json fallbacks.
 pub fn router(state: AppState) -> Router {
-    let api = Router::new()
-        .route("/health", get(http::health::health))
-        .route("/openapi.json", get(http::health::openapi))
-        .route("/tyres", get(http::tyres::list).post(http::tyres::create))
-        .route("/tyres/{tyre_id}", get(http::tyres::get))
-        .route("/rigs", get(http::rigs::list).post(http::rigs::create))
-        .route("/rigs/{rig_id}", get(http::rigs::get))
-        .route(
-            "/rigs/{rig_id}/parasitic-calibration",
-            get(http::rigs::current_calibration).post(http::rigs::calibrate),
-        )
-        .route(
-            "/traces",
-            get(http::traces::list).post(http::traces::upload).layer(
-                axum::middleware::from_fn_with_state(state.clone(), http::idempotency::idempotent),
-            ),
-        )
-        .route(
-            "/traces/{trace_id}",
-            get(http::traces::get).delete(http::tokens::delete_trace),
-        )
-        .route("/traces/{trace_id}/samples", get(http::traces::samples))
-        .route("/traces/{trace_id}/raw", get(http::traces::raw))
-        .route("/tyres/{tyre_id}/history", get(http::history::history))
-        .route("/results", axum::routing::post(http::history::post_result))
-        .route("/compare", get(http::history::compare))
-        .route(
-            "/fits",
-            axum::routing::post(http::fits::create).layer(axum::middleware::from_fn_with_state(
-                state.clone(),
-                http::idempotency::idempotent,
-            )),
-        )
-        .route(
-            "/fits/{fit_id}",
-            get(http::fits::get).delete(http::tokens::delete_fit),
-        )
-        .route(
-            "/tokens",
-            get(http::tokens::list).post(http::tokens::create),
-        )
-        .route(
-            "/tokens/{token_id}",
-            axum::routing::delete(http::tokens::revoke),
-        )
-        .route("/fits/{fit_id}/plots/{name}", get(crate::web::fit_plot))
-        .route("/traces/{trace_id}/plot.svg", get(crate::web::trace_plot))
-        .route(
-            "/tyres/{tyre_id}/history.svg",
-            get(crate::web::history_plot),
-        )
+    let (plain, idempotent) = api_routes();
+    let idempotent = idempotent.layer(axum::middleware::from_fn_with_state(
+        state.clone(),
+        http::idempotency::idempotent,
+    ));
+    let (api, _) = plain
+        .merge(idempotent)
         .route_layer(axum::middleware::from_fn_with_state(
             state.clone(),
             http::auth::authorize,
-        ));
+        ))
+        .split_for_parts();
     let pages = crate::web::pages().layer(axum::middleware::from_fn_with_state(
         state.clone(),
         crate::web::attach_session,
     ));
     Router::new()
-        .nest("/api/v1", api)
+        .merge(api)
         .merge(pages)
         .fallback(no_route)
         .method_not_allowed_fallback(wrong_method)

@@ -6,9 +6,10 @@ use axum::body::Body;
 use axum::http::{Request, StatusCode};
 use tower::ServiceExt;
 
-use crate::app::{AppState, router};
+use crate::app::router;
 use crate::estimate::pendulum::PendulumRig;
 use crate::sim::pendulum::{PendulumSimConfig, simulate};
+use crate::state::AppState;
 
 /// A demo tyre: id, designation, maker, model, true steady and transient coefficients.
 const TYRES: &[(&str, &str, &str, &str, f64, f64)] = &[

@@ -98,9 +98,26 @@ async fn token_command(config: &rrlab::config::Config, action: TokenAction) -> a
             }
         }
         TokenAction::Revoke { token } => {
-            let n = rrlab::db::tokens::revoke(&db, &token).await?;
-            anyhow::ensure!(n > 0, "no active token with id or name '{token}'");
-            eprintln!("revoked {n} token(s)");
+            // An id names one token; a name may be shared, so it must name exactly one.
+            let token_id = match token.parse::<i64>() {
+                Ok(id) => id,
+                Err(_) => {
+                    let ids = rrlab::db::tokens::live_ids_named(&db, &token).await?;
+                    match ids.as_slice() {
+                        [id] => *id,
+                        [] => anyhow::bail!("no active token named '{token}'"),
+                        many => anyhow::bail!(
+                            "{} active tokens are named '{token}' (ids {many:?}): revoke one by its id",
+                            many.len()
+                        ),
+                    }
+                }
+            };
+            anyhow::ensure!(
+                rrlab::db::tokens::revoke(&db, token_id).await?,
+                "no active token with id {token_id}"
+            );
+            eprintln!("revoked token {token_id}");
         }
     }
     db.close().await;

@@ -2,8 +2,9 @@
 //! `api/openapi.json` is this document; `tests/openapi.rs` fails when the two drift apart.
 
 use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
 
-use crate::{db, domain, error, http, issue, trace};
+use crate::{db, domain, error, issue, trace};
 
 /// The rrlab HTTP API, version 1.
 #[derive(OpenApi)]
@@ -13,37 +14,6 @@ use crate::{db, domain, error, http, issue, trace};
         description = "Rolling-resistance estimation server for tyre test labs: pendulum and coast-down traces in, coefficients with honest uncertainty out. Errors are RFC 9457 application/problem+json.",
         license(name = "MIT OR Apache-2.0")
     ),
-    paths(
-        http::health::health,
-        http::health::openapi,
-        http::tyres::create,
-        http::tyres::list,
-        http::tyres::get,
-        http::rigs::create,
-        http::rigs::list,
-        http::rigs::get,
-        http::rigs::calibrate,
-        http::rigs::current_calibration,
-        http::traces::upload,
-        http::traces::list,
-        http::traces::get,
-        http::traces::samples,
-        http::traces::raw,
-        http::fits::create,
-        http::fits::get,
-        http::history::history,
-        http::history::post_result,
-        http::history::compare,
-        crate::web::fit_plot,
-        crate::web::trace_plot,
-        crate::web::history_plot,
-        http::tokens::create,
-        http::tokens::list,
-        http::tokens::revoke,
-        http::tokens::delete_trace,
-        http::tokens::delete_fit,
-    ),
-    modifiers(&BearerScheme),
     security(("bearer" = [])),
     components(schemas(
         error::Problem,
@@ -168,9 +138,42 @@ fn add_common_responses(operation: &mut utoipa::openapi::path::Operation, protec
     }
 }
 
+/// The API description: the info and schemas of [`ApiDoc`], the operations of the router's
+/// own route list ([`crate::app::api_routes`]), then the role notes and common answers.
+pub fn api() -> utoipa::openapi::OpenApi {
+    let (plain, idempotent) = crate::app::api_routes();
+    let (_, mut openapi) = OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .merge(plain)
+        .merge(idempotent)
+        .split_for_parts();
+    // After the merge, so that it sees every operation.
+    utoipa::Modify::modify(&BearerScheme, &mut openapi);
+    openapi
+}
+
+/// Every documented operation as (method, path), in document order: the same list the
+/// router serves.
+pub fn operations() -> Vec<(axum::http::Method, String)> {
+    let mut out = Vec::new();
+    for (path, item) in &api().paths.paths {
+        let methods = [
+            (axum::http::Method::GET, item.get.is_some()),
+            (axum::http::Method::POST, item.post.is_some()),
+            (axum::http::Method::PUT, item.put.is_some()),
+            (axum::http::Method::DELETE, item.delete.is_some()),
+        ];
+        for (method, present) in methods {
+            if present {
+                out.push((method, path.clone()));
+            }
+        }
+    }
+    out
+}
+
 /// The document as pretty-printed JSON with a trailing newline, exactly as committed.
 pub fn document() -> String {
-    let mut text = ApiDoc::openapi().to_pretty_json().unwrap_or_default();
+    let mut text = api().to_pretty_json().unwrap_or_default();
     text.push('\n');
     text
 }

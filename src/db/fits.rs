@@ -5,8 +5,8 @@ use sqlx::{Row, SqlitePool, sqlite::SqliteRow};
 use utoipa::ToSchema;
 
 use super::{DbResult, json_column, to_json};
-use crate::analysis::{FitOutcome, Model, StandardsSummary};
 use crate::domain::RigCalibration;
+use crate::domain::fit::{FitOutcome, Model, StandardsSummary};
 use crate::estimate::report::FitReport;
 
 /// A stored fit.
@@ -175,4 +175,10 @@ pub async fn ids_for_trace(db: &SqlitePool, trace_id: i64) -> DbResult<Vec<i64>>
             .fetch_all(db)
             .await?,
     )
+}
+
+/// Marks a fit deleted by `by` (soft: the row stays, it leaves lists and histories);
+/// false when there is no such fit, or it is deleted already.
+pub async fn soft_delete(db: &SqlitePool, fit_id: i64, by: &str) -> DbResult<bool> {
+    super::soft_delete(db, super::SoftDeleted::Fit, fit_id, by).await
 }

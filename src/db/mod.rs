@@ -4,6 +4,7 @@
 mod blob;
 pub mod fits;
 pub mod history;
+pub mod idempotency;
 pub mod rigs;
 pub mod tokens;
 pub mod traces;
@@ -110,4 +111,32 @@ pub async fn backup(db: &SqlitePool, target: &std::path::Path) -> anyhow::Result
     })?;
     sqlx::query("vacuum into ?").bind(path).execute(db).await?;
     Ok(())
+}
+
+/// The tables whose rows are deleted softly (kept, with who deleted them and when).
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum SoftDeleted {
+    Trace,
+    Fit,
+}
+
+/// Marks one row deleted; false when there is none, or it is deleted already.
+pub(crate) async fn soft_delete(
+    db: &SqlitePool,
+    table: SoftDeleted,
+    id: i64,
+    by: &str,
+) -> DbResult<bool> {
+    let sql = match table {
+        SoftDeleted::Trace => {
+            "update trace set deleted_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), deleted_by = ?
+             where trace_id = ? and deleted_at is null"
+        }
+        SoftDeleted::Fit => {
+            "update fit set deleted_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), deleted_by = ?
+             where fit_id = ? and deleted_at is null"
+        }
+    };
+    let done = sqlx::query(sql).bind(by).bind(id).execute(db).await?;
+    Ok(done.rows_affected() == 1)
 }

@@ -75,16 +75,26 @@ pub async fn count(db: &SqlitePool) -> DbResult<i64> {
         .await?)
 }
 
-/// Revokes a token by id or name; returns how many were revoked.
-pub async fn revoke(db: &SqlitePool, id_or_name: &str) -> DbResult<u64> {
+/// Revokes a live token by id; false when there is no such live token.
+pub async fn revoke(db: &SqlitePool, token_id: i64) -> DbResult<bool> {
     let done = sqlx::query(
         "update token set revoked_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
-         where revoked_at is null and (cast(token_id as text) = ?1 or name = ?1)",
+         where revoked_at is null and token_id = ?",
     )
-    .bind(id_or_name)
+    .bind(token_id)
     .execute(db)
     .await?;
-    Ok(done.rows_affected())
+    Ok(done.rows_affected() == 1)
+}
+
+/// The ids of the live tokens with this name (names are not unique).
+pub async fn live_ids_named(db: &SqlitePool, name: &str) -> DbResult<Vec<i64>> {
+    Ok(sqlx::query_scalar(
+        "select token_id from token where revoked_at is null and name = ? order by token_id",
+    )
+    .bind(name)
+    .fetch_all(db)
+    .await?)
 }
 
 /// The principal of a row with `token_id`, `name` and `role`; `None` for an unknown role.
@@ -169,20 +179,4 @@ pub async fn close_session(db: &SqlitePool, session_id: &str) -> DbResult<()> {
         .execute(db)
         .await?;
     Ok(())
-}
-
-/// Marks a trace or fit deleted (`what` is `trace` or `fit`); false when there is none.
-pub async fn soft_delete(db: &SqlitePool, what: &str, id: i64, by: &str) -> DbResult<bool> {
-    let sql = match what {
-        "trace" => {
-            "update trace set deleted_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), deleted_by = ?
-             where trace_id = ? and deleted_at is null"
-        }
-        _ => {
-            "update fit set deleted_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), deleted_by = ?
-             where fit_id = ? and deleted_at is null"
-        }
-    };
-    let done = sqlx::query(sql).bind(by).bind(id).execute(db).await?;
-    Ok(done.rows_affected() == 1)
 }

@@ -270,3 +270,9 @@ pub async fn list(
     .await?;
     Ok(rows.iter().map(from_row).collect::<Result<_, _>>()?)
 }
+
+/// Marks a trace deleted by `by` (soft: the row stays, it leaves lists and histories);
+/// false when there is no such trace, or it is deleted already.
+pub async fn soft_delete(db: &SqlitePool, trace_id: i64, by: &str) -> DbResult<bool> {
+    super::soft_delete(db, super::SoftDeleted::Trace, trace_id, by).await
+}

@@ -6,10 +6,9 @@ use axum::http::{Method, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 
-use crate::app::AppState;
 use crate::auth::{Principal, Role};
-use crate::db;
 use crate::error::ApiError;
+use crate::state::AppState;
 
 /// The role a route needs; `None` for the public ones. `route` is the matched route template
 /// below `/api/v1` (e.g. `/traces/{trace_id}`). This table is the whole access policy.
@@ -59,24 +58,13 @@ pub async fn authorize(
         )
         .into_response();
     };
-    let principal = match db::tokens::authenticate(&state.db, token).await {
-        Ok(Some((principal, stale))) => {
-            if stale {
-                // Recording the last use is bookkeeping: a failure must not fail the request.
-                let (db, id) = (state.db.clone(), principal.token_id);
-                tokio::spawn(async move {
-                    if let Err(err) = db::tokens::touch(&db, id).await {
-                        tracing::warn!(%err, token_id = id, "could not record token use");
-                    }
-                });
-            }
-            principal
-        }
+    let principal = match crate::service::tokens::authenticate(&state, token).await {
+        Ok(Some(principal)) => principal,
         Ok(None) => {
             return ApiError::Unauthorized("This token is unknown or has been revoked.".into())
                 .into_response();
         }
-        Err(err) => return ApiError::from(err).into_response(),
+        Err(err) => return err.into_response(),
     };
     if principal.role < required {
         return ApiError::Forbidden(format!(

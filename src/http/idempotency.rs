@@ -11,18 +11,17 @@
 
 use std::time::Duration;
 
+use crate::auth::Principal;
+use crate::db;
+use crate::error::ApiError;
+use crate::issue::Issue;
+use crate::state::AppState;
 use axum::body::{Body, to_bytes};
 use axum::extract::{MatchedPath, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use sha2::{Digest, Sha256};
-use sqlx::Row;
-
-use crate::app::AppState;
-use crate::auth::Principal;
-use crate::error::ApiError;
-use crate::issue::Issue;
 
 /// The request header.
 pub const HEADER: &str = "idempotency-key";
@@ -124,68 +123,39 @@ enum Claim {
     Conflict,
 }
 
+fn replay(answer: db::idempotency::Answer) -> Response {
+    let status = StatusCode::from_u16(answer.status).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
+    let mut response = (status, answer.body).into_response();
+    let headers = response.headers_mut();
+    if let Some(value) = answer
+        .content_type
+        .and_then(|v| HeaderValue::from_str(&v).ok())
+    {
+        headers.insert(header::CONTENT_TYPE, value);
+    }
+    if let Some(value) = answer.location.and_then(|v| HeaderValue::from_str(&v).ok()) {
+        headers.insert(header::LOCATION, value);
+    }
+    headers.insert("idempotent-replayed", HeaderValue::from_static("true"));
+    response
+}
+
 async fn claim(state: &AppState, scope: &str, request_hash: &str) -> Result<Claim, ApiError> {
-    let ttl = format!("-{} hours", state.config.idempotency_ttl_hours);
-    sqlx::query(
-        "delete from idempotency where created_at < strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?)",
-    )
-    .bind(&ttl)
-    .execute(&state.db)
-    .await
-    .map_err(|err| ApiError::Internal(err.into()))?;
+    db::idempotency::purge_expired(&state.db, state.config.idempotency_ttl_hours).await?;
     let started = tokio::time::Instant::now();
     loop {
-        let inserted = sqlx::query(
-            "insert into idempotency (scope, request_hash) values (?, ?) on conflict do nothing",
-        )
-        .bind(scope)
-        .bind(request_hash)
-        .execute(&state.db)
-        .await
-        .map_err(|err| ApiError::Internal(err.into()))?;
-        if inserted.rows_affected() == 1 {
+        if db::idempotency::try_claim(&state.db, scope, request_hash).await? {
             return Ok(Claim::Mine);
         }
-        let row = sqlx::query("select request_hash, status, content_type, location, body from idempotency where scope = ?")
-            .bind(scope)
-            .fetch_optional(&state.db)
-            .await
-            .map_err(|err| ApiError::Internal(err.into()))?;
-        let Some(row) = row else { continue };
-        let stored_hash: String = row
-            .try_get("request_hash")
-            .map_err(|err| ApiError::Internal(err.into()))?;
-        if stored_hash != request_hash {
+        // Released between the two statements: claim again.
+        let Some(claimed) = db::idempotency::claimed(&state.db, scope).await? else {
+            continue;
+        };
+        if claimed.request_hash != request_hash {
             return Ok(Claim::Conflict);
         }
-        let status: Option<i64> = row
-            .try_get("status")
-            .map_err(|err| ApiError::Internal(err.into()))?;
-        if let Some(status) = status {
-            let content_type: Option<String> = row
-                .try_get("content_type")
-                .map_err(|err| ApiError::Internal(err.into()))?;
-            let location: Option<String> = row
-                .try_get("location")
-                .map_err(|err| ApiError::Internal(err.into()))?;
-            let body: Option<Vec<u8>> = row
-                .try_get("body")
-                .map_err(|err| ApiError::Internal(err.into()))?;
-            let mut response = (
-                StatusCode::from_u16(u16::try_from(status).unwrap_or(500))
-                    .unwrap_or(StatusCode::INTERNAL_SERVER_ERROR),
-                body.unwrap_or_default(),
-            )
-                .into_response();
-            let headers = response.headers_mut();
-            if let Some(value) = content_type.and_then(|v| HeaderValue::from_str(&v).ok()) {
-                headers.insert(header::CONTENT_TYPE, value);
-            }
-            if let Some(value) = location.and_then(|v| HeaderValue::from_str(&v).ok()) {
-                headers.insert(header::LOCATION, value);
-            }
-            headers.insert("idempotent-replayed", HeaderValue::from_static("true"));
-            return Ok(Claim::Replay(response));
+        if let Some(answer) = claimed.answer {
+            return Ok(Claim::Replay(replay(answer)));
         }
         if started.elapsed() > WAIT_FOR_FIRST {
             return Err(ApiError::Conflict(
@@ -201,7 +171,7 @@ async fn remember(
     scope: &str,
     parts: &axum::http::response::Parts,
     body: &[u8],
-) -> Result<(), sqlx::Error> {
+) -> Result<(), db::DbError> {
     let text = |name| {
         parts
             .headers
@@ -209,23 +179,17 @@ async fn remember(
             .and_then(|v: &HeaderValue| v.to_str().ok())
             .map(str::to_owned)
     };
-    sqlx::query("update idempotency set status = ?, content_type = ?, location = ?, body = ? where scope = ?")
-        .bind(i64::from(parts.status.as_u16()))
-        .bind(text(header::CONTENT_TYPE))
-        .bind(text(header::LOCATION))
-        .bind(body)
-        .bind(scope)
-        .execute(&state.db)
-        .await?;
-    Ok(())
+    let answer = db::idempotency::Answer {
+        status: parts.status.as_u16(),
+        content_type: text(header::CONTENT_TYPE),
+        location: text(header::LOCATION),
+        body: body.to_vec(),
+    };
+    db::idempotency::remember(&state.db, scope, &answer).await
 }
 
 async fn release(state: &AppState, scope: &str) {
-    if let Err(err) = sqlx::query("delete from idempotency where scope = ?")
-        .bind(scope)
-        .execute(&state.db)
-        .await
-    {
+    if let Err(err) = db::idempotency::release(&state.db, scope).await {
         tracing::error!(%err, "could not release an idempotency claim");
     }
 }

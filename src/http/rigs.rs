@@ -7,14 +7,13 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use super::{ApiJson, ApiQuery, PageParams, created};
-use crate::analysis;
-use crate::app::AppState;
 use crate::auth::Principal;
+use crate::db::Page;
 use crate::db::rigs::RigParasitic;
-use crate::db::{self, Page};
 use crate::domain::{NewRig, Rig};
-use crate::error::{ApiError, ApiResult, Problem};
-use crate::issue::Issue;
+use crate::error::{ApiResult, Problem};
+use crate::service::{calibration, register as service};
+use crate::state::AppState;
 
 /// One page of rigs.
 #[derive(Debug, Serialize, ToSchema)]
@@ -38,11 +37,7 @@ pub async fn create(
     Extension(principal): Extension<Principal>,
     ApiJson(new): ApiJson<NewRig>,
 ) -> ApiResult<Response> {
-    let rig = new.validate().map_err(|issues| ApiError::Validation {
-        detail: "The rig cannot be registered as sent.".into(),
-        issues,
-    })?;
-    let rig = db::rigs::insert(&state.db, &rig, &principal.name).await?;
+    let rig = service::register_rig(&state, new, &principal.name).await?;
     Ok(created(format!("/api/v1/rigs/{}", rig.rig_id), rig))
 }
 
@@ -57,13 +52,7 @@ pub async fn get(
     State(state): State<AppState>,
     Path(rig_id): Path<String>,
 ) -> ApiResult<Json<Rig>> {
-    db::rigs::get(&state.db, &rig_id)
-        .await?
-        .map(Json)
-        .ok_or(ApiError::NotFound {
-            what: "rig",
-            id: rig_id,
-        })
+    service::rig(&state, &rig_id).await.map(Json)
 }
 
 /// Registered rigs, paginated by id.
@@ -77,8 +66,8 @@ pub async fn list(
     ApiQuery(params): ApiQuery<PageParams>,
 ) -> ApiResult<Json<RigList>> {
     let limit = params.limit()?;
-    let items = db::rigs::list(
-        &state.db,
+    let items = service::rigs(
+        &state,
         &Page {
             after: params.after,
             limit,
@@ -121,38 +110,11 @@ pub async fn calibrate(
     Path(rig_id): Path<String>,
     ApiJson(request): ApiJson<CalibrationRequest>,
 ) -> ApiResult<Response> {
-    let rig = db::rigs::get(&state.db, &rig_id)
-        .await?
-        .ok_or(ApiError::NotFound {
-            what: "rig",
-            id: rig_id.clone(),
-        })?;
-    let (traces, trace_rig, _) = super::fits::load_traces(&state, &request.trace_ids).await?;
-    if trace_rig.rig_id != rig.rig_id {
-        return Err(ApiError::invalid(
-            "The skim runs are not from this rig.",
-            Issue::field(
-                "trace_ids",
-                format!(
-                    "the traces were recorded on rig '{}', not '{}'",
-                    trace_rig.rig_id, rig.rig_id
-                ),
-            ),
-        ));
-    }
-    let trace_ids = request.trace_ids.clone();
-    let noise = request.speed_noise_m_s;
-    let calibration_rig = rig.clone();
-    let (calibration, report) = super::fits::run_blocking(&state, move || {
-        analysis::calibrate(&calibration_rig, &traces, noise)
-    })
-    .await?
-    .map_err(super::fits::refusal_error)?;
     let stored =
-        db::rigs::insert_parasitic(&state.db, &rig.rig_id, &calibration, &report, &trace_ids)
+        calibration::calibrate(&state, &rig_id, &request.trace_ids, request.speed_noise_m_s)
             .await?;
     Ok(created(
-        format!("/api/v1/rigs/{}/parasitic-calibration", rig.rig_id),
+        format!("/api/v1/rigs/{}/parasitic-calibration", stored.rig_id),
         stored,
     ))
 }
@@ -168,11 +130,7 @@ pub async fn current_calibration(
     State(state): State<AppState>,
     Path(rig_id): Path<String>,
 ) -> ApiResult<Json<RigParasitic>> {
-    db::rigs::current_parasitic(&state.db, &rig_id)
-        .await?
+    service::current_calibration(&state, &rig_id)
+        .await
         .map(Json)
-        .ok_or(ApiError::NotFound {
-            what: "parasitic calibration of rig",
-            id: rig_id,
-        })
 }

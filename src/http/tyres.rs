@@ -7,11 +7,13 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use super::{ApiJson, ApiQuery, PageParams, created};
-use crate::app::AppState;
 use crate::auth::Principal;
-use crate::db::{self, Page};
+use crate::db::Page;
 use crate::domain::{NewTyre, Tyre};
-use crate::error::{ApiError, ApiResult, Problem};
+use crate::error::{ApiResult, Problem};
+use crate::issue::Issues;
+use crate::service::register as service;
+use crate::state::AppState;
 
 /// One page of tyres.
 #[derive(Debug, Serialize, ToSchema)]
@@ -35,11 +37,7 @@ pub async fn create(
     Extension(principal): Extension<Principal>,
     ApiJson(new): ApiJson<NewTyre>,
 ) -> ApiResult<Response> {
-    let tyre = new.validate().map_err(|issues| ApiError::Validation {
-        detail: "The tyre cannot be registered as sent.".into(),
-        issues,
-    })?;
-    let tyre = db::tyres::insert(&state.db, &tyre, &principal.name).await?;
+    let tyre = service::register_tyre(&state, new, Issues::new(), &principal.name).await?;
     Ok(created(format!("/api/v1/tyres/{}", tyre.tyre_id), tyre))
 }
 
@@ -54,13 +52,7 @@ pub async fn get(
     State(state): State<AppState>,
     Path(tyre_id): Path<String>,
 ) -> ApiResult<Json<Tyre>> {
-    db::tyres::get(&state.db, &tyre_id)
-        .await?
-        .map(Json)
-        .ok_or(ApiError::NotFound {
-            what: "tyre",
-            id: tyre_id,
-        })
+    service::tyre(&state, &tyre_id).await.map(Json)
 }
 
 /// Registered tyres, paginated by id.
@@ -74,8 +66,8 @@ pub async fn list(
     ApiQuery(params): ApiQuery<PageParams>,
 ) -> ApiResult<Json<TyreList>> {
     let limit = params.limit()?;
-    let items = db::tyres::list(
-        &state.db,
+    let items = service::tyres(
+        &state,
         &Page {
             after: params.after,
             limit,

@@ -1,8 +1,7 @@
-//! The web interface: HTML pages for technicians and designers, and the SVG figures, each
-//! also at its own URL under `/api/v1` so a pipeline or a report can embed it.
+//! The web interface: HTML pages for technicians and designers.
 //!
-//! Handlers here extract, call the same functions the JSON API uses, and render; forms go
-//! through exactly the validation of the API.
+//! Handlers here extract, call the same service functions the JSON API uses, and render; forms
+//! go through exactly the validation of the API.
 
 pub mod figures;
 pub mod pages;
@@ -15,20 +14,19 @@ use axum::response::{IntoResponse, Redirect, Response};
 use axum::routing::get;
 use maud::{Markup, html};
 
-use crate::app::AppState;
 use crate::auth::{Principal, Role};
+use crate::db::Page;
 use crate::db::traces::UploadFormat;
-use crate::db::{self, Page};
 use crate::domain::{NewRig, NewTyre, RigCalibration};
 use crate::error::ApiError;
-use crate::http::ApiQuery;
-use crate::http::history::HistoryParams;
-use crate::http::traces::{Body, Upload};
+use crate::extract::{ApiQuery, read_multipart};
+use crate::ids::{FitId, TraceId};
 use crate::issue::{Issue, Issues};
+use crate::service::history::HistoryParams;
+use crate::service::traces::{Body, Upload};
+use crate::service::{self, tokens::SESSION_HOURS};
+use crate::state::AppState;
 use crate::trace::meta::RawMeta;
-
-/// The newest entries a history chart draws; older ones stay in the table and the CSV.
-const CHART_POINTS: u32 = 10_000;
 
 /// An error on an HTML page: the API error, shown as a page with the same status.
 pub struct PageError(ApiError);
@@ -36,12 +34,6 @@ pub struct PageError(ApiError);
 impl From<ApiError> for PageError {
     fn from(err: ApiError) -> Self {
         Self(err)
-    }
-}
-
-impl From<db::DbError> for PageError {
-    fn from(err: db::DbError) -> Self {
-        Self(err.into())
     }
 }
 
@@ -93,8 +85,8 @@ fn page(markup: Markup) -> Response {
 }
 
 async fn home(SignedIn(_): SignedIn, State(state): State<AppState>) -> PageResult {
-    let traces = db::traces::list(
-        &state.db,
+    let traces = service::traces::list(
+        &state,
         &Default::default(),
         &Page {
             after: None,
@@ -102,8 +94,8 @@ async fn home(SignedIn(_): SignedIn, State(state): State<AppState>) -> PageResul
         },
     )
     .await?;
-    let tyres = db::tyres::list(
-        &state.db,
+    let tyres = service::register::tyres(
+        &state,
         &Page {
             after: None,
             limit: 200,
@@ -116,16 +108,16 @@ async fn home(SignedIn(_): SignedIn, State(state): State<AppState>) -> PageResul
 async fn register(
     state: &AppState,
 ) -> Result<(Vec<crate::domain::Tyre>, Vec<crate::domain::Rig>), PageError> {
-    let tyres = db::tyres::list(
-        &state.db,
+    let tyres = service::register::tyres(
+        state,
         &Page {
             after: None,
             limit: 500,
         },
     )
     .await?;
-    let rigs = db::rigs::list(
-        &state.db,
+    let rigs = service::register::rigs(
+        state,
         &Page {
             after: None,
             limit: 500,
@@ -149,29 +141,10 @@ async fn upload_form(SignedIn(session): SignedIn, State(state): State<AppState>)
 async fn upload_submit(
     SignedIn(session): SignedIn,
     State(state): State<AppState>,
-    mut form: Multipart,
+    form: Multipart,
 ) -> PageResult {
-    let mut values: Vec<(String, String)> = Vec::new();
-    let mut file: Option<(axum::body::Bytes, Option<String>)> = None;
-    let malformed = |err: axum::extract::multipart::MultipartError| {
-        if err.status() == StatusCode::PAYLOAD_TOO_LARGE {
-            PageError(ApiError::PayloadTooLarge(state.config.max_upload_bytes))
-        } else {
-            PageError(ApiError::malformed(format!(
-                "The form could not be read: {}",
-                err.body_text()
-            )))
-        }
-    };
-    while let Some(field) = form.next_field().await.map_err(malformed)? {
-        let name = field.name().unwrap_or_default().to_owned();
-        if name == "file" {
-            let file_name = field.file_name().map(str::to_owned);
-            file = Some((field.bytes().await.map_err(malformed)?, file_name));
-        } else {
-            values.push((name, field.text().await.map_err(malformed)?));
-        }
-    }
+    let form = read_multipart(form, state.config.max_upload_bytes).await?;
+    let (mut values, file) = (form.values, form.file);
     session.check(&values, Role::Technician)?;
     values.retain(|(k, _)| k != "csrf");
     let mut issues = Issues::new();
@@ -193,7 +166,7 @@ async fn upload_submit(
                 format: UploadFormat::Multipart,
                 file_name: file_name.filter(|n| !n.is_empty()),
             };
-            crate::http::traces::ingest(&state, upload, issues, &session.principal).await
+            service::traces::ingest(&state, upload, issues, &session.principal).await
         }
     };
     match outcome {
@@ -255,19 +228,8 @@ async fn tyre_submit(
         manufacturer: value(&values, "manufacturer").map(str::to_owned),
         model: value(&values, "model").map(str::to_owned),
     };
-    let result = match (new.validate(), issues.is_empty()) {
-        (Ok(valid), true) => db::tyres::insert(&state.db, &valid, &session.principal.name)
-            .await
-            .map_err(ApiError::from),
-        (Ok(_), false) => Err(ApiError::Validation {
-            detail: String::new(),
-            issues: issues.into_vec(),
-        }),
-        (Err(found), _) => Err(ApiError::Validation {
-            detail: String::new(),
-            issues: [issues.into_vec(), found].concat(),
-        }),
-    };
+    let result =
+        service::register::register_tyre(&state, new, issues, &session.principal.name).await;
     match result {
         Ok(tyre) => Ok(Redirect::to(&format!("/tyres/{}", tyre.tyre_id)).into_response()),
         Err(ApiError::Validation { issues, .. }) => Ok((
@@ -330,15 +292,7 @@ async fn rig_submit(
                 name: value(&values, "name").map(str::to_owned),
                 calibration,
             };
-            match new.validate() {
-                Ok(valid) => db::rigs::insert(&state.db, &valid, &session.principal.name)
-                    .await
-                    .map_err(ApiError::from),
-                Err(found) => Err(ApiError::Validation {
-                    detail: String::new(),
-                    issues: found,
-                }),
-            }
+            service::register::register_rig(&state, new, &session.principal.name).await
         }
         _ => Err(ApiError::Validation {
             detail: String::new(),
@@ -361,89 +315,38 @@ async fn rig_submit(
     }
 }
 
-fn not_found(what: &'static str, id: &str) -> PageError {
-    PageError(ApiError::NotFound {
-        what,
-        id: id.to_owned(),
-    })
-}
-
 async fn trace_page(
     SignedIn(_): SignedIn,
     State(state): State<AppState>,
-    Path(trace_id): Path<String>,
+    trace_id: TraceId,
 ) -> PageResult {
-    let id: i64 = trace_id
-        .parse()
-        .map_err(|_| not_found("trace", &trace_id))?;
-    let summary = db::traces::get(&state.db, id)
-        .await?
-        .ok_or_else(|| not_found("trace", &trace_id))?;
-    let fit_ids = db::fits::ids_for_trace(&state.db, id).await?;
-    let trace = db::traces::samples(&state.db, &summary).await?;
-    let svg = match trace {
-        Some(trace) => render(move || figures::trace_figure(&trace)).await,
-        None => Err("no samples".into()),
-    };
+    let (summary, trace) = service::traces::with_samples(&state, trace_id).await?;
+    let fit_ids = service::fits::ids_for_trace(&state, trace_id).await?;
+    let svg = service::figures::render(move || crate::figures::trace_figure(&trace)).await;
     let figure = pages::figure(
         &svg,
-        &format!("/api/v1/traces/{id}/plot.svg"),
+        &format!("/api/v1/traces/{trace_id}/plot.svg"),
         "the trace as uploaded, in SI",
     );
     Ok(page(pages::trace_page(&summary, &fit_ids, figure)))
 }
 
-/// Renders a figure off the async runtime (a million-sample trace takes a few ms).
-async fn render(
-    job: impl FnOnce() -> Result<String, plots::PlotError> + Send + 'static,
-) -> Result<String, String> {
-    match tokio::task::spawn_blocking(job).await {
-        Ok(result) => result.map_err(|err| err.to_string()),
-        Err(err) => Err(format!("drawing failed: {err}")),
-    }
-}
-
-async fn load_fit(
-    state: &AppState,
-    fit_id: &str,
-) -> Result<(db::fits::Fit, Vec<crate::trace::Trace>), PageError> {
-    let id: i64 = fit_id.parse().map_err(|_| not_found("fit", fit_id))?;
-    let fit = db::fits::get(&state.db, id)
-        .await?
-        .ok_or_else(|| not_found("fit", fit_id))?;
-    let mut traces = Vec::with_capacity(fit.trace_ids.len());
-    for trace_id in &fit.trace_ids {
-        let summary = db::traces::get(&state.db, *trace_id).await?;
-        let Some(summary) = summary else { continue };
-        if let Some(trace) = db::traces::samples(&state.db, &summary).await? {
-            traces.push(trace);
-        }
-    }
-    Ok((fit, traces))
-}
-
 async fn fit_page(
     SignedIn(_): SignedIn,
     State(state): State<AppState>,
-    Path(fit_id): Path<String>,
+    fit_id: FitId,
 ) -> PageResult {
-    let (fit, traces) = load_fit(&state, &fit_id).await?;
-    let report = std::sync::Arc::new(fit.report.clone());
-    let traces = std::sync::Arc::new(traces);
-    let mut figures = Vec::new();
-    for name in figures::fit_figure_names(&report) {
-        let (report, traces) = (report.clone(), traces.clone());
-        let svg = render(move || {
-            figures::fit_figure(&report, &traces, name).unwrap_or(Ok(String::new()))
-        })
-        .await;
-        figures.push(pages::figure(
-            &svg,
-            &format!("/api/v1/fits/{}/plots/{name}.svg", fit.fit_id),
-            &name.replace('-', " "),
-        ));
-    }
-    let figures = html! { @for f in figures { (f) } };
+    let (fit, traces) = service::fits::with_traces(&state, fit_id).await?;
+    let drawn = service::figures::all_of_fit(fit.clone(), traces).await;
+    let figures = html! {
+        @for (name, svg) in &drawn {
+            (pages::figure(
+                svg,
+                &format!("/api/v1/fits/{}/plots/{name}.svg", fit.fit_id),
+                &name.replace('-', " "),
+            ))
+        }
+    };
     Ok(page(pages::fit_page(&fit, figures)))
 }
 
@@ -453,16 +356,11 @@ async fn tyre_page(
     Path(tyre_id): Path<String>,
     ApiQuery(params): ApiQuery<HistoryParams>,
 ) -> PageResult {
-    let history = crate::http::history::load_history(&state, &tyre_id, &params).await?;
-    let all = db::history::entries(
-        &state.db,
-        &tyre_id,
-        &Default::default(),
-        Some(CHART_POINTS),
-        0,
-    )
-    .await?;
-    let svg = render(move || figures::history_figure(&all)).await;
+    let history = service::history::history(&state, &tyre_id, &params).await?;
+    // The chart shows every entry (newest first up to its limit), whatever the table's filters.
+    let svg = service::figures::history(&state, &tyre_id, &HistoryParams::default())
+        .await
+        .map_err(|err| err.to_string());
     let chart = pages::figure(
         &svg,
         &format!("/api/v1/tyres/{tyre_id}/history.svg"),
@@ -480,7 +378,7 @@ async fn compare_page(
     if ids.trim().is_empty() {
         return Ok(page(pages::compare_page("", None, &[])));
     }
-    match crate::http::history::load_comparison(&state, &params).await {
+    match service::history::compare(&state, &params).await {
         Ok(comparison) => Ok(page(pages::compare_page(&ids, Some(&comparison), &[]))),
         Err(ApiError::Validation { issues, .. }) => Ok((
             StatusCode::UNPROCESSABLE_ENTITY,
@@ -491,110 +389,8 @@ async fn compare_page(
     }
 }
 
-fn svg_response(svg: Result<String, String>) -> Response {
-    match svg {
-        Ok(svg) => ([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response(),
-        Err(err) => ApiError::Internal(anyhow::anyhow!("figure failed: {err}")).into_response(),
-    }
-}
-
-/// A figure of a fit as SVG.
-#[utoipa::path(get, path = "/api/v1/fits/{fit_id}/plots/{name}", tag = "figures",
-    params(("fit_id" = i64, Path, description = "Fit identifier"),
-           ("name" = String, Path, description = "pendulum: `trace.svg`, `apparent-cr.svg`, `residuals.svg`; coast-down: `speed.svg`, `force.svg`")),
-    responses(
-        (status = 200, description = "The figure", content_type = "image/svg+xml", body = String),
-        (status = 404, description = "No such fit or figure", body = crate::error::Problem, content_type = "application/problem+json"),
-    ))]
-pub async fn fit_plot(
-    State(state): State<AppState>,
-    Path((fit_id, name)): Path<(String, String)>,
-) -> Response {
-    let (fit, traces) = match load_fit(&state, &fit_id).await {
-        Ok(found) => found,
-        Err(PageError(err)) => return err.into_response(),
-    };
-    let figure = name.strip_suffix(".svg").unwrap_or(&name).to_owned();
-    if !figures::fit_figure_names(&fit.report).contains(&figure.as_str()) {
-        return ApiError::NotFound {
-            what: "figure",
-            id: name,
-        }
-        .into_response();
-    }
-    let report = fit.report;
-    svg_response(
-        render(move || figures::fit_figure(&report, &traces, &figure).unwrap_or(Ok(String::new())))
-            .await,
-    )
-}
-
-/// A trace as uploaded, as SVG.
-#[utoipa::path(get, path = "/api/v1/traces/{trace_id}/plot.svg", tag = "figures",
-    params(("trace_id" = i64, Path, description = "Trace identifier")),
-    responses(
-        (status = 200, description = "The figure", content_type = "image/svg+xml", body = String),
-        (status = 404, description = "No such trace", body = crate::error::Problem, content_type = "application/problem+json"),
-    ))]
-pub async fn trace_plot(State(state): State<AppState>, Path(trace_id): Path<String>) -> Response {
-    let found = async {
-        let id: i64 = trace_id.parse().map_err(|_| ApiError::NotFound {
-            what: "trace",
-            id: trace_id.clone(),
-        })?;
-        let summary = db::traces::get(&state.db, id)
-            .await?
-            .ok_or(ApiError::NotFound {
-                what: "trace",
-                id: trace_id.clone(),
-            })?;
-        db::traces::samples(&state.db, &summary)
-            .await?
-            .ok_or(ApiError::NotFound {
-                what: "trace samples",
-                id: trace_id.clone(),
-            })
-    };
-    match found.await {
-        Ok(trace) => svg_response(render(move || figures::trace_figure(&trace)).await),
-        Err(err) => err.into_response(),
-    }
-}
-
-/// A tyre's history chart as SVG (same filters as the history).
-#[utoipa::path(get, path = "/api/v1/tyres/{tyre_id}/history.svg", tag = "figures",
-    params(("tyre_id" = String, Path, description = "The tyre"), HistoryParams),
-    responses(
-        (status = 200, description = "The figure", content_type = "image/svg+xml", body = String),
-        (status = 404, description = "No such tyre", body = crate::error::Problem, content_type = "application/problem+json"),
-    ))]
-pub async fn history_plot(
-    State(state): State<AppState>,
-    Path(tyre_id): Path<String>,
-    ApiQuery(params): ApiQuery<HistoryParams>,
-) -> Response {
-    let history = HistoryParams {
-        limit: Some(crate::http::MAX_PAGE),
-        ..params
-    };
-    let loaded = async {
-        crate::http::history::load_history(&state, &tyre_id, &history).await?;
-        let filter = crate::http::history::filter_of(&history)?;
-        Ok::<_, ApiError>(
-            db::history::entries(&state.db, &tyre_id, &filter, Some(CHART_POINTS), 0).await?,
-        )
-    };
-    match loaded.await {
-        Ok(entries) => svg_response(render(move || figures::history_figure(&entries)).await),
-        Err(err) => err.into_response(),
-    }
-}
-
 /// The cookie that carries a browser session id.
 pub const SESSION_COOKIE: &str = "rrlab_session";
-
-/// How long a browser session lasts.
-const SESSION_HOURS: u32 = 12;
 
 /// A signed-in browser: who, and the CSRF value its forms must echo.
 #[derive(Debug, Clone)]
@@ -623,7 +419,7 @@ pub async fn attach_session(
     next: axum::middleware::Next,
 ) -> Response {
     if let Some(id) = session_id(req.headers()) {
-        match db::tokens::session(&state.db, &id).await {
+        match service::tokens::session(&state, &id).await {
             Ok(Some((principal, csrf))) => {
                 req.extensions_mut().insert(Session { principal, csrf });
             }
@@ -714,7 +510,7 @@ async fn signin_submit(
 ) -> PageResult {
     let next = safe_next(value(&values, "next"));
     let token = value(&values, "token").unwrap_or_default();
-    let Some((principal, _)) = db::tokens::authenticate(&state.db, token).await? else {
+    let Some(session) = service::tokens::sign_in(&state, token).await? else {
         return Ok((
             StatusCode::UNAUTHORIZED,
             page(pages::signin_form(
@@ -724,10 +520,7 @@ async fn signin_submit(
         )
             .into_response());
     };
-    let id = crate::auth::new_secret("rrlab_s_");
-    let csrf = crate::auth::new_secret("");
-    db::tokens::open_session(&state.db, &id, principal.token_id, &csrf, SESSION_HOURS).await?;
-    tracing::info!(token = %principal.name, "browser signed in");
+    let id = session.id;
     let cookie = format!(
         "{SESSION_COOKIE}={id}; HttpOnly; SameSite=Strict; Path=/; Max-Age={}",
         SESSION_HOURS * 3600
@@ -747,7 +540,7 @@ async fn signout_submit(
 ) -> PageResult {
     session.check(&values, Role::Reader)?;
     if let Some(id) = session_id(&headers) {
-        db::tokens::close_session(&state.db, &id).await?;
+        service::tokens::sign_out(&state, &id).await?;
     }
     let cookie = format!("{SESSION_COOKIE}=; HttpOnly; SameSite=Strict; Path=/; Max-Age=0");
     Ok(([(header::SET_COOKIE, cookie)], Redirect::to("/signin")).into_response())

@@ -3,14 +3,14 @@
 
 use maud::{DOCTYPE, Markup, PreEscaped, html};
 
-use crate::analysis::StandardsSummary;
 use crate::db::fits::Fit;
 use crate::db::history::{EntrySource, HistoryEntry};
 use crate::db::traces::TraceSummary;
+use crate::domain::fit::StandardsSummary;
 use crate::domain::{Rig, Tyre};
 use crate::estimate::report::{ModelDetails, Parameter, Warning};
-use crate::http::history::{Comparison, History, MethodSummary};
 use crate::issue::Issue;
+use crate::service::history::{Comparison, History, MethodSummary};
 
 const STYLE: &str = "
 body{font-family:system-ui,sans-serif;margin:0;color:#1b1b1b;background:#fafafa}

@@ -4,6 +4,8 @@
 //! `New*` types are what a client sends; their `validate` turns them into the stored type or
 //! into every [`Issue`] found. Nothing downstream re-checks them.
 
+pub mod fit;
+
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 

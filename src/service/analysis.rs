@@ -1,66 +1,23 @@
 //! What to fit, and how a fit is reported against the standards: the glue between stored
 //! traces and the pure maths of [`crate::estimate`].
 //!
-//! Everything here is synchronous and free of I/O: the HTTP layer loads the traces, the rig and
-//! the tyre, calls [`run`] under `spawn_blocking`, and stores what comes back.
-
-use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
+//! Everything here is synchronous and free of I/O: the fits service
+//! ([`crate::service::fits`]) loads the traces, the rig and the tyre, calls [`run`] on a fit
+//! worker, and stores what comes back.
 
 use crate::db::traces::TraceSummary;
+use crate::domain::fit::{
+    DrumContext, DrumFitOptions, FitOptions, FitOutcome, FitRefusal, StandardsSummary, UsedOptions,
+};
 use crate::domain::{Rig, RigCalibration, Tyre};
 use crate::estimate::coastdown::{
-    self, CoastdownRun, DrumOptions, DrumRig, ParasiticCalibration, TyreInfo, VehicleOptions,
-    VehicleRig,
+    self, CoastdownRun, DrumRig, ParasiticCalibration, TyreInfo, VehicleOptions, VehicleRig,
 };
 use crate::estimate::pendulum::{self, PendulumOptions, PendulumRig};
-use crate::estimate::report::{FitReport, ModelDetails, Parameter, Warning};
+use crate::estimate::report::{FitReport, ModelDetails, Parameter};
 use crate::estimate::standards;
 use crate::issue::Issue;
 use crate::trace::{Trace, TraceKind};
-
-/// The models a fit can use.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum Model {
-    /// Rolling pendulum, cumulative energy (DESIGN.md §3).
-    Pendulum,
-    /// Drum coast-down, ISO 28580 deceleration method (§4.1).
-    DrumCoastdown,
-    /// Vehicle coast-down (§4.2).
-    VehicleCoastdown,
-}
-
-impl Model {
-    /// The stored name.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::Pendulum => "pendulum",
-            Self::DrumCoastdown => "drum_coastdown",
-            Self::VehicleCoastdown => "vehicle_coastdown",
-        }
-    }
-
-    /// Parses the stored name.
-    pub fn parse(text: &str) -> Option<Self> {
-        match text {
-            "pendulum" => Some(Self::Pendulum),
-            "drum_coastdown" => Some(Self::DrumCoastdown),
-            "vehicle_coastdown" => Some(Self::VehicleCoastdown),
-            _ => None,
-        }
-    }
-
-    /// The model a single trace of this kind on this rig gets by default.
-    pub fn default_for(kind: TraceKind, rig: &RigCalibration) -> Option<Self> {
-        match (kind, rig) {
-            (TraceKind::Pendulum, RigCalibration::Pendulum { .. }) => Some(Self::Pendulum),
-            (TraceKind::Coastdown, RigCalibration::Drum { .. }) => Some(Self::DrumCoastdown),
-            (TraceKind::Coastdown, RigCalibration::Vehicle { .. }) => Some(Self::VehicleCoastdown),
-            _ => None,
-        }
-    }
-}
 
 /// A stored trace with its samples, as a fit needs it.
 pub struct FitTrace {
@@ -72,89 +29,28 @@ pub struct FitTrace {
 
 /// Everything one fit works from.
 pub struct FitInput<'a> {
-    /// The model.
-    pub model: Model,
     /// The traces, in the order given.
     pub traces: &'a [FitTrace],
     /// The rig they were recorded on.
     pub rig: &'a Rig,
     /// The tyre they tested.
     pub tyre: &'a Tyre,
-    /// Model options as sent (`{}` for defaults).
-    pub options: &'a serde_json::Value,
+    /// The model and the options the client chose for it.
+    pub options: &'a FitOptions,
     /// The rig's current parasitic calibration, if it has one (drum rigs).
     pub parasitic: Option<&'a ParasiticCalibration>,
 }
 
-/// A fit that was made.
-#[derive(Debug, Clone)]
-pub struct FitOutcome {
-    /// The report of the model.
-    pub report: FitReport,
-    /// The values against the standards (DESIGN.md §5).
-    pub standards: Option<StandardsSummary>,
-    /// The options actually used, every default filled in, as stored with the fit.
-    pub options: serde_json::Value,
-    /// The headline steady-state coefficient for the tyre's history (pendulum `cr1`, drum
-    /// `cr_at_reference_speed` once the parasitic loss is out, vehicle `cr_upper_bound`).
-    pub steady: Option<Parameter>,
-    /// The headline transient term (pendulum `cr2`, drum `d`), when identified.
-    pub transient: Option<Parameter>,
-}
-
-/// Why a fit was not made.
-#[derive(Debug, Clone)]
-pub enum FitRefusal {
-    /// The request itself is wrong (options, trace choice); each issue names its field.
-    Request(Vec<Issue>),
-    /// The data cannot answer; each reason has a code and says what would help.
-    Data(Vec<Warning>),
-}
-
-/// The steady-state coefficient against the standards layer (DESIGN.md §5).
-#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
-pub struct StandardsSummary {
-    /// Which fitted parameter this is about (`cr1` for a pendulum).
-    pub parameter: String,
-    /// The coefficient as measured, N/kN.
-    pub cr_n_per_kn: f64,
-    /// Its standard error, N/kN.
-    pub cr_n_per_kn_std_error: f64,
-    /// Where it was measured: `flat` (pendulum floor) or `drum` with the drum radius.
-    pub surface: String,
-    /// Converted to a 2.0 m drum (ISO 28580 reference), N/kN; needs the tyre rolling radius.
-    pub drum_2m_n_per_kn: Option<f64>,
-    /// Corrected to 25 °C ambient, N/kN (only for 20–30 °C ambient).
-    pub corrected_25c_n_per_kn: Option<f64>,
-    /// The ISO-comparable value (2 m drum and 25 °C where known), rounded to 0.1 N/kN.
-    pub reported_n_per_kn: f64,
-    /// Indicative EU label class (Regulation (EU) 2020/740) of the reported value; not a
-    /// certification.
-    pub label_class_indicative: standards::LabelClass,
-    /// What was and was not applied, in plain words.
-    pub notes: Vec<String>,
-}
-
 /// Runs one fit. Never panics: a fit that cannot be made is a [`FitRefusal`].
 pub fn run(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
-    match input.model {
-        Model::Pendulum => run_pendulum(input),
-        Model::DrumCoastdown => run_drum(input),
-        Model::VehicleCoastdown => run_vehicle(input),
+    match input.options {
+        FitOptions::Pendulum(options) => run_pendulum(input, options),
+        FitOptions::DrumCoastdown(options) => run_drum(input, options),
+        FitOptions::VehicleCoastdown(options) => run_vehicle(input, options),
     }
 }
 
-fn parse_options<T: for<'de> Deserialize<'de> + Serialize>(
-    options: &serde_json::Value,
-) -> Result<(T, serde_json::Value), FitRefusal> {
-    let parsed: T = serde_json::from_value(options.clone())
-        .map_err(|err| FitRefusal::Request(vec![Issue::field("options", format!("{err}"))]))?;
-    let normalised = serde_json::to_value(&parsed)
-        .map_err(|err| FitRefusal::Request(vec![Issue::field("options", format!("{err}"))]))?;
-    Ok((parsed, normalised))
-}
-
-fn run_pendulum(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
+fn run_pendulum(input: &FitInput<'_>, options: &PendulumOptions) -> Result<FitOutcome, FitRefusal> {
     let [trace] = input.traces else {
         return Err(FitRefusal::Request(vec![Issue::field(
             "trace_ids",
@@ -186,7 +82,6 @@ fn run_pendulum(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
             format!("trace {} is not a pendulum trace", trace.summary.trace_id),
         )]));
     }
-    let (options, normalised): (PendulumOptions, _) = parse_options(input.options)?;
     let Some(contact_patch_m) = options
         .contact_patch_m
         .or(trace.summary.meta.contact_patch_m)
@@ -208,7 +103,7 @@ fn run_pendulum(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
         contact_patch_m,
         trace.trace.time_s(),
         trace.trace.signal(),
-        &options,
+        options,
     )
     .map_err(|err| FitRefusal::Data(err.reasons))?;
     // Without separation the combined value is all there is; it is not the steady state.
@@ -226,7 +121,7 @@ fn run_pendulum(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
     Ok(FitOutcome {
         report,
         standards,
-        options: normalised,
+        options: UsedOptions::Pendulum(options.clone()),
         steady,
         transient,
     })
@@ -379,62 +274,19 @@ fn drum_rig(rig: &Rig, traces: &[FitTrace]) -> Result<DrumRig, FitRefusal> {
     }
 }
 
-/// Options the server fills in from the rig, the tyre and the trace; a client may not set them.
-const SERVER_FILLED_DRUM_OPTIONS: &[&str] = &["parasitic_calibration", "tyre", "ambient_c"];
-
-fn run_drum(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
+fn run_drum(input: &FitInput<'_>, sent: &DrumFitOptions) -> Result<FitOutcome, FitRefusal> {
     let rig = drum_rig(input.rig, input.traces)?;
-    let mut sent = input.options.clone();
-    // `subtract_rig_calibration` is ours, not the estimator's: take it out before parsing.
-    let subtract = match sent
-        .as_object_mut()
-        .and_then(|o| o.remove("subtract_rig_calibration"))
-    {
-        None => true,
-        Some(serde_json::Value::Bool(flag)) => flag,
-        Some(other) => {
-            return Err(FitRefusal::Request(vec![Issue::field(
-                "options.subtract_rig_calibration",
-                format!("{other} is not true or false"),
-            )]));
-        }
-    };
-    if let Some(object) = sent.as_object() {
-        let filled: Vec<Issue> = SERVER_FILLED_DRUM_OPTIONS
-            .iter()
-            .filter(|key| object.contains_key(**key))
-            .map(|key| {
-                Issue::field(
-                    format!("options.{key}"),
-                    "is filled in by the server from the rig's stored calibration, the tyre and the trace: leave it out",
-                )
-            })
-            .collect();
-        if !filled.is_empty() {
-            return Err(FitRefusal::Request(filled));
-        }
-    }
-    let (mut options, _): (DrumOptions, _) = parse_options(&sent)?;
-    options.tyre = Some(TyreInfo {
-        class: input.tyre.class,
-        load_index: u32::from(input.tyre.load_index.unwrap_or(0)),
+    let options = sent.to_estimator(DrumContext {
+        parasitic_calibration: input.parasitic.cloned(),
+        tyre: Some(TyreInfo {
+            class: input.tyre.class,
+            load_index: u32::from(input.tyre.load_index.unwrap_or(0)),
+        }),
+        ambient_c: input.traces.first().and_then(|t| t.summary.meta.ambient_c),
     });
-    options.ambient_c = input.traces.first().and_then(|t| t.summary.meta.ambient_c);
-    options.parasitic_calibration = if subtract {
-        input.parasitic.cloned()
-    } else {
-        None
-    };
     let runs = coastdown_runs(input.traces, true)?;
     let report =
         coastdown::fit_drum(&runs, &rig, &options).map_err(|err| FitRefusal::Data(err.reasons))?;
-    let mut normalised = serde_json::to_value(&options).unwrap_or_default();
-    if let Some(object) = normalised.as_object_mut() {
-        object.insert(
-            "subtract_rig_calibration".into(),
-            serde_json::Value::Bool(subtract),
-        );
-    }
     let iso = match &report.details {
         ModelDetails::Coastdown(details) => details.iso.clone(),
         _ => None,
@@ -468,13 +320,16 @@ fn run_drum(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
     Ok(FitOutcome {
         report,
         standards,
-        options: normalised,
+        options: UsedOptions::DrumCoastdown {
+            options,
+            subtract_rig_calibration: sent.subtract_rig_calibration,
+        },
         steady,
         transient,
     })
 }
 
-fn run_vehicle(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
+fn run_vehicle(input: &FitInput<'_>, options: &VehicleOptions) -> Result<FitOutcome, FitRefusal> {
     let RigCalibration::Vehicle {
         mass_kg,
         rotating_mass_kg,
@@ -489,7 +344,6 @@ fn run_vehicle(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
             ),
         )]));
     };
-    let (options, normalised): (VehicleOptions, _) = parse_options(input.options)?;
     let runs = coastdown_runs(input.traces, false)?;
     let report = coastdown::fit_vehicle(
         &runs,
@@ -497,7 +351,7 @@ fn run_vehicle(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
             mass_kg,
             rotating_mass_kg,
         },
-        &options,
+        options,
     )
     .map_err(|err| FitRefusal::Data(err.reasons))?;
     // f0 / (M g) bounds the tyres' Cr from above; it is what a vehicle coast-down can say.
@@ -511,7 +365,7 @@ fn run_vehicle(input: &FitInput<'_>) -> Result<FitOutcome, FitRefusal> {
     Ok(FitOutcome {
         report,
         standards: None,
-        options: normalised,
+        options: UsedOptions::VehicleCoastdown(options.clone()),
         steady: bound,
         transient: None,
     })

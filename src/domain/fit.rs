@@ -1,0 +1,301 @@
+//! What a fit is, independent of how it is stored or served: the model, the options a client
+//! may send for it, and the outcome a model run produces.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::domain::RigCalibration;
+use crate::estimate::coastdown::{DrumOptions, VehicleOptions};
+use crate::estimate::pendulum::PendulumOptions;
+use crate::estimate::report::{FitReport, Parameter, Warning};
+use crate::estimate::standards;
+use crate::issue::Issue;
+use crate::trace::TraceKind;
+
+/// The models a fit can use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Model {
+    /// Rolling pendulum, cumulative energy (docs/pendulum.md).
+    Pendulum,
+    /// Drum coast-down, ISO 28580 deceleration method (docs/coastdown.md).
+    DrumCoastdown,
+    /// Vehicle coast-down (docs/coastdown.md).
+    VehicleCoastdown,
+}
+
+impl Model {
+    /// Every model, in the order the documentation lists them.
+    pub const ALL: [Self; 3] = [Self::Pendulum, Self::DrumCoastdown, Self::VehicleCoastdown];
+
+    /// The stored name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Pendulum => "pendulum",
+            Self::DrumCoastdown => "drum_coastdown",
+            Self::VehicleCoastdown => "vehicle_coastdown",
+        }
+    }
+
+    /// Parses the stored name.
+    pub fn parse(text: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.as_str() == text)
+    }
+
+    /// The model a single trace of this kind on this rig gets by default.
+    pub fn default_for(kind: TraceKind, rig: &RigCalibration) -> Option<Self> {
+        match (kind, rig) {
+            (TraceKind::Pendulum, RigCalibration::Pendulum { .. }) => Some(Self::Pendulum),
+            (TraceKind::Coastdown, RigCalibration::Drum { .. }) => Some(Self::DrumCoastdown),
+            (TraceKind::Coastdown, RigCalibration::Vehicle { .. }) => Some(Self::VehicleCoastdown),
+            _ => None,
+        }
+    }
+}
+
+/// What a client may set for a drum fit. The server fills in the rest of the estimator's
+/// [`DrumOptions`] (the rig's parasitic calibration, the tyre's class and load index, the
+/// ambient temperature of the run); a request that tries to set those is refused.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(default, deny_unknown_fields)]
+pub struct DrumFitOptions {
+    /// Fit the thermal transient `Z D e^(−t/τ)` (needs runs with different times since
+    /// warm-up).
+    pub transient: bool,
+    /// Fit the tyre's linear speed term B.
+    pub fit_b: bool,
+    /// Fit the tyre's quadratic speed term C.
+    pub fit_c: bool,
+    /// Model the parasitic loss p0 + p1 v + p2 v² (fitted with ≥ 2 loads; otherwise the
+    /// total force is fitted and a calibration, if given, subtracted).
+    pub parasitic: bool,
+    /// Lower end of the τ grid, s.
+    pub tau_min_s: f64,
+    /// Upper end of the τ grid, s.
+    pub tau_max_s: f64,
+    /// Number of log-spaced τ grid points.
+    pub tau_grid_points: usize,
+    /// Speed-noise standard deviation, m/s (only scales the weights).
+    pub speed_noise_m_s: Option<f64>,
+    /// Subtract the rig's current parasitic calibration, when it has one (default true).
+    pub subtract_rig_calibration: bool,
+}
+
+impl Default for DrumFitOptions {
+    fn default() -> Self {
+        // The estimator's defaults are the one source; this only adds the server's own flag.
+        let d = DrumOptions::default();
+        Self {
+            transient: d.transient,
+            fit_b: d.fit_b,
+            fit_c: d.fit_c,
+            parasitic: d.parasitic,
+            tau_min_s: d.tau_min_s,
+            tau_max_s: d.tau_max_s,
+            tau_grid_points: d.tau_grid_points,
+            speed_noise_m_s: d.speed_noise_m_s,
+            subtract_rig_calibration: true,
+        }
+    }
+}
+
+impl DrumFitOptions {
+    /// The estimator's options: what the client chose, plus what the server knows.
+    pub fn to_estimator(&self, context: DrumContext) -> DrumOptions {
+        DrumOptions {
+            transient: self.transient,
+            fit_b: self.fit_b,
+            fit_c: self.fit_c,
+            parasitic: self.parasitic,
+            tau_min_s: self.tau_min_s,
+            tau_max_s: self.tau_max_s,
+            tau_grid_points: self.tau_grid_points,
+            speed_noise_m_s: self.speed_noise_m_s,
+            parasitic_calibration: context
+                .parasitic_calibration
+                .filter(|_| self.subtract_rig_calibration),
+            tyre: context.tyre,
+            ambient_c: context.ambient_c,
+        }
+    }
+}
+
+/// What the server knows of a drum fit that the client does not choose.
+#[derive(Debug, Clone, Default)]
+pub struct DrumContext {
+    /// The rig's current parasitic calibration, if it has one.
+    pub parasitic_calibration: Option<crate::estimate::coastdown::ParasiticCalibration>,
+    /// Class and load index of the tyre.
+    pub tyre: Option<crate::estimate::coastdown::TyreInfo>,
+    /// Ambient temperature of the first run, °C.
+    pub ambient_c: Option<f64>,
+}
+
+/// The options a client sends with a fit, one variant per model. On the wire this is the
+/// JSON object of the model's options (`options` in the fit request); which variant it is
+/// follows from the model.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[serde(untagged)]
+pub enum FitOptions {
+    /// Options of a pendulum fit.
+    Pendulum(PendulumOptions),
+    /// Options of a drum coast-down fit.
+    DrumCoastdown(DrumFitOptions),
+    /// Options of a vehicle coast-down fit.
+    VehicleCoastdown(VehicleOptions),
+}
+
+impl FitOptions {
+    /// Reads the options a client sent for `model` (`None`, `null` or `{}` for the defaults).
+    /// Unknown members are refused, each naming its field, so a typo never silently falls
+    /// back to a default.
+    pub fn parse(model: Model, sent: Option<&serde_json::Value>) -> Result<Self, Vec<Issue>> {
+        let empty = serde_json::Value::Object(serde_json::Map::new());
+        let sent = match sent {
+            None | Some(serde_json::Value::Null) => &empty,
+            Some(value) => value,
+        };
+        let refuse = |err: serde_json::Error| vec![Issue::field("options", err.to_string())];
+        Ok(match model {
+            Model::Pendulum => Self::Pendulum(PendulumOptions::deserialize(sent).map_err(refuse)?),
+            Model::DrumCoastdown => {
+                Self::DrumCoastdown(DrumFitOptions::deserialize(sent).map_err(refuse)?)
+            }
+            Model::VehicleCoastdown => {
+                Self::VehicleCoastdown(VehicleOptions::deserialize(sent).map_err(refuse)?)
+            }
+        })
+    }
+
+    /// The defaults of a model.
+    pub fn defaults(model: Model) -> Self {
+        match model {
+            Model::Pendulum => Self::Pendulum(PendulumOptions::default()),
+            Model::DrumCoastdown => Self::DrumCoastdown(DrumFitOptions::default()),
+            Model::VehicleCoastdown => Self::VehicleCoastdown(VehicleOptions::default()),
+        }
+    }
+
+    /// The model these options are for.
+    pub fn model(&self) -> Model {
+        match self {
+            Self::Pendulum(_) => Model::Pendulum,
+            Self::DrumCoastdown(_) => Model::DrumCoastdown,
+            Self::VehicleCoastdown(_) => Model::VehicleCoastdown,
+        }
+    }
+}
+
+/// The options a fit was made with, every default and every server-filled value in place, as
+/// stored with the fit.
+#[derive(Debug, Clone, Serialize)]
+#[serde(untagged)]
+pub enum UsedOptions {
+    /// A pendulum fit's options.
+    Pendulum(PendulumOptions),
+    /// A drum fit's estimator options and whether the rig's calibration was subtracted.
+    DrumCoastdown {
+        /// The estimator's options.
+        #[serde(flatten)]
+        options: DrumOptions,
+        /// Whether the rig's parasitic calibration was asked to be subtracted.
+        subtract_rig_calibration: bool,
+    },
+    /// A vehicle fit's options.
+    VehicleCoastdown(VehicleOptions),
+}
+
+/// The steady-state coefficient against the standards layer (docs/standards.md).
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct StandardsSummary {
+    /// Which fitted parameter this is about (`cr1` for a pendulum).
+    pub parameter: String,
+    /// The coefficient as measured, N/kN.
+    pub cr_n_per_kn: f64,
+    /// Its standard error, N/kN.
+    pub cr_n_per_kn_std_error: f64,
+    /// Where it was measured: `flat` (pendulum floor) or `drum` with the drum radius.
+    pub surface: String,
+    /// Converted to a 2.0 m drum (ISO 28580 reference), N/kN; needs the tyre rolling radius.
+    pub drum_2m_n_per_kn: Option<f64>,
+    /// Corrected to 25 °C ambient, N/kN (only for 20–30 °C ambient).
+    pub corrected_25c_n_per_kn: Option<f64>,
+    /// The ISO-comparable value (2 m drum and 25 °C where known), rounded to 0.1 N/kN.
+    pub reported_n_per_kn: f64,
+    /// Indicative EU label class (Regulation (EU) 2020/740) of the reported value; not a
+    /// certification.
+    pub label_class_indicative: standards::LabelClass,
+    /// What was and was not applied, in plain words.
+    pub notes: Vec<String>,
+}
+
+/// A fit that was made.
+#[derive(Debug, Clone)]
+pub struct FitOutcome {
+    /// The report of the model.
+    pub report: FitReport,
+    /// The values against the standards (docs/standards.md).
+    pub standards: Option<StandardsSummary>,
+    /// The options actually used, every default filled in, as stored with the fit.
+    pub options: UsedOptions,
+    /// The headline steady-state coefficient for the tyre's history (pendulum `cr1`, drum
+    /// `cr_at_reference_speed` once the parasitic loss is out, vehicle `cr_upper_bound`).
+    pub steady: Option<Parameter>,
+    /// The headline transient term (pendulum `cr2`, drum `d`), when identified.
+    pub transient: Option<Parameter>,
+}
+
+/// Why a fit was not made.
+#[derive(Debug, Clone)]
+pub enum FitRefusal {
+    /// The request itself is wrong (options, trace choice); each issue names its field.
+    Request(Vec<Issue>),
+    /// The data cannot answer; each reason has a code and says what would help.
+    Data(Vec<Warning>),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_misspelt_option_is_refused_with_its_name() {
+        let sent = serde_json::json!({"transeint": true});
+        let issues = FitOptions::parse(Model::DrumCoastdown, Some(&sent)).unwrap_err();
+        assert_eq!(issues.len(), 1);
+        assert!(issues[0].message.contains("transeint"), "{:?}", issues[0]);
+    }
+
+    #[test]
+    fn absent_null_and_empty_options_are_the_defaults() {
+        for model in Model::ALL {
+            let defaults = FitOptions::defaults(model);
+            let json = |o: &FitOptions| serde_json::to_value(o).unwrap();
+            let null = serde_json::Value::Null;
+            let empty = serde_json::json!({});
+            for sent in [None, Some(&null), Some(&empty)] {
+                let parsed = FitOptions::parse(model, sent).unwrap();
+                assert_eq!(json(&parsed), json(&defaults), "{model:?} {sent:?}");
+                assert_eq!(parsed.model(), model);
+            }
+        }
+    }
+
+    #[test]
+    fn server_filled_drum_options_cannot_be_sent() {
+        for key in ["parasitic_calibration", "tyre", "ambient_c"] {
+            let sent = serde_json::json!({ key: null });
+            let issues = FitOptions::parse(Model::DrumCoastdown, Some(&sent)).unwrap_err();
+            assert!(issues[0].message.contains(key), "{key}: {:?}", issues[0]);
+        }
+    }
+
+    #[test]
+    fn model_names_round_trip() {
+        for model in Model::ALL {
+            assert_eq!(Model::parse(model.as_str()), Some(model));
+            let json = serde_json::to_value(model).unwrap();
+            assert_eq!(json, serde_json::json!(model.as_str()));
+        }
+    }
+}

@@ -1,0 +1,273 @@
+//! Fits: run a model over stored traces and store what it found.
+
+use crate::db::fits::{Fit, NewFit};
+use crate::db::{self};
+use crate::domain::fit::{FitOptions, FitRefusal, Model};
+use crate::domain::{Rig, RigCalibration, Tyre};
+use crate::error::{ApiError, ApiResult};
+use crate::ids::{FitId, TraceId};
+use crate::issue::Issue;
+use crate::service::analysis::{self, FitInput, FitTrace};
+use crate::state::AppState;
+
+/// Most traces one fit may use.
+const MAX_TRACES_PER_FIT: usize = 50;
+
+/// The API error for a fit that was not made.
+pub fn refusal_error(refusal: FitRefusal) -> ApiError {
+    match refusal {
+        FitRefusal::Request(issues) => ApiError::Validation {
+            detail: "The fit request cannot be carried out as sent.".into(),
+            issues,
+        },
+        FitRefusal::Data(reasons) => ApiError::FitRefused(
+            reasons
+                .into_iter()
+                .map(|w| Issue::coded(w.code, w.message))
+                .collect(),
+        ),
+    }
+}
+
+/// One fit to run: its traces with their rig and tyre, and the model's options.
+pub struct FitJob {
+    /// The traces, in the order given.
+    pub traces: Vec<FitTrace>,
+    /// Their rig.
+    pub rig: Rig,
+    /// Their tyre.
+    pub tyre: Tyre,
+    /// The model and the options the client chose.
+    pub options: FitOptions,
+}
+
+/// Runs a fit on a fit worker and stores it.
+pub async fn fit_and_store(state: &AppState, job: FitJob, created_by: &str) -> ApiResult<Fit> {
+    let FitJob {
+        traces,
+        rig,
+        tyre,
+        options,
+    } = job;
+    let model = options.model();
+    let trace_ids: Vec<i64> = traces.iter().map(|t| t.summary.trace_id).collect();
+    let Some(first) = traces.first().map(|t| &t.summary.meta) else {
+        return Err(ApiError::invalid(
+            "Nothing to fit.",
+            Issue::field("trace_ids", "give at least one trace id"),
+        ));
+    };
+    let conditions = [first.load_n, first.pressure_kpa, first.ambient_c];
+    let measured_at = traces
+        .iter()
+        .map(|t| t.summary.uploaded_at.clone())
+        .max()
+        .unwrap_or_default();
+    let parasitic = match rig.calibration {
+        RigCalibration::Drum { .. } => db::rigs::current_parasitic(&state.db, &rig.rig_id).await?,
+        _ => None,
+    };
+    let (outcome, rig, tyre) = state
+        .run_blocking(move || {
+            let outcome = analysis::run(&FitInput {
+                traces: &traces,
+                rig: &rig,
+                tyre: &tyre,
+                options: &options,
+                parasitic: parasitic.as_ref().map(|p| &p.calibration),
+            });
+            (outcome, rig, tyre)
+        })
+        .await?;
+    let outcome = outcome.map_err(refusal_error)?;
+    let fit = db::fits::insert(
+        &state.db,
+        NewFit {
+            outcome: &outcome,
+            model,
+            tyre_id: &tyre.tyre_id,
+            rig_id: &rig.rig_id,
+            rig_snapshot: &rig.calibration,
+            trace_ids: &trace_ids,
+            conditions,
+            measured_at: &measured_at,
+            created_by,
+        },
+    )
+    .await?;
+    tracing::info!(fit_id = fit.fit_id, model = model.as_str(), "fit stored");
+    Ok(fit)
+}
+
+/// Loads the traces of a request with their samples, checking they share a tyre and a rig.
+pub async fn load_traces(
+    state: &AppState,
+    trace_ids: &[i64],
+) -> ApiResult<(Vec<FitTrace>, Rig, Tyre)> {
+    let mut issues = Vec::new();
+    if trace_ids.is_empty() {
+        issues.push(Issue::field("trace_ids", "give at least one trace id"));
+    }
+    if trace_ids.len() > MAX_TRACES_PER_FIT {
+        // Refused whole, before any lookup: checking each id of a huge list helps nobody.
+        return Err(ApiError::invalid(
+            "The fit request names too many traces.",
+            Issue::field(
+                "trace_ids",
+                format!(
+                    "{} traces: one fit uses at most {MAX_TRACES_PER_FIT}",
+                    trace_ids.len()
+                ),
+            ),
+        ));
+    }
+    let mut seen = std::collections::HashSet::with_capacity(trace_ids.len());
+    let mut summaries = Vec::with_capacity(trace_ids.len());
+    for (i, &id) in trace_ids.iter().enumerate() {
+        if !seen.insert(id) {
+            issues.push(Issue::field(
+                format!("trace_ids[{i}]"),
+                format!("trace {id} is listed twice"),
+            ));
+            continue;
+        }
+        match db::traces::get(&state.db, id).await? {
+            Some(summary) => summaries.push(summary),
+            None => issues.push(Issue::field(
+                format!("trace_ids[{i}]"),
+                format!("there is no trace {id}"),
+            )),
+        }
+    }
+    if let Some(first) = summaries.first() {
+        for other in &summaries[1..] {
+            if other.meta.tyre_id != first.meta.tyre_id || other.meta.rig_id != first.meta.rig_id {
+                issues.push(Issue::field(
+                    "trace_ids",
+                    format!(
+                        "trace {} is tyre '{}' on rig '{}' but trace {} is tyre '{}' on rig '{}': one fit covers one tyre on one rig",
+                        first.trace_id, first.meta.tyre_id, first.meta.rig_id, other.trace_id, other.meta.tyre_id, other.meta.rig_id
+                    ),
+                ));
+            }
+        }
+    }
+    let Some(first) = summaries.first().filter(|_| issues.is_empty()) else {
+        return Err(ApiError::Validation {
+            detail: "The fit request names traces that cannot be fitted together.".into(),
+            issues,
+        });
+    };
+    let rig = db::rigs::get(&state.db, &first.meta.rig_id)
+        .await?
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "rig {} of trace {} vanished",
+                first.meta.rig_id,
+                first.trace_id
+            )
+        })?;
+    let tyre = db::tyres::get(&state.db, &first.meta.tyre_id)
+        .await?
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "tyre {} of trace {} vanished",
+                first.meta.tyre_id,
+                first.trace_id
+            )
+        })?;
+    let mut traces = Vec::with_capacity(summaries.len());
+    for summary in summaries {
+        let trace = db::traces::samples(&state.db, &summary)
+            .await?
+            .ok_or_else(|| anyhow::anyhow!("trace {} has no samples", summary.trace_id))?;
+        traces.push(FitTrace { summary, trace });
+    }
+    Ok((traces, rig, tyre))
+}
+
+/// A fit request as the client sent it.
+pub struct FitRequest {
+    /// The traces to fit, all of one tyre on one rig.
+    pub trace_ids: Vec<i64>,
+    /// The model; `None` for the one the traces' kind and rig call for.
+    pub model: Option<Model>,
+    /// The options as sent; read against the model once it is known.
+    pub options: Option<serde_json::Value>,
+}
+
+/// Fits the traces of a request with the model asked for (or the default one) and stores the
+/// fit.
+pub async fn create(state: &AppState, request: FitRequest, created_by: &str) -> ApiResult<Fit> {
+    let (traces, rig, tyre) = load_traces(state, &request.trace_ids).await?;
+    let kind = traces[0].trace.kind();
+    let model = match request.model {
+        Some(model) => model,
+        None => Model::default_for(kind, &rig.calibration).ok_or_else(|| {
+            ApiError::invalid(
+                "No model fits these traces.",
+                Issue::field(
+                    "model",
+                    "name the model: pendulum, drum_coastdown or vehicle_coastdown",
+                ),
+            )
+        })?,
+    };
+    let options = FitOptions::parse(model, request.options.as_ref()).map_err(|issues| {
+        ApiError::Validation {
+            detail: format!("The options are not {} options.", model.as_str()),
+            issues,
+        }
+    })?;
+    let job = FitJob {
+        traces,
+        rig,
+        tyre,
+        options,
+    };
+    fit_and_store(state, job, created_by).await
+}
+
+/// A stored fit.
+pub async fn get(state: &AppState, fit_id: FitId) -> ApiResult<Fit> {
+    db::fits::get(&state.db, fit_id.get())
+        .await?
+        .ok_or(ApiError::NotFound {
+            what: FitId::WHAT,
+            id: fit_id.to_string(),
+        })
+}
+
+/// A stored fit with the traces it was made from (those still stored), for its figures.
+pub async fn with_traces(
+    state: &AppState,
+    fit_id: FitId,
+) -> ApiResult<(Fit, Vec<crate::trace::Trace>)> {
+    let fit = get(state, fit_id).await?;
+    let mut traces = Vec::with_capacity(fit.trace_ids.len());
+    for trace_id in &fit.trace_ids {
+        let summary = db::traces::get(&state.db, *trace_id).await?;
+        let Some(summary) = summary else { continue };
+        if let Some(trace) = db::traces::samples(&state.db, &summary).await? {
+            traces.push(trace);
+        }
+    }
+    Ok((fit, traces))
+}
+
+/// The fits made from a trace.
+pub async fn ids_for_trace(state: &AppState, trace_id: TraceId) -> ApiResult<Vec<i64>> {
+    Ok(db::fits::ids_for_trace(&state.db, trace_id.get()).await?)
+}
+
+/// Deletes a fit (soft: it leaves the tyre's history; the record is kept).
+pub async fn delete(state: &AppState, fit_id: FitId, by: &str) -> ApiResult<()> {
+    if !db::fits::soft_delete(&state.db, fit_id.get(), by).await? {
+        return Err(ApiError::NotFound {
+            what: FitId::WHAT,
+            id: fit_id.to_string(),
+        });
+    }
+    tracing::info!(fit_id = fit_id.get(), by, "fit soft-deleted");
+    Ok(())
+}

@@ -1,0 +1,34 @@
+//! The use cases of rrlab, one module per concern. The JSON API (`http`) and the pages (`web`)
+//! both call these functions, so a form and a request are checked, stored and fitted the same
+//! way. A service function takes the [`AppState`](crate::state::AppState), reads and writes
+//! through [`crate::db`], runs maths from [`crate::estimate`] on a fit worker, and answers
+//! with domain types or an [`ApiError`](crate::error::ApiError).
+
+pub mod analysis;
+pub mod calibration;
+pub mod figures;
+pub mod fits;
+pub mod history;
+pub mod register;
+pub mod tokens;
+pub mod traces;
+
+use crate::error::{ApiError, ApiResult};
+use crate::issue::Issue;
+
+/// Largest page a list returns.
+pub const MAX_PAGE: u32 = 500;
+/// Page size when the client does not say.
+pub const DEFAULT_PAGE: u32 = 50;
+
+/// A list's page size, checked: 1 to [`MAX_PAGE`], [`DEFAULT_PAGE`] when not given.
+pub fn page_size(limit: Option<u32>) -> ApiResult<u32> {
+    match limit {
+        None => Ok(DEFAULT_PAGE),
+        Some(n @ 1..=MAX_PAGE) => Ok(n),
+        Some(n) => Err(ApiError::invalid(
+            "The page size is out of range.",
+            Issue::field("limit", format!("{n} is not between 1 and {MAX_PAGE}")),
+        )),
+    }
+}

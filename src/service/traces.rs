@@ -1,0 +1,314 @@
+//! Traces: validate, parse and store an upload (then its default fit), and read stored traces
+//! back.
+
+use axum::body::Bytes;
+use serde::Serialize;
+use sha2::{Digest, Sha256};
+use utoipa::ToSchema;
+
+use crate::auth::Principal;
+use crate::db::fits::Fit;
+use crate::db::traces::{NewTrace, TraceFilter, TraceSummary, UploadFormat};
+use crate::db::{self, Page};
+use crate::domain::fit::{FitOptions, Model};
+use crate::domain::{Rig, Tyre};
+use crate::error::{ApiError, ApiResult};
+use crate::ids::TraceId;
+use crate::issue::{Issue, Issues};
+use crate::service::analysis::FitTrace;
+use crate::service::fits::{self, FitJob};
+use crate::state::AppState;
+use crate::trace::meta::{RawMeta, TraceMeta};
+use crate::trace::{self, Trace, TraceKind};
+
+/// The answer to an upload.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct UploadResponse {
+    /// The stored trace.
+    pub trace: TraceSummary,
+    /// The default fit of this trace on its own, when one trace suffices (a pendulum trace
+    /// with its contact-patch length).
+    pub fit: Option<Fit>,
+    /// Why the default fit was not made, when it was attempted and could not be (the trace
+    /// is stored all the same).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub fit_problems: Vec<Issue>,
+}
+
+/// What an upload carried, before anything is checked.
+pub struct Upload {
+    /// Metadata as sent.
+    pub meta: RawMeta,
+    /// The trace itself.
+    pub body: Body,
+    /// How it arrived.
+    pub format: UploadFormat,
+    /// The file name a form gave, if any.
+    pub file_name: Option<String>,
+}
+
+/// The trace bytes of an upload.
+pub enum Body {
+    /// CSV text (a `text/csv` body or a form's file).
+    Csv(Bytes),
+    /// A JSON upload: its bytes and its column arrays.
+    Json {
+        /// The bytes as received.
+        raw: Bytes,
+        /// Column arrays by header.
+        columns: std::collections::BTreeMap<String, Vec<f64>>,
+    },
+}
+
+impl Body {
+    /// The bytes as received.
+    pub fn raw(&self) -> &Bytes {
+        match self {
+            Self::Csv(raw) | Self::Json { raw, .. } => raw,
+        }
+    }
+
+    /// The media type the bytes are stored under.
+    pub fn content_type(&self) -> &'static str {
+        match self {
+            Self::Csv(_) => "text/csv",
+            Self::Json { .. } => "application/json",
+        }
+    }
+}
+
+/// Looks up the rig and tyre a trace names, recording what is missing or mismatched.
+async fn lookup(
+    state: &AppState,
+    meta: &TraceMeta,
+    issues: &mut Issues,
+) -> ApiResult<(Option<Rig>, Option<Tyre>)> {
+    let tyre = db::tyres::get(&state.db, &meta.tyre_id).await?;
+    if tyre.is_none() {
+        issues.push(Issue::field(
+            "tyre_id",
+            format!(
+                "no tyre '{}' is registered: register it with POST /api/v1/tyres first",
+                meta.tyre_id
+            ),
+        ));
+    }
+    let rig = db::rigs::get(&state.db, &meta.rig_id).await?;
+    match &rig {
+        None => issues.push(Issue::field(
+            "rig_id",
+            format!("no rig '{}' is registered: register it with POST /api/v1/rigs first", meta.rig_id),
+        )),
+        Some(rig) if !meta.kind.runs_on(rig.calibration.kind()) => issues.push(Issue::field(
+            "kind",
+            format!(
+                "a {} trace cannot come from rig '{}', which is a {} rig: pendulum traces come from pendulum rigs, coast-downs from drum or vehicle rigs",
+                meta.kind.as_str(),
+                rig.rig_id,
+                rig.calibration.kind().as_str()
+            ),
+        )),
+        Some(_) => {}
+    }
+    Ok((rig, tyre))
+}
+
+/// The model a freshly uploaded trace is fitted with on its own, if one trace suffices.
+fn default_model(summary: &TraceSummary, rig: Option<Rig>) -> Option<(Model, Rig)> {
+    let rig = rig?;
+    let meta = &summary.meta;
+    let model = match Model::default_for(meta.kind, &rig.calibration)? {
+        // Without L_cp a pendulum fit cannot separate Cr1 from Cr2; the client asks for it
+        // explicitly then (POST /fits with options.contact_patch_m).
+        Model::Pendulum => meta.contact_patch_m.map(|_| Model::Pendulum),
+        // A drum run needs its load and the tyre's inertia and radius for the equivalent mass.
+        Model::DrumCoastdown => (meta.load_n.is_some()
+            && meta.tyre_inertia_kg_m2.is_some()
+            && meta.tyre_rolling_radius_m.is_some())
+        .then_some(Model::DrumCoastdown),
+        Model::VehicleCoastdown => Some(Model::VehicleCoastdown),
+    }?;
+    Some((model, rig))
+}
+
+/// Parses and validates the samples. CPU-bound for large files, so it runs off the runtime.
+fn parse_samples(
+    kind: TraceKind,
+    body: Body,
+    rig: Option<Rig>,
+) -> (Result<Option<Trace>, Vec<Issue>>, Body, String) {
+    let sha256 = hex::encode(Sha256::digest(body.raw()));
+    let parsed = match &body {
+        Body::Csv(raw) => trace::csv::parse(raw, kind),
+        Body::Json { columns, .. } => trace::json::columns(kind, columns.clone()),
+    };
+    let result = match (parsed, rig) {
+        (Err(issues), _) => Err(issues),
+        (Ok(_), None) => Ok(None),
+        (Ok((columns, locator)), Some(rig)) => {
+            Trace::build(kind, columns, &rig.calibration, &locator).map(Some)
+        }
+    };
+    (result, body, sha256)
+}
+
+/// Validates, parses and stores an upload, then runs its default fit. `issues` may already
+/// hold problems found while reading the request; nothing is stored unless there are none.
+/// The web form uses this too, so both refuse and accept exactly the same uploads.
+pub async fn ingest(
+    state: &AppState,
+    upload: Upload,
+    mut issues: Issues,
+    principal: &Principal,
+) -> ApiResult<UploadResponse> {
+    let meta = upload.meta.validate(&mut issues);
+    let (rig, tyre) = match &meta {
+        Some(meta) => lookup(state, meta, &mut issues).await?,
+        None => (None, None),
+    };
+    let rig_for_fit = rig.clone();
+    let Some(kind) = meta.as_ref().map(|m| m.kind) else {
+        return Err(refused(issues.into_vec()));
+    };
+    let (parsed, body, sha256) =
+        tokio::task::spawn_blocking(move || parse_samples(kind, upload.body, rig))
+            .await
+            .map_err(|err| anyhow::anyhow!("trace parsing task failed: {err}"))?;
+    let trace = match parsed {
+        Ok(trace) => trace,
+        Err(found) => {
+            found.into_iter().for_each(|issue| issues.push(issue));
+            None
+        }
+    };
+    let (Some(meta), Some(trace), true) = (meta, trace, issues.is_empty()) else {
+        return Err(refused(issues.into_vec()));
+    };
+    let content_type = body.content_type();
+    let summary = db::traces::insert(
+        &state.db,
+        NewTrace {
+            meta: &meta,
+            trace: &trace,
+            raw: body.raw(),
+            raw_sha256: &sha256,
+            upload_format: upload.format,
+            content_type,
+            file_name: upload.file_name.as_deref(),
+            created_by: &principal.name,
+        },
+    )
+    .await?;
+    tracing::info!(
+        trace_id = summary.trace_id,
+        samples = summary.sample_count,
+        "trace stored"
+    );
+    let (fit, fit_problems) = match (default_model(&summary, rig_for_fit), tyre) {
+        (Some((model, rig)), Some(tyre)) => {
+            let traces = vec![FitTrace {
+                summary: summary.clone(),
+                trace,
+            }];
+            let job = FitJob {
+                traces,
+                rig,
+                tyre,
+                options: FitOptions::defaults(model),
+            };
+            default_fit(state, job, &principal.name).await
+        }
+        _ => (None, vec![]),
+    };
+    Ok(UploadResponse {
+        trace: summary,
+        fit,
+        fit_problems,
+    })
+}
+
+/// The default fit of a stored upload. The trace is stored whatever happens here, so a fit
+/// that cannot be made is reported beside it, never as a failed upload.
+async fn default_fit(state: &AppState, job: FitJob, created_by: &str) -> (Option<Fit>, Vec<Issue>) {
+    match fits::fit_and_store(state, job, created_by).await {
+        Ok(fit) => (Some(fit), vec![]),
+        Err(ApiError::FitRefused(issues) | ApiError::Validation { issues, .. }) => (None, issues),
+        Err(ApiError::Busy(_)) => (
+            None,
+            vec![Issue::coded(
+                "busy",
+                "every fit worker was busy: run the fit later with POST /api/v1/fits",
+            )],
+        ),
+        Err(other) => {
+            tracing::error!(error = ?other, "default fit failed after the trace was stored");
+            (
+                None,
+                vec![Issue::coded(
+                    "fit_failed",
+                    "the default fit failed on the server; the trace is stored",
+                )],
+            )
+        }
+    }
+}
+
+fn refused(issues: Vec<Issue>) -> ApiError {
+    ApiError::Validation {
+        detail: format!(
+            "The trace was not stored: {} problem{} found. Nothing was written.",
+            issues.len(),
+            if issues.len() == 1 { "" } else { "s" }
+        ),
+        issues,
+    }
+}
+
+/// A stored trace's summary.
+pub async fn summary(state: &AppState, trace_id: TraceId) -> ApiResult<TraceSummary> {
+    db::traces::get(&state.db, trace_id.get())
+        .await?
+        .ok_or(ApiError::NotFound {
+            what: TraceId::WHAT,
+            id: trace_id.to_string(),
+        })
+}
+
+/// A stored trace's summary and its samples in SI.
+pub async fn with_samples(state: &AppState, trace_id: TraceId) -> ApiResult<(TraceSummary, Trace)> {
+    let summary = summary(state, trace_id).await?;
+    let trace = db::traces::samples(&state.db, &summary)
+        .await?
+        .ok_or_else(|| anyhow::anyhow!("trace {} has no samples row", summary.trace_id))?;
+    Ok((summary, trace))
+}
+
+/// A stored trace's summary and its bytes exactly as uploaded.
+pub async fn raw(state: &AppState, trace_id: TraceId) -> ApiResult<(TraceSummary, Vec<u8>)> {
+    let summary = summary(state, trace_id).await?;
+    let bytes = db::traces::raw(&state.db, summary.trace_id)
+        .await?
+        .ok_or_else(|| anyhow::anyhow!("trace {} has no raw row", summary.trace_id))?;
+    Ok((summary, bytes))
+}
+
+/// One page of traces, newest first.
+pub async fn list(
+    state: &AppState,
+    filter: &TraceFilter,
+    page: &Page<i64>,
+) -> ApiResult<Vec<TraceSummary>> {
+    Ok(db::traces::list(&state.db, filter, page).await?)
+}
+
+/// Deletes a trace (soft: it leaves every list and history; its raw bytes are kept).
+pub async fn delete(state: &AppState, trace_id: TraceId, by: &str) -> ApiResult<()> {
+    if !db::traces::soft_delete(&state.db, trace_id.get(), by).await? {
+        return Err(ApiError::NotFound {
+            what: TraceId::WHAT,
+            id: trace_id.to_string(),
+        });
+    }
+    tracing::info!(trace_id = trace_id.get(), by, "trace soft-deleted");
+    Ok(())
+}

@@ -1,0 +1,54 @@
+//! What every handler and service function can reach: the database, the configuration and
+//! the bounded pool of fit workers.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use sqlx::SqlitePool;
+
+use crate::config::Config;
+use crate::error::{ApiError, ApiResult};
+
+/// How long a fit waits for a free worker before the server answers 503.
+const FIT_QUEUE_WAIT: Duration = Duration::from_secs(10);
+
+/// What every handler can reach.
+#[derive(Clone)]
+pub struct AppState {
+    /// The database pool.
+    pub db: SqlitePool,
+    /// The configuration the server started with.
+    pub config: Arc<Config>,
+    /// Bounds the fits running at once: a fit is CPU-bound, so more than the cores only queue.
+    pub fit_workers: Arc<tokio::sync::Semaphore>,
+}
+
+impl AppState {
+    /// State over an open database.
+    pub fn new(db: SqlitePool, config: Config) -> Self {
+        let workers = std::thread::available_parallelism().map_or(2, std::num::NonZeroUsize::get);
+        Self {
+            db,
+            config: Arc::new(config),
+            fit_workers: Arc::new(tokio::sync::Semaphore::new(workers)),
+        }
+    }
+
+    /// Runs CPU-bound estimation off the async runtime, at most one job per fit worker; waits
+    /// [`FIT_QUEUE_WAIT`] for a free worker, then answers 503.
+    pub async fn run_blocking<T: Send + 'static>(
+        &self,
+        job: impl FnOnce() -> T + Send + 'static,
+    ) -> ApiResult<T> {
+        let permit = tokio::time::timeout(FIT_QUEUE_WAIT, self.fit_workers.clone().acquire_owned())
+            .await
+            .map_err(|_| ApiError::Busy(5))?
+            .map_err(|err| anyhow::anyhow!("fit worker pool closed: {err}"))?;
+        tokio::task::spawn_blocking(move || {
+            let _permit = permit;
+            job()
+        })
+        .await
+        .map_err(|err| ApiError::Internal(anyhow::anyhow!("fit task failed: {err}")))
+    }
+}
