@@ -137,7 +137,7 @@ async fn fits_take_options_and_refuse_what_the_data_cannot_support() {
         )
         .await;
     assert_eq!(status, 422);
-    assert_eq!(problem["errors"][0]["field"], "options");
+    assert_eq!(problem["errors"][0]["field"], "options.smoothing");
     assert!(
         problem["errors"][0]["message"]
             .as_str()

@@ -131,6 +131,9 @@ pub struct DrumContext {
     pub ambient_c: Option<f64>,
 }
 
+/// Options the server fills in from the rig, the tyre and the trace; a client may not set them.
+const SERVER_FILLED_DRUM_OPTIONS: &[&str] = &["parasitic_calibration", "tyre", "ambient_c"];
+
 /// The options a client sends with a fit, one variant per model. On the wire this is the
 /// JSON object of the model's options (`options` in the fit request); which variant it is
 /// follows from the model.
@@ -155,7 +158,33 @@ impl FitOptions {
             None | Some(serde_json::Value::Null) => &empty,
             Some(value) => value,
         };
-        let refuse = |err: serde_json::Error| vec![Issue::field("options", err.to_string())];
+        if let (Model::DrumCoastdown, Some(object)) = (model, sent.as_object()) {
+            let filled: Vec<Issue> = SERVER_FILLED_DRUM_OPTIONS
+                .iter()
+                .filter(|key| object.contains_key(**key))
+                .map(|key| {
+                    Issue::field(
+                        format!("options.{key}"),
+                        "is filled in by the server from the rig's stored calibration, the tyre and the trace: leave it out",
+                    )
+                })
+                .collect();
+            if !filled.is_empty() {
+                return Err(filled);
+            }
+        }
+        let refuse = |err: serde_json::Error| {
+            let message = err.to_string();
+            // serde names an unknown member as "unknown field `name`, expected …": point at it.
+            let field = message
+                .strip_prefix("unknown field `")
+                .and_then(|rest| rest.split_once('`'))
+                .map_or_else(
+                    || "options".to_owned(),
+                    |(name, _)| format!("options.{name}"),
+                );
+            vec![Issue::field(field, message)]
+        };
         Ok(match model {
             Model::Pendulum => Self::Pendulum(PendulumOptions::deserialize(sent).map_err(refuse)?),
             Model::DrumCoastdown => {
@@ -263,7 +292,8 @@ mod tests {
         let sent = serde_json::json!({"transeint": true});
         let issues = FitOptions::parse(Model::DrumCoastdown, Some(&sent)).unwrap_err();
         assert_eq!(issues.len(), 1);
-        assert!(issues[0].message.contains("transeint"), "{:?}", issues[0]);
+        assert_eq!(issues[0].field.as_deref(), Some("options.transeint"));
+        assert!(issues[0].message.contains("transient"), "{:?}", issues[0]);
     }
 
     #[test]
@@ -286,7 +316,10 @@ mod tests {
         for key in ["parasitic_calibration", "tyre", "ambient_c"] {
             let sent = serde_json::json!({ key: null });
             let issues = FitOptions::parse(Model::DrumCoastdown, Some(&sent)).unwrap_err();
-            assert!(issues[0].message.contains(key), "{key}: {:?}", issues[0]);
+            assert_eq!(
+                issues[0].field.as_deref(),
+                Some(format!("options.{key}").as_str())
+            );
         }
     }
 
