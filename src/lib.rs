@@ -9,7 +9,7 @@
 //! - [`issue`]: the shape of a validation problem, shared by every layer;
 //! - [`demo`]: `--demo` seeding with simulated runs;
 //! - [`domain`]: tyres, rigs and fits (models, options, outcomes), validated at the edge;
-//! - [`ids`]: record identifiers;
+//! - [`ids`]: record identifiers; [`timestamp`]: UTC instants as stored;
 //! - [`extract`]: request reading that fails as problem+json, shared by the API and the pages;
 //! - [`service`]: the use cases, called by the API and the pages alike;
 //! - [`figures`]: SVG figures of traces, fits and histories;
@@ -38,5 +38,6 @@ pub mod openapi;
 pub mod service;
 pub mod sim;
 pub mod state;
+pub mod timestamp;
 pub mod trace;
 pub mod web;

@@ -91,7 +91,8 @@ async fn token_command(config: &rrlab::config::Config, action: TokenAction) -> a
                     t.role.as_str(),
                     t.name,
                     t.created_at,
-                    t.last_used_at.as_deref().unwrap_or("never"),
+                    t.last_used_at
+                        .map_or_else(|| "never".to_owned(), |at| at.to_string()),
                     t.revoked_at
                         .map_or_else(|| "active".to_owned(), |at| format!("revoked {at}"))
                 );

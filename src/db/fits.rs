@@ -34,7 +34,7 @@ pub struct Fit {
     /// The steady-state value against the standards, when one was identified.
     pub standards: Option<StandardsSummary>,
     /// When the fit ran (UTC, RFC 3339).
-    pub created_at: String,
+    pub created_at: crate::timestamp::Timestamp,
     /// The token name that ran it (audit trail).
     pub created_by: Option<String>,
 }
@@ -56,7 +56,7 @@ pub struct NewFit<'a> {
     /// Test conditions of the first trace: load N, pressure kPa, ambient °C.
     pub conditions: [Option<f64>; 3],
     /// When the runs were made (the newest trace's upload time).
-    pub measured_at: &'a str,
+    pub measured_at: &'a crate::timestamp::Timestamp,
     /// The token name running it.
     pub created_by: &'a str,
 }

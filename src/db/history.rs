@@ -32,7 +32,7 @@ pub struct HistoryEntry {
     /// Method: `pendulum`, `drum_coastdown`, `vehicle_coastdown` (or `other` for external).
     pub method: String,
     /// When the runs were made (UTC).
-    pub measured_at: String,
+    pub measured_at: crate::timestamp::Timestamp,
     /// The traces (for an external result, the one it names, if any).
     pub trace_ids: Vec<i64>,
     /// Load, N.

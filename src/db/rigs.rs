@@ -71,7 +71,7 @@ pub struct RigParasitic {
     /// The skim traces.
     pub trace_ids: Vec<i64>,
     /// When it was stored (UTC, RFC 3339).
-    pub created_at: String,
+    pub created_at: crate::timestamp::Timestamp,
 }
 
 fn parasitic_from_row(row: &SqliteRow) -> Result<RigParasitic, sqlx::Error> {

@@ -19,11 +19,11 @@ pub struct TokenInfo {
     /// Who created it.
     pub created_by: String,
     /// When it was created (UTC).
-    pub created_at: String,
+    pub created_at: crate::timestamp::Timestamp,
     /// When it was last used (UTC, to the minute).
-    pub last_used_at: Option<String>,
+    pub last_used_at: Option<crate::timestamp::Timestamp>,
     /// When it was revoked, if it was.
-    pub revoked_at: Option<String>,
+    pub revoked_at: Option<crate::timestamp::Timestamp>,
 }
 
 fn from_row(row: &SqliteRow) -> Result<TokenInfo, sqlx::Error> {

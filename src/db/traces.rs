@@ -68,7 +68,7 @@ pub struct TraceSummary {
     /// Size of the raw bytes.
     pub raw_bytes: i64,
     /// When it was stored (UTC, RFC 3339).
-    pub uploaded_at: String,
+    pub uploaded_at: crate::timestamp::Timestamp,
     /// The token name that uploaded it (audit trail).
     pub created_by: Option<String>,
 }

@@ -59,7 +59,7 @@ pub struct Tyre {
     /// Model or pattern name.
     pub model: Option<String>,
     /// When it was registered (UTC, RFC 3339).
-    pub created_at: String,
+    pub created_at: crate::timestamp::Timestamp,
     /// The token name that created it (audit trail).
     pub created_by: Option<String>,
 }
@@ -342,7 +342,7 @@ pub struct Rig {
     #[serde(flatten)]
     pub calibration: RigCalibration,
     /// When it was registered (UTC, RFC 3339).
-    pub created_at: String,
+    pub created_at: crate::timestamp::Timestamp,
     /// The token name that created it (audit trail).
     pub created_by: Option<String>,
 }
@@ -410,31 +410,6 @@ mod tests {
         let issues = pendulum(0.6).validate().err().unwrap_or_default();
         assert_eq!(issues.len(), 1);
         assert_eq!(issues[0].field.as_deref(), Some("cg_offset_m"));
-    }
-
-    #[test]
-    fn timestamps_are_normalised_to_sortable_utc() {
-        assert_eq!(
-            normalise_timestamp("2026-12-01").as_deref(),
-            Some("2026-12-01T00:00:00.000Z")
-        );
-        assert_eq!(
-            normalise_timestamp("2026-12-01T10:30Z").as_deref(),
-            Some("2026-12-01T10:30:00.000Z")
-        );
-        assert_eq!(
-            normalise_timestamp("2026-12-01T10:30:05.5Z").as_deref(),
-            Some("2026-12-01T10:30:05.500Z")
-        );
-        for bad in [
-            "2026-13-01",
-            "2026-12-01T10:30:00+02:00",
-            "yesterday",
-            "2026-12-01T25:00Z",
-            "",
-        ] {
-            assert_eq!(normalise_timestamp(bad), None, "{bad}");
-        }
     }
 
     #[test]
@@ -523,64 +498,6 @@ pub struct ValidResult {
     pub result: NewResult,
 }
 
-/// Reads a UTC time `YYYY-MM-DD[THH:MM[:SS[.fff]]Z]` into the stored form
-/// `YYYY-MM-DDTHH:MM:SS.fffZ`, which sorts as text in time order. `None` for anything else
-/// (offsets other than `Z` included: a lab's history is kept in UTC).
-pub fn normalise_timestamp(text: &str) -> Option<String> {
-    let b = text.trim().as_bytes();
-    let num = |range: std::ops::Range<usize>| -> Option<u32> {
-        let s = b.get(range)?;
-        s.iter()
-            .all(u8::is_ascii_digit)
-            .then(|| s.iter().fold(0, |acc, d| acc * 10 + u32::from(d - b'0')))
-    };
-    let sep = |i: usize, c: u8| b.get(i) == Some(&c);
-    let (year, month, day) = (num(0..4)?, num(5..7)?, num(8..10)?);
-    if !(sep(4, b'-') && sep(7, b'-') && (1..=12).contains(&month) && (1..=31).contains(&day)) {
-        return None;
-    }
-    let (mut hour, mut minute, mut second, mut millis) = (0, 0, 0, 0);
-    if b.len() > 10 {
-        if !(sep(10, b'T') && sep(13, b':') && b.last() == Some(&b'Z')) {
-            return None;
-        }
-        hour = num(11..13)?;
-        minute = num(14..16)?;
-        let rest = &b[16..b.len() - 1];
-        if !rest.is_empty() {
-            if rest.len() < 3 || rest[0] != b':' {
-                return None;
-            }
-            second = num(17..19)?;
-            let fraction = &rest[3..];
-            if !fraction.is_empty() {
-                if fraction[0] != b'.'
-                    || fraction.len() < 2
-                    || !fraction[1..].iter().all(u8::is_ascii_digit)
-                {
-                    return None;
-                }
-                let digits: Vec<u32> = fraction[1..]
-                    .iter()
-                    .take(3)
-                    .map(|d| u32::from(d - b'0'))
-                    .collect();
-                millis = digits
-                    .iter()
-                    .chain(std::iter::repeat(&0))
-                    .take(3)
-                    .fold(0, |acc, d| acc * 10 + d);
-            }
-        }
-        if hour > 23 || minute > 59 || second > 60 {
-            return None;
-        }
-    }
-    Some(format!(
-        "{year:04}-{month:02}-{day:02}T{hour:02}:{minute:02}:{second:02}.{millis:03}Z"
-    ))
-}
-
 impl NewResult {
     /// Validates every field and returns the result to store, or every problem found.
     pub fn validate(mut self) -> Result<ValidResult, Vec<Issue>> {
@@ -632,12 +549,12 @@ impl NewResult {
             )),
         }
         if let Some(at) = self.measured_at.take() {
-            match normalise_timestamp(&at) {
-                Some(canonical) => self.measured_at = Some(canonical),
+            match crate::timestamp::Timestamp::parse(&at) {
+                Some(time) => self.measured_at = Some(time.to_string()),
                 None => issues.push(Issue::field(
                     "measured_at",
                     format!(
-                        "'{at}' is not a UTC time: write e.g. 2026-12-01T10:30:00Z or 2026-12-01"
+                        "'{at}' is not a time: write e.g. 2026-12-01T10:30:00Z or 2026-12-01 (UTC unless an offset is given)"
                     ),
                 )),
             }

@@ -100,7 +100,7 @@ fn history_csv(entries: &[HistoryEntry]) -> Result<String, csv::Error> {
             e.fit_id.map(|v| v.to_string()).unwrap_or_default(),
             e.result_id.map(|v| v.to_string()).unwrap_or_default(),
             e.method.clone(),
-            e.measured_at.clone(),
+            e.measured_at.to_string(),
             number(e.load_n),
             number(e.pressure_kpa),
             number(e.ambient_c),

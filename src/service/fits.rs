@@ -9,6 +9,7 @@ use crate::ids::{FitId, TraceId};
 use crate::issue::Issue;
 use crate::service::analysis::{self, FitInput, FitTrace};
 use crate::state::AppState;
+use crate::timestamp::Timestamp;
 
 /// Most traces one fit may use.
 const MAX_TRACES_PER_FIT: usize = 50;
@@ -62,7 +63,7 @@ pub async fn fit_and_store(state: &AppState, job: FitJob, created_by: &str) -> A
         .iter()
         .map(|t| t.summary.uploaded_at.clone())
         .max()
-        .unwrap_or_default();
+        .unwrap_or_else(Timestamp::now);
     let parasitic = match rig.calibration {
         RigCalibration::Drum { .. } => db::rigs::current_parasitic(&state.db, &rig.rig_id).await?,
         _ => None,

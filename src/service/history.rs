@@ -5,11 +5,12 @@ use utoipa::{IntoParams, ToSchema};
 
 use crate::db::history::{HistoryEntry, HistoryFilter};
 use crate::db::{self};
-use crate::domain::{NewResult, Tyre, normalise_timestamp};
+use crate::domain::{NewResult, Tyre};
 use crate::error::{ApiError, ApiResult};
 use crate::estimate::summary::{self, Difference, RunSummary};
 use crate::issue::{Issue, Issues};
 use crate::state::AppState;
+use crate::timestamp::Timestamp;
 
 /// Filters shared by the history and the comparison.
 #[derive(Debug, Default, Deserialize, IntoParams)]
@@ -51,10 +52,13 @@ impl HistoryParams {
             ));
         }
         let mut time = |field: &str, value: &Option<String>, end_of_day: bool| {
-            value.as_deref().and_then(|text| match normalise_timestamp(text) {
-                // A bare date as the upper bound means the end of that day.
-                Some(stamp) if end_of_day && text.trim().len() == 10 => Some(stamp.replace("T00:00:00.000Z", "T23:59:59.999Z")),
-                Some(stamp) => Some(stamp),
+            let parse = if end_of_day {
+                Timestamp::parse_end_of_day
+            } else {
+                Timestamp::parse
+            };
+            value.as_deref().and_then(|text| match parse(text) {
+                Some(time) => Some(time.to_string()),
                 None => {
                     issues.push(Issue::field(field, format!("'{text}' is not a UTC date or time: write 2026-01-31 or 2026-01-31T12:00:00Z")));
                     None

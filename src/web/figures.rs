@@ -159,7 +159,9 @@ fn unix_seconds(stamp: &str) -> Option<f64> {
 pub fn history_figure(entries: &[HistoryEntry]) -> Result<String, PlotError> {
     let mut series: Vec<HistorySeries> = Vec::new();
     for entry in entries {
-        let (Some(steady), Some(time)) = (&entry.steady, unix_seconds(&entry.measured_at)) else {
+        let (Some(steady), Some(time)) =
+            (&entry.steady, unix_seconds(&entry.measured_at.to_string()))
+        else {
             continue;
         };
         let external = entry.source == crate::db::history::EntrySource::External;
