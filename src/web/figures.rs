@@ -134,24 +134,20 @@ fn coastdown_force(details: &CoastdownDetails) -> Result<String, PlotError> {
     plots::coastdown_force(&curves)
 }
 
-/// Seconds since 1970 of a stored UTC time `YYYY-MM-DDTHH:MM:SS.fffZ`.
+/// Seconds since 1970 of a stored UTC time: `YYYY-MM-DDTHH:MM:SS.fffZ` (what SQLite's
+/// `strftime('%Y-%m-%dT%H:%M:%fZ')` and [`crate::domain::normalise_timestamp`] write), any
+/// other RFC 3339 time with an offset, or a bare date `YYYY-MM-DD` or time without an offset,
+/// both read as UTC. Milliseconds are kept; `None` for anything jiff cannot read as a real
+/// instant (e.g. 31 February).
 fn unix_seconds(stamp: &str) -> Option<f64> {
-    let num = |range: std::ops::Range<usize>| stamp.get(range)?.parse::<i64>().ok();
-    let (y, m, d) = (num(0..4)?, num(5..7)?, num(8..10)?);
-    let (hh, mm, ss) = (
-        num(11..13).unwrap_or(0),
-        num(14..16).unwrap_or(0),
-        num(17..19).unwrap_or(0),
-    );
-    let millis = num(20..23).unwrap_or(0);
-    // Days from civil (Howard Hinnant's algorithm).
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + d - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    let days = era * 146_097 + doe - 719_468;
-    Some((days * 86_400 + hh * 3600 + mm * 60 + ss) as f64 + millis as f64 / 1000.0)
+    let instant = match stamp.parse::<jiff::Timestamp>() {
+        Ok(instant) => instant,
+        Err(_) => {
+            let civil: jiff::civil::DateTime = stamp.parse().ok()?;
+            jiff::tz::TimeZone::UTC.to_timestamp(civil).ok()?
+        }
+    };
+    Some(instant.as_millisecond() as f64 / 1000.0)
 }
 
 /// The history chart: the steady-state coefficient ± its interval over time, one series per
@@ -196,6 +192,31 @@ mod tests {
             unix_seconds("2000-03-01T00:00:01.500Z"),
             Some(951_868_801.5)
         );
-        assert_eq!(unix_seconds("nonsense"), None);
+        // What SQLite writes for now, across a leap day and a year boundary.
+        assert_eq!(
+            unix_seconds("2024-02-29T23:59:59.999Z"),
+            Some(1_709_251_199.999)
+        );
+        assert_eq!(
+            unix_seconds("2026-12-31T23:59:59.000Z"),
+            Some(1_798_761_599.0)
+        );
+        // A bare date is midnight UTC; so is a time without an offset.
+        assert_eq!(unix_seconds("2026-12-14"), Some(1_797_206_400.0));
+        assert_eq!(unix_seconds("2026-12-14T22:58:05"), Some(1_797_289_085.0));
+        // Before 1970.
+        assert_eq!(unix_seconds("1969-12-31T23:59:59.500Z"), Some(-0.5));
+        assert_eq!(unix_seconds("1900-01-01"), Some(-2_208_988_800.0));
+        // An offset is honoured, not dropped.
+        assert_eq!(unix_seconds("1970-01-01T01:00:00+01:00"), Some(0.0));
+        for bad in [
+            "nonsense",
+            "",
+            "2026-02-31",
+            "2026-13-01T00:00:00Z",
+            "2026-12",
+        ] {
+            assert_eq!(unix_seconds(bad), None, "{bad:?}");
+        }
     }
 }

@@ -1,0 +1,258 @@
+//! The coast-down figures: speed against time per run, and the fitted resistance force
+//! against speed with its confidence band (see docs/coastdown.md).
+
+use plotters::prelude::*;
+
+use super::chart::{Chart, Spec, chart_x_range, guarded, render};
+use super::data::{Extent, finite_pairs, minmax_decimate, plottable, skipped_note};
+use super::error::{PlotError, check_len};
+use super::inputs::{ForceCurve, SpeedRun};
+use super::scale::Axis;
+use super::style::{S, SU, palette};
+
+/// km/h per m/s: speeds are entered in SI units and shown the way drivers and standards read them.
+const KMH_PER_M_S: f64 = 3.6;
+
+/// One run of [`coastdown_speed`], plottable values only: `(t, km/h)` pairs.
+struct SpeedData<'a> {
+    label: &'a str,
+    measured: Vec<(f64, f64)>,
+    fitted: Vec<(f64, f64)>,
+}
+
+/// Coast-down speed (km/h) vs time: measured samples as points, the fitted model as a line of
+/// the same colour, one colour per run.
+pub fn coastdown_speed(runs: &[SpeedRun]) -> Result<String, PlotError> {
+    for r in runs {
+        let series = format!("coast-down speed, run {:?}", r.label);
+        let n = r.time_s.len();
+        check_len(
+            &series,
+            "measured_speed_m_s",
+            r.measured_speed_m_s.len(),
+            "time_s",
+            n,
+        )?;
+        if let Some(f) = &r.fitted_speed_m_s {
+            check_len(&series, "fitted_speed_m_s", f.len(), "time_s", n)?;
+        }
+    }
+    guarded(|| {
+        let mut skipped = 0usize;
+        let data: Vec<SpeedData<'_>> = runs.iter().map(|r| speed_data(r, &mut skipped)).collect();
+        let mut xr = Extent::default();
+        let mut yr = Extent::default();
+        yr.add(0.0);
+        for &(x, y) in data.iter().flat_map(|d| d.measured.iter().chain(&d.fitted)) {
+            xr.add(x);
+            yr.add(y);
+        }
+        let empty = data
+            .iter()
+            .all(|d| d.measured.is_empty() && d.fitted.is_empty());
+        if !empty {
+            xr.add(0.0);
+        }
+        let spec = Spec {
+            title: "Coast-down speed vs time (points: measured, lines: fitted)",
+            x_desc: "time since start of run t (s)",
+            y_desc: "speed v (km/h)",
+            x: Axis::linear(xr.padded_hi(0.03, 1.0), false),
+            y: Axis::linear(yr.padded_hi(0.05, 10.0), false),
+            notes: skipped_note(skipped, "values"),
+            empty,
+            legend: Some(SeriesLabelPosition::UpperRight),
+        };
+        render(spec, |chart, plot_w| {
+            for (i, run) in data.iter().enumerate() {
+                draw_speed_run(chart, run, palette(i), plot_w)?;
+            }
+            Ok(())
+        })
+    })
+}
+
+fn speed_data<'a>(r: &'a SpeedRun, skipped: &mut usize) -> SpeedData<'a> {
+    let kmh = |t: &[f64], v: &[f64], skipped: &mut usize| {
+        finite_pairs(
+            t.iter().copied().zip(v.iter().map(|v| v * KMH_PER_M_S)),
+            skipped,
+        )
+    };
+    SpeedData {
+        label: &r.label,
+        measured: kmh(&r.time_s, &r.measured_speed_m_s, skipped),
+        fitted: r
+            .fitted_speed_m_s
+            .as_ref()
+            .map_or_else(Vec::new, |f| kmh(&r.time_s, f, skipped)),
+    }
+}
+
+/// One run: pale points (one per 5-pixel column), the fitted line, and a legend entry that
+/// shows both.
+fn draw_speed_run(
+    chart: &mut Chart<'_>,
+    run: &SpeedData<'_>,
+    c: RGBColor,
+    plot_w: usize,
+) -> Result<(), PlotError> {
+    let (x0, x1) = chart_x_range(chart);
+    let has_fit = !run.fitted.is_empty();
+    if !run.measured.is_empty() {
+        let marks = minmax_decimate(&run.measured, x0, x1, (plot_w / 5).max(1));
+        chart.draw_series(
+            marks
+                .into_iter()
+                .map(|p| Circle::new(p, 3 * S, c.mix(0.3).filled())),
+        )?;
+    }
+    if has_fit {
+        let line = minmax_decimate(&run.fitted, x0, x1, plot_w.max(1));
+        chart.draw_series(std::iter::once(PathElement::new(
+            line,
+            c.stroke_width(2 * SU),
+        )))?;
+    }
+    if run.measured.is_empty() && !has_fit {
+        return Ok(());
+    }
+    // A legend-only series: the glyph shows a point and, if fitted, the line.
+    chart
+        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
+        .label(run.label)
+        .legend(move |(x, y)| {
+            let w = if has_fit { 2 } else { 0 };
+            EmptyElement::at((x, y))
+                + PathElement::new(vec![(0, 0), (20 * S, 0)], c.stroke_width(w * SU))
+                + Circle::new((10 * S, 0), 4 * S, c.mix(0.3).filled())
+        });
+    Ok(())
+}
+
+/// One curve of [`coastdown_force`], plottable values only, sorted by speed (km/h).
+struct ForceData<'a> {
+    label: &'a str,
+    line: Vec<(f64, f64)>,
+    /// `(speed, lo, hi)` with lo ≤ hi.
+    band: Vec<(f64, f64, f64)>,
+}
+
+/// Coast-down resistance force vs speed (km/h), one line per curve with its 95 % confidence
+/// band shaded in the same colour.
+pub fn coastdown_force(curves: &[ForceCurve]) -> Result<String, PlotError> {
+    for c in curves {
+        let series = format!("coast-down force, curve {:?}", c.label);
+        let n = c.speed_m_s.len();
+        check_len(&series, "force_n", c.force_n.len(), "speed_m_s", n)?;
+        if !(c.lo_n.is_empty() && c.hi_n.is_empty()) {
+            check_len(&series, "lo_n", c.lo_n.len(), "speed_m_s", n)?;
+            check_len(&series, "hi_n", c.hi_n.len(), "speed_m_s", n)?;
+        }
+    }
+    guarded(|| {
+        let mut skipped = 0usize;
+        let data: Vec<ForceData<'_>> = curves.iter().map(|c| force_data(c, &mut skipped)).collect();
+        let mut xr = Extent::default();
+        let mut yr = Extent::default();
+        for d in &data {
+            for &(x, y) in &d.line {
+                xr.add(x);
+                yr.add(y);
+            }
+            for &(x, lo, hi) in &d.band {
+                xr.add(x);
+                yr.add(lo);
+                yr.add(hi);
+            }
+        }
+        let empty = data.iter().all(|d| d.line.is_empty() && d.band.is_empty());
+        if !empty {
+            xr.add(0.0);
+            yr.add(0.0);
+        }
+        let spec = Spec {
+            title: "Coast-down resistance force vs speed (shaded: 95 % confidence band)",
+            x_desc: "speed v (km/h)",
+            y_desc: "resistance force F (N)",
+            x: Axis::linear(xr.padded_hi(0.03, 10.0), false),
+            y: Axis::linear(yr.padded_hi(0.1, 10.0), false),
+            notes: skipped_note(skipped, "values"),
+            empty,
+            legend: Some(SeriesLabelPosition::UpperLeft),
+        };
+        render(spec, |chart, plot_w| {
+            for (i, curve) in data.iter().enumerate() {
+                draw_force_curve(chart, curve, palette(i), plot_w)?;
+            }
+            Ok(())
+        })
+    })
+}
+
+fn force_data<'a>(c: &'a ForceCurve, skipped: &mut usize) -> ForceData<'a> {
+    let mut line = finite_pairs(
+        c.speed_m_s
+            .iter()
+            .map(|v| v * KMH_PER_M_S)
+            .zip(c.force_n.iter().copied()),
+        skipped,
+    );
+    line.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut band: Vec<(f64, f64, f64)> = Vec::new();
+    if !c.lo_n.is_empty() {
+        for ((v, lo), hi) in c.speed_m_s.iter().zip(&c.lo_n).zip(&c.hi_n) {
+            let v = v * KMH_PER_M_S;
+            if [v, *lo, *hi].iter().all(|x| plottable(*x)) {
+                band.push((v, lo.min(*hi), lo.max(*hi)));
+            }
+        }
+        band.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    ForceData {
+        label: &c.label,
+        line,
+        band,
+    }
+}
+
+/// One curve: its band (thinned to one point per pixel column), its line, and a legend entry
+/// showing both. A single point is drawn as a dot, since a one-point line is invisible.
+fn draw_force_curve(
+    chart: &mut Chart<'_>,
+    curve: &ForceData<'_>,
+    c: RGBColor,
+    plot_w: usize,
+) -> Result<(), PlotError> {
+    let (x0, x1) = chart_x_range(chart);
+    let band = &curve.band;
+    if band.len() >= 2 {
+        let step = band.len().div_ceil(plot_w.max(1));
+        let thin: Vec<_> = band.iter().step_by(step.max(1)).copied().collect();
+        let mut poly: Vec<(f64, f64)> = thin.iter().map(|&(x, _, hi)| (x, hi)).collect();
+        poly.extend(thin.iter().rev().map(|&(x, lo, _)| (x, lo)));
+        chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.2).filled())))?;
+    }
+    if curve.line.is_empty() && band.is_empty() {
+        return Ok(());
+    }
+    let has_band = band.len() >= 2;
+    let pts = minmax_decimate(&curve.line, x0, x1, plot_w.max(1));
+    let single = pts.len() == 1;
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            pts.clone(),
+            c.stroke_width(2 * SU),
+        )))?
+        .label(curve.label)
+        .legend(move |(x, y)| {
+            let a = if has_band { 0.2 } else { 0.0 };
+            EmptyElement::at((x, y))
+                + Rectangle::new([(0, -6 * S), (20 * S, 6 * S)], c.mix(a).filled())
+                + PathElement::new(vec![(0, 0), (20 * S, 0)], c.stroke_width(2 * SU))
+        });
+    if single {
+        chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3 * S, c.filled())))?;
+    }
+    Ok(())
+}
