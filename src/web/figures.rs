@@ -184,6 +184,7 @@ pub fn history_figure(entries: &[HistoryEntry]) -> Result<String, PlotError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::db::history::EntrySource;
 
     #[test]
     fn unix_seconds_of_stored_times() {
@@ -218,5 +219,56 @@ mod tests {
         ] {
             assert_eq!(unix_seconds(bad), None, "{bad:?}");
         }
+    }
+
+    fn entry(source: EntrySource, measured_at: &str, cr: f64) -> HistoryEntry {
+        HistoryEntry {
+            source,
+            fit_id: None,
+            result_id: None,
+            method: "pendulum".into(),
+            measured_at: measured_at.into(),
+            trace_ids: Vec::new(),
+            load_n: None,
+            pressure_kpa: None,
+            ambient_c: None,
+            speed_kmh: None,
+            steady: Some(crate::estimate::report::Parameter {
+                name: "cr1".into(),
+                value: cr,
+                std_error: 1e-4,
+                ci95: [cr - 2e-4, cr + 2e-4],
+                unit: "1".into(),
+            }),
+            transient: None,
+            warnings: Vec::new(),
+            source_system: None,
+        }
+    }
+
+    /// A tyre's first day: stored times read to the second, so the chart gets hour ticks.
+    #[test]
+    fn history_of_one_day_from_stored_times() {
+        let svg = history_figure(&[
+            entry(EntrySource::Fit, "2026-12-14T09:12:05.123Z", 0.0061),
+            entry(EntrySource::Fit, "2026-12-14T13:40:00.000Z", 0.0062),
+            entry(EntrySource::External, "2026-12-14T11:00:00.000Z", 0.0063),
+            // Not a time: left out, not drawn at 1970.
+            entry(EntrySource::Fit, "yesterday", 0.0064),
+        ])
+        .expect("an svg");
+        // plotters writes each text on a line of its own.
+        let flat = svg.replace('\n', "");
+        for text in [
+            ">pendulum<",
+            ">pendulum (external)<",
+            ">12-14 10:00<",
+            ">12-14 12:00<",
+        ] {
+            assert!(flat.contains(text), "{text}");
+        }
+        assert!(!svg.contains("1970"));
+        // Two fits and one external result, each with its legend dot.
+        assert_eq!(svg.matches("<circle").count(), 3 + 2);
     }
 }

@@ -1,5 +1,5 @@
 //! The coast-down figures: speed against time per run, and the fitted resistance force
-//! against speed with its confidence band (see docs/coastdown.md).
+//! against speed with its confidence band.
 
 use plotters::prelude::*;
 

@@ -1,5 +1,5 @@
 //! The pendulum figures: the angle trace with its turning points, and the apparent rolling
-//! resistance per half-swing with the fitted `Cr1 + ℓ2 / d` (see docs/pendulum.md).
+//! resistance per half-swing with the fitted `Cr1 + ℓ2 / d`.
 
 use plotters::prelude::*;
 

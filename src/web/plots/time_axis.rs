@@ -11,9 +11,10 @@ pub(super) const MIN_UNIX_S: f64 = -62_135_596_800.0;
 /// valid civil time at every UTC offset); this is their last midnight.
 pub(super) const MAX_UNIX_S: f64 = 253_402_128_000.0;
 
-/// The step chosen is the finest that leaves at most this many steps in the range; the
-/// steps below grow by at most 3.5 ×, so two ticks at least show whenever the range spans
-/// more than two nominal steps.
+/// The step chosen is the finest that leaves at most this many steps in the range. Successive
+/// candidate steps differ by at most 3.5 × (two days to a week), so the range always holds
+/// more than 6 / 3.5 ≈ 1.7 of the chosen steps: a tick at least, and two to seven for the
+/// spans the tests sweep, from a minute to millennia.
 const MAX_STEPS: f64 = 6.0;
 
 /// Nominal month length for choosing a step (a Gregorian year / 12 is 30.436875 days).

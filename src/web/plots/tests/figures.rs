@@ -46,8 +46,7 @@ fn million_sample_trace_is_small_and_fast() {
     let svg = pendulum_trace(&t, &a, &tps).unwrap();
     let took = start.elapsed();
     assert!(svg.len() < 300_000, "svg is {} bytes", svg.len());
-    // Generous: unoptimised test builds on a loaded machine.
-    assert!(took.as_secs_f64() < 5.0, "took {took:?}");
+    assert!(took.as_secs_f64() < 1.0, "took {took:?}");
     assert_svg(&svg, &["angle θ"]);
     // The first peak (0.6 rad at t = 0) survives the reduction.
     let max = a.iter().copied().fold(f64::MIN, f64::max);
