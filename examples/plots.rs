@@ -1,4 +1,4 @@
-//! Renders every kind of figure of `rrlab::web::plots` from fixed, synthetic inputs and writes
+//! Renders every kind of figure of `rrlab::figures::plots` from fixed, synthetic inputs and writes
 //! them as SVG files, for looking at the plots in a browser and for comparing the output of two
 //! versions of the plotting code file by file.
 //!
@@ -9,7 +9,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use rrlab::web::plots::{
+use rrlab::figures::plots::{
     self, CrCurve, ForceCurve, HistoryPoint, HistorySeries, PlotError, SpeedRun, SwingPoint,
 };
 

@@ -21,6 +21,9 @@
 //! - [`web`]: HTML pages;
 //! - [`openapi`]: the generated API document.
 
+// Every public item of the library says what it is (the binary, tests and benches need not).
+#![warn(missing_docs)]
+
 pub mod app;
 pub mod auth;
 pub mod config;

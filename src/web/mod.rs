@@ -3,9 +3,7 @@
 //! Handlers here extract, call the same service functions the JSON API uses, and render; forms
 //! go through exactly the validation of the API.
 
-pub mod figures;
 pub mod pages;
-pub mod plots;
 
 use axum::Router;
 use axum::extract::{Multipart, Path, State};

@@ -1,6 +1,10 @@
 //! The figures of a trace, a fit and a tyre's history: from stored results to the plot
-//! inputs of [`super::plots`], and from there to SVG. No maths beyond unit conversion; model
+//! inputs of [`plots`], and from there to SVG. No maths beyond unit conversion; model
 //! curves come from [`crate::estimate::curves`].
+
+pub mod plots;
+
+pub use plots::PlotError;
 
 use crate::db::history::HistoryEntry;
 use crate::estimate::coastdown::CoastdownDetails;
@@ -8,9 +12,7 @@ use crate::estimate::pendulum::PendulumDetails;
 use crate::estimate::report::{FitReport, ModelDetails};
 use crate::trace::{Trace, TraceKind};
 
-use super::plots::{
-    self, CrCurve, ForceCurve, HistoryPoint, HistorySeries, PlotError, SpeedRun, SwingPoint,
-};
+use plots::{CrCurve, ForceCurve, HistoryPoint, HistorySeries, SpeedRun, SwingPoint};
 
 /// The figures a fit page shows, by URL name.
 pub fn fit_figure_names(report: &FitReport) -> &'static [&'static str] {
@@ -134,32 +136,15 @@ fn coastdown_force(details: &CoastdownDetails) -> Result<String, PlotError> {
     plots::coastdown_force(&curves)
 }
 
-/// Seconds since 1970 of a stored UTC time: `YYYY-MM-DDTHH:MM:SS.fffZ` (what SQLite's
-/// `strftime('%Y-%m-%dT%H:%M:%fZ')` and [`crate::domain::normalise_timestamp`] write), any
-/// other RFC 3339 time with an offset, or a bare date `YYYY-MM-DD` or time without an offset,
-/// both read as UTC. Milliseconds are kept; `None` for anything jiff cannot read as a real
-/// instant (e.g. 31 February).
-fn unix_seconds(stamp: &str) -> Option<f64> {
-    let instant = match stamp.parse::<jiff::Timestamp>() {
-        Ok(instant) => instant,
-        Err(_) => {
-            let civil: jiff::civil::DateTime = stamp.parse().ok()?;
-            jiff::tz::TimeZone::UTC.to_timestamp(civil).ok()?
-        }
-    };
-    Some(instant.as_millisecond() as f64 / 1000.0)
-}
-
 /// The history chart: the steady-state coefficient ± its interval over time, one series per
 /// method (external results their own series).
 pub fn history_figure(entries: &[HistoryEntry]) -> Result<String, PlotError> {
     let mut series: Vec<HistorySeries> = Vec::new();
     for entry in entries {
-        let (Some(steady), Some(time)) =
-            (&entry.steady, unix_seconds(&entry.measured_at.to_string()))
-        else {
+        let Some(steady) = &entry.steady else {
             continue;
         };
+        let time = entry.measured_at.unix_seconds();
         let external = entry.source == crate::db::history::EntrySource::External;
         let label = if external {
             format!("{} (external)", entry.method)
@@ -188,48 +173,13 @@ mod tests {
     use super::*;
     use crate::db::history::EntrySource;
 
-    #[test]
-    fn unix_seconds_of_stored_times() {
-        assert_eq!(unix_seconds("1970-01-01T00:00:00.000Z"), Some(0.0));
-        assert_eq!(
-            unix_seconds("2000-03-01T00:00:01.500Z"),
-            Some(951_868_801.5)
-        );
-        // What SQLite writes for now, across a leap day and a year boundary.
-        assert_eq!(
-            unix_seconds("2024-02-29T23:59:59.999Z"),
-            Some(1_709_251_199.999)
-        );
-        assert_eq!(
-            unix_seconds("2026-12-31T23:59:59.000Z"),
-            Some(1_798_761_599.0)
-        );
-        // A bare date is midnight UTC; so is a time without an offset.
-        assert_eq!(unix_seconds("2026-12-14"), Some(1_797_206_400.0));
-        assert_eq!(unix_seconds("2026-12-14T22:58:05"), Some(1_797_289_085.0));
-        // Before 1970.
-        assert_eq!(unix_seconds("1969-12-31T23:59:59.500Z"), Some(-0.5));
-        assert_eq!(unix_seconds("1900-01-01"), Some(-2_208_988_800.0));
-        // An offset is honoured, not dropped.
-        assert_eq!(unix_seconds("1970-01-01T01:00:00+01:00"), Some(0.0));
-        for bad in [
-            "nonsense",
-            "",
-            "2026-02-31",
-            "2026-13-01T00:00:00Z",
-            "2026-12",
-        ] {
-            assert_eq!(unix_seconds(bad), None, "{bad:?}");
-        }
-    }
-
     fn entry(source: EntrySource, measured_at: &str, cr: f64) -> HistoryEntry {
         HistoryEntry {
             source,
             fit_id: None,
             result_id: None,
             method: "pendulum".into(),
-            measured_at: measured_at.into(),
+            measured_at: crate::timestamp::Timestamp::parse(measured_at).expect("a time"),
             trace_ids: Vec::new(),
             load_n: None,
             pressure_kpa: None,
@@ -255,8 +205,6 @@ mod tests {
             entry(EntrySource::Fit, "2026-12-14T09:12:05.123Z", 0.0061),
             entry(EntrySource::Fit, "2026-12-14T13:40:00.000Z", 0.0062),
             entry(EntrySource::External, "2026-12-14T11:00:00.000Z", 0.0063),
-            // Not a time: left out, not drawn at 1970.
-            entry(EntrySource::Fit, "yesterday", 0.0064),
         ])
         .expect("an svg");
         // plotters writes each text on a line of its own.

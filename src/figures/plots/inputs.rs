@@ -1,4 +1,4 @@
-//! The plain input structs of the plots: what [`crate::web::figures`] fills in
+//! The plain input structs of the plots: what [`crate::figures`] fills in
 //! from stored results, in SI units unless a field's name says otherwise.
 
 /// One half-swing of a pendulum run, for [`pendulum_apparent_cr`](super::pendulum_apparent_cr).

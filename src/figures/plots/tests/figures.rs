@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use super::*;
-use crate::web::plots::data::minmax_decimate;
+use crate::figures::plots::data::minmax_decimate;
 
 /// The tick labels of `svg` that look like `pattern` (digits as `9`).
 fn labels_like<'a>(svg: &'a str, pattern: &str) -> Vec<&'a str> {
