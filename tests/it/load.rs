@@ -2,18 +2,18 @@
 //! history reads on one database get no 5xx and no "database is locked"; SIGTERM lets an
 //! in-flight upload finish before the server exits.
 //!
-//! The soak runs 5 s in `cargo test`; `RRLAB_SOAK_SECONDS=30 cargo test --release --test load`
-//! is the full 30 s variant of issue 7.
+//! The soak runs 5 s in `cargo test`; `RRLAB_SOAK_SECONDS=30 cargo test --release --test it
+//! load::` is the full 30 s variant.
 
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
-mod common;
+use crate::harness::{process, wait_until};
 
 async fn start(database: &std::path::Path) -> (tokio::process::Child, String, reqwest::Client) {
-    let server = common::process::start(env!("CARGO_BIN_EXE_rrlab"), database).await;
-    server.register(&common::process::pendulum_register()).await;
+    let server = process::start(env!("CARGO_BIN_EXE_rrlab"), database).await;
+    server.register(&process::pendulum_register()).await;
     (server.child, server.base, server.client)
 }
 
@@ -114,6 +114,8 @@ async fn sigterm_finishes_the_upload_in_flight_before_exit() {
             0.5 * (i as f64 * 0.003).cos()
         ));
     }
+    let pid = child.id().expect("pid");
+    let before = process::bytes_read(pid);
     let upload = tokio::spawn({
         let (client, base) = (client.clone(), base.clone());
         async move {
@@ -128,11 +130,19 @@ async fn sigterm_finishes_the_upload_in_flight_before_exit() {
                 .map(|r| r.status().as_u16())
         }
     });
-    // Let the request reach the server, then ask it to stop.
-    tokio::time::sleep(Duration::from_millis(60)).await;
-    let pid = child.id().expect("pid") as libc::pid_t;
+    // Once the server is reading the request (a megabyte of it is in), ask it to stop.
+    wait_until(
+        "the server to read the first megabyte of the upload",
+        Duration::from_secs(60),
+        || async { (process::bytes_read(pid) > before + (1 << 20)).then_some(()) },
+    )
+    .await;
+    assert!(
+        !upload.is_finished(),
+        "the upload was answered before SIGTERM could be sent"
+    );
     // SAFETY: sending a signal to our own child process.
-    assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
+    assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGTERM) }, 0);
     let status = upload.await.expect("task");
     assert_eq!(status.ok(), Some(201), "the upload in flight was answered");
     let exit = tokio::time::timeout(Duration::from_secs(20), child.wait())

@@ -1,10 +1,11 @@
 //! A tyre's history (filters, CSV, summary arithmetic), external results, and comparisons.
 
-mod common;
-
-use common::TestApp;
+use crate::harness::{SharedServer, TestApp};
 use rrlab::sim::pendulum::{PendulumSimConfig, simulate};
 use serde_json::{Value, json};
+
+/// The module's server; each test uses tyre ids of its own.
+static SERVER: SharedServer = SharedServer::new();
 
 async fn tyre(app: &TestApp, id: &str, class: &str) {
     let (status, body) = app
@@ -48,14 +49,14 @@ fn summary<'a>(history: &'a Value, method: &str, external: bool) -> &'a Value {
 
 #[tokio::test]
 async fn external_results_are_summarised_by_hand_computable_arithmetic() {
-    let app = TestApp::spawn().await;
-    tyre(&app, "T1", "C3").await;
-    let first = external(&app, "T1", 5.0, 0.1, "2026-03-01T09:00:00Z", 850.0).await;
+    let app = SERVER.app().await;
+    tyre(&app, "SUM-1", "C3").await;
+    let first = external(&app, "SUM-1", 5.0, 0.1, "2026-03-01T09:00:00Z", 850.0).await;
     assert_eq!(first["source"], "external");
     assert_eq!(first["source_system"], "drum 2, ISO 28580 software");
-    external(&app, "T1", 5.2, 0.2, "2026-03-02", 850.0).await;
-    external(&app, "T1", 5.1, 0.1, "2026-03-03T09:00:00Z", 900.0).await;
-    let (status, history) = app.get_json("/api/v1/tyres/T1/history").await;
+    external(&app, "SUM-1", 5.2, 0.2, "2026-03-02", 850.0).await;
+    external(&app, "SUM-1", 5.1, 0.1, "2026-03-03T09:00:00Z", 900.0).await;
+    let (status, history) = app.get_json("/api/v1/tyres/SUM-1/history").await;
     assert_eq!(status, 200, "{history}");
     assert_eq!(history["total"], 3);
     assert_eq!(
@@ -77,21 +78,21 @@ async fn external_results_are_summarised_by_hand_computable_arithmetic() {
 
     // Filters: pressure, dates, method.
     let (_, only) = app
-        .get_json("/api/v1/tyres/T1/history?pressure_min_kpa=880")
+        .get_json("/api/v1/tyres/SUM-1/history?pressure_min_kpa=880")
         .await;
     assert_eq!(only["total"], 1);
     let (_, dated) = app
-        .get_json("/api/v1/tyres/T1/history?from=2026-03-02&to=2026-03-02")
+        .get_json("/api/v1/tyres/SUM-1/history?from=2026-03-02&to=2026-03-02")
         .await;
     assert_eq!(
         dated["total"], 1,
         "a bare date as `to` includes that whole day: {dated}"
     );
     let (_, none) = app
-        .get_json("/api/v1/tyres/T1/history?model=pendulum")
+        .get_json("/api/v1/tyres/SUM-1/history?model=pendulum")
         .await;
     assert_eq!(none["total"], 0);
-    let (_, paged) = app.get_json("/api/v1/tyres/T1/history?limit=2").await;
+    let (_, paged) = app.get_json("/api/v1/tyres/SUM-1/history?limit=2").await;
     assert_eq!(paged["entries"].as_array().map(Vec::len), Some(2));
     assert_eq!(paged["next_offset"], 2);
     assert_eq!(
@@ -99,7 +100,7 @@ async fn external_results_are_summarised_by_hand_computable_arithmetic() {
         "the summary covers every page"
     );
     let (status, problem) = app
-        .get_json("/api/v1/tyres/T1/history?from=last-week")
+        .get_json("/api/v1/tyres/SUM-1/history?from=last-week")
         .await;
     assert_eq!(status, 422);
     assert_eq!(problem["errors"][0]["field"], "from");
@@ -109,7 +110,7 @@ async fn external_results_are_summarised_by_hand_computable_arithmetic() {
     let (status, problem) = app
         .post_json(
             "/api/v1/results",
-            &json!({"tyre_id": "T1", "method": "drum_coastdown", "cr": 5.3, "cr_std_error": 0.0,
+            &json!({"tyre_id": "SUM-1", "method": "drum_coastdown", "cr": 5.3, "cr_std_error": 0.0,
             "source_system": ""}),
         )
         .await;
@@ -129,13 +130,13 @@ async fn external_results_are_summarised_by_hand_computable_arithmetic() {
 
 #[tokio::test]
 async fn history_exports_as_csv_with_units_and_parses_back() {
-    let app = TestApp::spawn().await;
-    tyre(&app, "T1", "C3").await;
-    external(&app, "T1", 5.0, 0.1, "2026-03-01T09:00:00Z", 850.0).await;
-    external(&app, "T1", 5.2, 0.2, "2026-03-02T09:00:00Z", 850.0).await;
+    let app = SERVER.app().await;
+    tyre(&app, "CSV-1", "C3").await;
+    external(&app, "CSV-1", 5.0, 0.1, "2026-03-01T09:00:00Z", 850.0).await;
+    external(&app, "CSV-1", 5.2, 0.2, "2026-03-02T09:00:00Z", 850.0).await;
     let response = app
         .client
-        .get(app.url("/api/v1/tyres/T1/history?format=csv"))
+        .get(app.url("/api/v1/tyres/CSV-1/history?format=csv"))
         .send()
         .await
         .expect("csv");
@@ -160,7 +161,7 @@ async fn history_exports_as_csv_with_units_and_parses_back() {
     assert_eq!(&rows[1][column("external")], "true");
     let via_accept = app
         .client
-        .get(app.url("/api/v1/tyres/T1/history"))
+        .get(app.url("/api/v1/tyres/CSV-1/history"))
         .header("accept", "text/csv")
         .send()
         .await
@@ -173,12 +174,12 @@ async fn history_exports_as_csv_with_units_and_parses_back() {
 
 #[tokio::test]
 async fn refitting_the_same_run_is_listed_but_counted_once() {
-    let app = TestApp::spawn().await;
-    app.seed_register().await;
+    let app = SERVER.app().await;
+    app.seed_register_as("refit-").await;
     let sim = simulate(&PendulumSimConfig::reference(21)).expect("sim");
     let (status, _, body) = app
         .upload_csv(
-            "kind=pendulum&tyre_id=T1&rig_id=P1&contact_patch_m=0.22&load_n=39227&pressure_kpa=850",
+            "kind=pendulum&tyre_id=refit-T1&rig_id=refit-P1&contact_patch_m=0.22&load_n=39227&pressure_kpa=850",
             rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad),
         )
         .await;
@@ -191,8 +192,8 @@ async fn refitting_the_same_run_is_listed_but_counted_once() {
         )
         .await;
     assert_eq!(status, 201);
-    external(&app, "T1", 6.1, 0.05, "2026-01-01", 850.0).await;
-    let (_, history) = app.get_json("/api/v1/tyres/T1/history").await;
+    external(&app, "refit-T1", 6.1, 0.05, "2026-01-01", 850.0).await;
+    let (_, history) = app.get_json("/api/v1/tyres/refit-T1/history").await;
     assert_eq!(history["total"], 3, "two fits and one external result");
     let fits = summary(&history, "pendulum", false);
     assert_eq!(
@@ -212,21 +213,21 @@ async fn refitting_the_same_run_is_listed_but_counted_once() {
     assert_eq!(entry["transient"]["name"], "cr2");
     assert_eq!(entry["load_n"], 39227.0);
     let (_, loaded) = app
-        .get_json("/api/v1/tyres/T1/history?load_min_n=39000&load_max_n=40000")
+        .get_json("/api/v1/tyres/refit-T1/history?load_min_n=39000&load_max_n=40000")
         .await;
     assert_eq!(
         loaded["total"], 2,
         "the two fits carry 39227 N; the external result 33354 N"
     );
     let (_, heavy) = app
-        .get_json("/api/v1/tyres/T1/history?load_min_n=40000")
+        .get_json("/api/v1/tyres/refit-T1/history?load_min_n=40000")
         .await;
     assert_eq!(heavy["total"], 0);
 }
 
 #[tokio::test]
 async fn comparison_gives_verdicts_for_different_and_equal_tyres() {
-    let app = TestApp::spawn().await;
+    let app = SERVER.app().await;
     for id in ["A", "B", "C"] {
         tyre(&app, id, "C3").await;
     }

@@ -6,12 +6,10 @@
 //! Skipped (with a message) where Chromium and ChromeDriver are not installed; `.ci/run`
 //! installs them and sets `RRLAB_REQUIRE_BROWSER=1`, so in CI a missing browser fails.
 
-mod common;
-
 use std::time::Duration;
 
-use common::TestApp;
-use common::browser;
+use crate::harness::TestApp;
+use crate::harness::browser;
 use rrlab::sim::pendulum::{PendulumSimConfig, simulate};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -1,9 +1,7 @@
-//! Coast-down fits through HTTP: the issue-4 drum design uploaded as JSON and fitted jointly,
+//! Coast-down fits through HTTP: the four-run drum design uploaded as JSON and fitted jointly,
 //! identifiability warnings, the rig's parasitic calibration, and a vehicle in both directions.
 
-mod common;
-
-use common::TestApp;
+use crate::harness::{SharedServer, TestApp};
 use rrlab::estimate::coastdown::{CoastdownRun, DrumOptions, DrumRig, TyreInfo, fit_drum};
 use rrlab::estimate::standards::TyreClass;
 use rrlab::sim::coastdown::{
@@ -38,18 +36,42 @@ fn warning_codes(fit: &Value) -> Vec<String> {
         .collect()
 }
 
-async fn register_drum(app: &TestApp) {
+/// The module's server; each test registers ids of its own.
+static SERVER: SharedServer = SharedServer::new();
+
+/// A truck tyre (C3, load index 156) and a 2 m drum rig registered for one test.
+struct Drum {
+    tyre: String,
+    rig: String,
+}
+
+async fn register_drum(app: &TestApp, tag: &str) -> Drum {
+    let drum = Drum {
+        tyre: format!("TRK-{tag}"),
+        rig: format!("drum-{tag}"),
+    };
     let (status, body) = app
         .post_json(
             "/api/v1/tyres",
-            &json!({"tyre_id": "TRK-0042", "class": "C3", "load_index": 156}),
+            &json!({"tyre_id": drum.tyre, "class": "C3", "load_index": 156}),
         )
         .await;
     assert_eq!(status, 201, "{body}");
     let (status, body) = app
-        .post_json("/api/v1/rigs", &json!({"rig_id": "drum-2m", "kind": "drum", "drum_radius_m": 1.0, "drum_inertia_kg_m2": 1000.0}))
+        .post_json("/api/v1/rigs", &json!({"rig_id": drum.rig, "kind": "drum", "drum_radius_m": 1.0, "drum_inertia_kg_m2": 1000.0}))
         .await;
     assert_eq!(status, 201, "{body}");
+    drum
+}
+
+impl Drum {
+    /// A simulator's upload (made for `TRK-0042` on `drum-2m`) for this tyre and rig.
+    fn retarget(&self, upload: &Value) -> Value {
+        let mut upload = upload.clone();
+        upload["tyre_id"] = json!(self.tyre);
+        upload["rig_id"] = json!(self.rig);
+        upload
+    }
 }
 
 async fn upload(app: &TestApp, body: &Value) -> Value {
@@ -60,12 +82,12 @@ async fn upload(app: &TestApp, body: &Value) -> Value {
 
 #[tokio::test]
 async fn four_run_drum_design_is_fitted_jointly_with_the_transient() {
-    let app = TestApp::spawn().await;
-    register_drum(&app).await;
+    let app = SERVER.app().await;
+    let drum = register_drum(&app, "joint").await;
     let set = rrlab::sim::drum_reference_set(1).expect("simulation");
     let mut ids = Vec::new();
     for (name, body) in &set {
-        let answer = upload(&app, body).await;
+        let answer = upload(&app, &drum.retarget(body)).await;
         // One run at one load: the default fit is the total force, and says why.
         let fit = &answer["fit"];
         assert!(fit.is_object(), "{name}: {answer}");
@@ -114,7 +136,10 @@ async fn four_run_drum_design_is_fitted_jointly_with_the_transient() {
     );
     let details = &fit["report"]["details"]["coastdown"];
     assert_eq!(details["runs"].as_array().map(Vec::len), Some(4));
-    assert!(details["tau_profile"]["interval_s"][0].as_f64() < Some(900.0));
+    let tau_low = details["tau_profile"]["interval_s"][0]
+        .as_f64()
+        .unwrap_or_else(|| panic!("the τ profile has an interval: {details}"));
+    assert!(tau_low < 900.0, "the τ interval starts below the truth");
     assert!(
         fit["standards"]["reported_n_per_kn"].is_number(),
         "separated: the ISO value is the tyre's"
@@ -179,10 +204,10 @@ async fn four_run_drum_design_is_fitted_jointly_with_the_transient() {
 
 #[tokio::test]
 async fn transient_from_one_run_is_refused_by_name_not_guessed() {
-    let app = TestApp::spawn().await;
-    register_drum(&app).await;
+    let app = SERVER.app().await;
+    let drum = register_drum(&app, "single").await;
     let set = rrlab::sim::drum_reference_set(5).expect("simulation");
-    let first = upload(&app, &set[0].1).await;
+    let first = upload(&app, &drum.retarget(&set[0].1)).await;
     let id = first["trace"]["trace_id"].as_i64().unwrap_or_default();
     let (status, fit) = app
         .post_json(
@@ -215,20 +240,16 @@ async fn transient_from_one_run_is_refused_by_name_not_guessed() {
 
 #[tokio::test]
 async fn skim_calibration_is_subtracted_from_later_single_runs() {
-    let app = TestApp::spawn().await;
-    register_drum(&app).await;
-    let (status, _) = app
-        .get_json("/api/v1/rigs/drum-2m/parasitic-calibration")
-        .await;
+    let app = SERVER.app().await;
+    let drum = register_drum(&app, "skim").await;
+    let calibration_path = format!("/api/v1/rigs/{}/parasitic-calibration", drum.rig);
+    let (status, _) = app.get_json(&calibration_path).await;
     assert_eq!(status, 404, "no calibration yet");
     let set = rrlab::sim::drum_reference_set(9).expect("simulation");
-    let skim = upload(&app, &set[3].1).await;
+    let skim = upload(&app, &drum.retarget(&set[3].1)).await;
     let skim_id = skim["trace"]["trace_id"].as_i64().unwrap_or_default();
     let (status, calibration) = app
-        .post_json(
-            "/api/v1/rigs/drum-2m/parasitic-calibration",
-            &json!({"trace_ids": [skim_id]}),
-        )
+        .post_json(&calibration_path, &json!({"trace_ids": [skim_id]}))
         .await;
     assert_eq!(status, 201, "{calibration}");
     assert!(
@@ -239,9 +260,7 @@ async fn skim_calibration_is_subtracted_from_later_single_runs() {
             .abs()
             < 1e-9
     );
-    let (status, current) = app
-        .get_json("/api/v1/rigs/drum-2m/parasitic-calibration")
-        .await;
+    let (status, current) = app.get_json(&calibration_path).await;
     assert_eq!(status, 200);
     assert_eq!(current["rig_parasitic_id"], calibration["rig_parasitic_id"]);
 
@@ -250,8 +269,8 @@ async fn skim_calibration_is_subtracted_from_later_single_runs() {
     let trace = simulate_drum(&config).expect("simulation");
     let body = rrlab::sim::coastdown_upload(
         &trace,
-        "TRK-0042",
-        "drum-2m",
+        &drum.tyre,
+        &drum.rig,
         json!({"load_n": config.load_n, "t_since_warmup_s": 3600.0,
         "tyre_inertia_kg_m2": 20.0, "tyre_rolling_radius_m": 0.52, "ambient_c": 25.0}),
     );
@@ -290,7 +309,7 @@ async fn skim_calibration_is_subtracted_from_later_single_runs() {
 
 #[tokio::test]
 async fn vehicle_runs_both_ways_give_the_road_load() {
-    let app = TestApp::spawn().await;
+    let app = SERVER.app().await;
     let (status, _) = app
         .post_json("/api/v1/tyres", &json!({"tyre_id": "CAR-1", "class": "C1"}))
         .await;

@@ -3,7 +3,7 @@
 //! person would.
 //!
 //! ```ignore
-//! let Some(browser) = common::browser::start().await else { return };
+//! let Some(browser) = harness::browser::start().await else { return };
 //! browser.goto(&app.url("/")).await;
 //! browser.fill("#name", "drum 3").await;
 //! browser.click("button[type=submit]").await;

@@ -1,9 +1,7 @@
 //! `rrlab backup` while the server runs: the copy opens, holds every trace with identical raw
 //! bytes, and passes SQLite's integrity check.
 
-mod common;
-
-use common::{TestApp, pendulum_csv};
+use crate::harness::{TestApp, pendulum_csv};
 use sqlx::Row;
 
 #[tokio::test]

@@ -1,9 +1,7 @@
 //! Pendulum fits through HTTP: a simulated trace uploaded as CSV comes back with the same
 //! coefficients the library computes, with intervals, warnings and the standards summary.
 
-mod common;
-
-use common::TestApp;
+use crate::harness::{SharedServer, TestApp};
 use rrlab::estimate::pendulum::{PendulumOptions, fit_pendulum};
 use rrlab::sim::pendulum::{PendulumSimConfig, simulate};
 use serde_json::{Value, json};
@@ -15,6 +13,16 @@ fn param<'a>(fit: &'a Value, name: &str) -> Option<&'a Value> {
         .find(|p| p["name"] == name)
 }
 
+/// The module's server; each test registers ids of its own.
+static SERVER: SharedServer = SharedServer::new();
+
+/// A number of a JSON value; panics naming `what` when it is missing or not a number.
+fn number(value: &Value, what: &str) -> f64 {
+    value
+        .as_f64()
+        .unwrap_or_else(|| panic!("{what} is not a number: {value}"))
+}
+
 fn value(fit: &Value, name: &str) -> f64 {
     param(fit, name)
         .and_then(|p| p["value"].as_f64())
@@ -23,13 +31,16 @@ fn value(fit: &Value, name: &str) -> f64 {
 
 #[tokio::test]
 async fn uploaded_reference_trace_is_fitted_like_the_library_does() {
-    let app = TestApp::spawn().await;
-    app.seed_register().await;
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("ref-").await;
     let config = PendulumSimConfig::reference(7);
     let sim = simulate(&config).expect("simulation");
     let csv = rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad);
-    let query = "kind=pendulum&tyre_id=T1&rig_id=P1&contact_patch_m=0.22&ambient_c=24&tyre_rolling_radius_m=0.52";
-    let (status, _, body) = app.upload_csv(query, csv).await;
+    let query = format!(
+        "{}&contact_patch_m=0.22&ambient_c=24&tyre_rolling_radius_m=0.52",
+        seed.pendulum_query()
+    );
+    let (status, _, body) = app.upload_csv(&query, csv).await;
     assert_eq!(status, 201, "{body}");
     let fit = &body["fit"];
     assert!(
@@ -53,13 +64,20 @@ async fn uploaded_reference_trace_is_fitted_like_the_library_does() {
             "{name}: http {got} vs library {expected}"
         );
     }
-    // And the library is right: issue 3's reference tolerances.
+    // And the library is right: the reference tolerances.
     assert!((value(fit, "cr1") / 0.005 - 1.0).abs() < 0.01);
     assert!((value(fit, "cr2") / 0.004 - 1.0).abs() < 0.03);
-    let cr1 = param(fit, "cr1").cloned().unwrap_or_default();
-    let ci = cr1["ci95"].as_array().cloned().unwrap_or_default();
-    assert!(ci[0].as_f64() < cr1["value"].as_f64() && cr1["value"].as_f64() < ci[1].as_f64());
-    assert!(cr1["std_error"].as_f64().unwrap_or(0.0) > 0.0);
+    let cr1 = param(fit, "cr1").cloned().expect("cr1 is reported");
+    let (low, cr1_value, high) = (
+        number(&cr1["ci95"][0], "cr1 ci95[0]"),
+        number(&cr1["value"], "cr1 value"),
+        number(&cr1["ci95"][1], "cr1 ci95[1]"),
+    );
+    assert!(
+        low < cr1_value && cr1_value < high,
+        "the interval [{low}, {high}] holds the value {cr1_value}"
+    );
+    assert!(number(&cr1["std_error"], "cr1 std_error") > 0.0);
     let correlation = &fit["report"]["correlation"];
     assert!(
         correlation["names"]
@@ -74,13 +92,11 @@ async fn uploaded_reference_trace_is_fitted_like_the_library_does() {
 
     let standards = &fit["standards"];
     assert_eq!(standards["parameter"], "cr1");
+    let cr_n_per_kn = number(&standards["cr_n_per_kn"], "standards.cr_n_per_kn");
+    assert!((cr_n_per_kn - 1000.0 * value(fit, "cr1")).abs() < 1e-9);
     assert!(
-        (standards["cr_n_per_kn"].as_f64().unwrap_or(0.0) - 1000.0 * value(fit, "cr1")).abs()
-            < 1e-9
-    );
-    assert!(
-        standards["drum_2m_n_per_kn"].as_f64().unwrap_or(0.0)
-            > standards["cr_n_per_kn"].as_f64().unwrap_or(0.0)
+        number(&standards["drum_2m_n_per_kn"], "standards.drum_2m_n_per_kn") > cr_n_per_kn,
+        "on a 2 m drum the value is higher than on the flat"
     );
     assert!(standards["corrected_25c_n_per_kn"].is_number());
 
@@ -95,13 +111,13 @@ async fn uploaded_reference_trace_is_fitted_like_the_library_does() {
 
 #[tokio::test]
 async fn fits_take_options_and_refuse_what_the_data_cannot_support() {
-    let app = TestApp::spawn().await;
-    app.seed_register().await;
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("opt-").await;
     let sim = simulate(&PendulumSimConfig::reference(11)).expect("simulation");
     // No contact patch with the upload: no default fit, the client asks explicitly.
     let (status, _, body) = app
         .upload_csv(
-            "kind=pendulum&tyre_id=T1&rig_id=P1",
+            &seed.pendulum_query(),
             rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad),
         )
         .await;
@@ -145,8 +161,12 @@ async fn fits_take_options_and_refuse_what_the_data_cannot_support() {
             .contains("smoothing")
     );
 
+    // No trace has this id: the shared server holds a few dozen.
     let (status, problem) = app
-        .post_json("/api/v1/fits", &json!({"trace_ids": [trace_id, 999]}))
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": [trace_id, 999_999_999]}),
+        )
         .await;
     assert_eq!(status, 422);
     assert_eq!(problem["errors"][0]["field"], "trace_ids[1]");
@@ -158,7 +178,7 @@ async fn fits_take_options_and_refuse_what_the_data_cannot_support() {
     let times: Vec<f64> = (0..2000).map(|i| i as f64 / 500.0).collect();
     let (status, _, body) = app
         .upload_csv(
-            "kind=pendulum&tyre_id=T1&rig_id=P1&contact_patch_m=0.22",
+            &format!("{}&contact_patch_m=0.22", seed.pendulum_query()),
             rrlab::sim::to_csv("t_s", "angle_rad", &times, &flat),
         )
         .await;
@@ -180,14 +200,14 @@ async fn fits_take_options_and_refuse_what_the_data_cannot_support() {
         .await;
     assert_eq!(status, 422);
     assert_eq!(problem["type"], "urn:rrlab:problem:fit-refused");
-    let (status, _) = app.get_json("/api/v1/fits/12345").await;
+    let (status, _) = app.get_json("/api/v1/fits/999999999").await;
     assert_eq!(status, 404);
 }
 
 #[tokio::test]
 async fn small_release_reports_cannot_separate_and_no_cr2() {
-    let app = TestApp::spawn().await;
-    app.seed_register().await;
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("small-").await;
     let config = PendulumSimConfig {
         release_angle_rad: 0.15,
         ..PendulumSimConfig::reference(3)
@@ -195,7 +215,7 @@ async fn small_release_reports_cannot_separate_and_no_cr2() {
     let sim = simulate(&config).expect("simulation");
     let (status, _, body) = app
         .upload_csv(
-            "kind=pendulum&tyre_id=T1&rig_id=P1&contact_patch_m=0.22",
+            &format!("{}&contact_patch_m=0.22", seed.pendulum_query()),
             rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad),
         )
         .await;
@@ -230,6 +250,7 @@ async fn small_release_reports_cannot_separate_and_no_cr2() {
 
 #[tokio::test]
 async fn demo_start_seeds_fitted_runs_once() {
+    // A server of its own: the demo seeds an empty database, and the test counts its rows.
     let app = TestApp::spawn_with(|config| config.demo = true).await;
     let (_, tyres) = app.get_json("/api/v1/tyres").await;
     let ids: Vec<_> = tyres["items"]

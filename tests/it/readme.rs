@@ -1,9 +1,7 @@
 //! The README's curl examples, run verbatim (but for the port) against a fresh server, in
 //! order: every one must succeed, except the one that shows an error, which must show it.
 
-mod common;
-
-use common::TestApp;
+use crate::harness::TestApp;
 use sha2::{Digest, Sha256};
 
 /// The shell blocks of the README's "Using it with curl" section, with the heading above each.

@@ -1,11 +1,12 @@
-//! The real `rrlab` binary as a child process, for tests that kill or signal it (and the
-//! budget bench): start it on a database, wait until it answers, and get a client that sends
-//! its first-start admin token.
+//! The real `rrlab` binary as a child process, for tests that kill or signal it: start it on a
+//! database, wait until it answers, and get a client that sends its first-start admin token.
 
 use std::process::Stdio;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use tokio::process::{Child, Command};
+
+use super::{POLL_INTERVAL, START_TIMEOUT};
 
 /// A running server process.
 pub struct ServerProcess {
@@ -17,39 +18,56 @@ pub struct ServerProcess {
     pub client: reqwest::Client,
 }
 
-/// Starts `binary` (pass `env!("CARGO_BIN_EXE_rrlab")`) on `database` at a free loopback port.
+/// Starts `binary` (pass `env!("CARGO_BIN_EXE_rrlab")`) on `database` at a free loopback port,
+/// and returns once it answers its health route. Its stderr goes to `<database>.server.log`,
+/// which the panic messages show.
 pub async fn start(binary: &str, database: &std::path::Path) -> ServerProcess {
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .map(|a| a.port())
         .expect("port");
-    let child = Command::new(binary)
+    let log_path = server_log(database);
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .expect("server log file");
+    let mut child = Command::new(binary)
         .arg("--database")
         .arg(database)
         .arg("--bind")
         .arg(format!("127.0.0.1:{port}"))
         .env("RUST_LOG", "warn")
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(log)
         .kill_on_drop(true)
         .spawn()
         .expect("start rrlab");
     let base = format!("http://127.0.0.1:{port}");
     let probe = reqwest::Client::new();
-    let mut up = false;
-    for _ in 0..500 {
+    let deadline = Instant::now() + START_TIMEOUT;
+    loop {
         if probe
             .get(format!("{base}/api/v1/health"))
             .send()
             .await
             .is_ok_and(|r| r.status().is_success())
         {
-            up = true;
             break;
         }
-        tokio::time::sleep(Duration::from_millis(20)).await;
+        if let Ok(Some(status)) = child.try_wait() {
+            panic!(
+                "rrlab exited ({status}) before answering on {base}; its log:\n{}",
+                std::fs::read_to_string(&log_path).unwrap_or_default()
+            );
+        }
+        assert!(
+            Instant::now() < deadline,
+            "rrlab did not answer {base}/api/v1/health within {START_TIMEOUT:?}; its log:\n{}",
+            std::fs::read_to_string(&log_path).unwrap_or_default()
+        );
+        tokio::time::sleep(POLL_INTERVAL).await;
     }
-    assert!(up, "rrlab did not start");
     let token = std::fs::read_to_string(rrlab::app::admin_token_file(
         &rrlab::config::Config::for_database(database),
     ))
@@ -74,6 +92,24 @@ pub async fn start(binary: &str, database: &std::path::Path) -> ServerProcess {
         base,
         client,
     }
+}
+
+/// The file the server's stderr goes to.
+fn server_log(database: &std::path::Path) -> std::path::PathBuf {
+    let mut name = database.as_os_str().to_owned();
+    name.push(".server.log");
+    name.into()
+}
+
+/// Bytes the process `pid` has read so far, from sockets and files alike (`rchar` of
+/// `/proc/<pid>/io`).
+pub fn bytes_read(pid: u32) -> u64 {
+    let io = std::fs::read_to_string(format!("/proc/{pid}/io"))
+        .unwrap_or_else(|e| panic!("/proc/{pid}/io: {e}"));
+    io.lines()
+        .find_map(|line| line.strip_prefix("rchar:"))
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no rchar in /proc/{pid}/io"))
 }
 
 impl ServerProcess {

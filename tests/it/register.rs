@@ -1,8 +1,10 @@
 //! The tyre and rig registers, and the errors every route shares.
 
-mod common;
+use crate::harness::{SharedServer, TestApp};
 
-use common::TestApp;
+/// The module's server, for the tests that store nothing; the others list the register and
+/// count what they find, so they have servers of their own.
+static SERVER: SharedServer = SharedServer::new();
 use serde_json::json;
 
 #[tokio::test]
@@ -51,7 +53,7 @@ async fn tyres_are_created_read_listed_and_never_duplicated() {
 
 #[tokio::test]
 async fn tyre_fields_are_validated_together() {
-    let app = TestApp::spawn().await;
+    let app = SERVER.app().await;
     let (status, body) = app
         .post_json(
             "/api/v1/tyres",
@@ -132,7 +134,7 @@ async fn rigs_of_each_kind_are_checked_physically() {
 
 #[tokio::test]
 async fn every_error_is_problem_json() {
-    let app = TestApp::spawn().await;
+    let app = SERVER.app().await;
     let response = app
         .client
         .get(app.url("/nowhere"))

@@ -10,9 +10,11 @@ use std::time::Duration;
 use serde_json::{Value, json};
 use sha2::{Digest, Sha256};
 
-mod common;
+use crate::harness::process::{ServerProcess, pendulum_register, start};
+use crate::harness::wait_until;
 
-use common::process::{ServerProcess, pendulum_register, start};
+/// How long the first answers may take (a debug build on a busy machine).
+const ANSWER_TIMEOUT: Duration = Duration::from_secs(120);
 
 async fn start_server(database: &std::path::Path) -> ServerProcess {
     start(env!("CARGO_BIN_EXE_rrlab"), database).await
@@ -77,10 +79,17 @@ async fn sigkill_during_uploads_loses_no_answered_trace() {
             }
         }));
     }
-    // Kill mid-way: after 80 of the 200 answers.
-    while done.load(Ordering::SeqCst) < 80 {
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    }
+    // Kill mid-way: after 80 of the 200 answers (or when every client has given up, which
+    // the assertion below reports).
+    wait_until(
+        "80 of the 200 uploads to be answered",
+        ANSWER_TIMEOUT,
+        || async {
+            (done.load(Ordering::SeqCst) >= 80 || clients.iter().all(|c| c.is_finished()))
+                .then_some(())
+        },
+    )
+    .await;
     server.child.start_kill().expect("SIGKILL");
     let _ = server.child.wait().await;
     for c in clients {
@@ -191,9 +200,15 @@ async fn sigkill_during_multi_run_fits_leaves_whole_fits_only() {
             }
         }));
     }
-    while answered.lock().map(|a| a.len()).unwrap_or(0) < 1 {
-        tokio::time::sleep(Duration::from_millis(2)).await;
-    }
+    wait_until(
+        "the first of 6 fits to be answered",
+        ANSWER_TIMEOUT,
+        || async {
+            (answered.lock().is_ok_and(|a| !a.is_empty()) || fits.iter().all(|f| f.is_finished()))
+                .then_some(())
+        },
+    )
+    .await;
     server.child.start_kill().expect("SIGKILL");
     let _ = server.child.wait().await;
     for f in fits {

@@ -1,18 +1,28 @@
 //! Trace upload in its three forms, verbatim storage, and the bad inputs a lab will send.
 
-mod common;
-
-use common::{TestApp, pendulum_csv};
+use crate::harness::{Seed, SharedServer, TestApp, pendulum_csv};
 use serde_json::{Value, json};
 use sha2::{Digest, Sha256};
 
 const PENDULUM_QUERY: &str =
     "kind=pendulum&tyre_id=T1&rig_id=P1&contact_patch_m=0.22&pressure_kpa=850&operator=ana";
 
+/// The module's server, for the tests that neither count rows nor change settings; each of
+/// them registers ids of its own.
+static SERVER: SharedServer = SharedServer::new();
+
+/// [`PENDULUM_QUERY`] for the tyre and pendulum rig of `seed`.
+fn pendulum_query(seed: &Seed) -> String {
+    format!(
+        "{}&contact_patch_m=0.22&pressure_kpa=850&operator=ana",
+        seed.pendulum_query()
+    )
+}
+
 #[tokio::test]
 async fn csv_upload_round_trips_raw_bytes_and_si_samples() {
-    let app = TestApp::spawn().await;
-    app.seed_register().await;
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("round-").await;
     // Degrees and milliseconds, semicolons and decimal commas, a BOM, CRLF and comments.
     let mut csv = String::from("\u{feff}# pendulum hall B\r\ntime [ms];angle [deg]\r\n");
     for i in 0..50 {
@@ -24,7 +34,7 @@ async fn csv_upload_round_trips_raw_bytes_and_si_samples() {
             format!("{deg:.4}").replace('.', ",")
         ));
     }
-    let (status, _, body) = app.upload_csv(PENDULUM_QUERY, csv.clone()).await;
+    let (status, _, body) = app.upload_csv(&pendulum_query(&seed), csv.clone()).await;
     assert_eq!(status, 201, "{body}");
     let trace = &body["trace"];
     assert_eq!(trace["sample_count"], 50);
@@ -94,13 +104,13 @@ async fn csv_upload_round_trips_raw_bytes_and_si_samples() {
 
 #[tokio::test]
 async fn multipart_upload_keeps_the_file_and_its_name() {
-    let app = TestApp::spawn().await;
-    app.seed_register().await;
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("multi-").await;
     let csv = pendulum_csv(200);
     let form = reqwest::multipart::Form::new()
         .text("kind", "pendulum")
-        .text("tyre_id", "T1")
-        .text("rig_id", "P1")
+        .text("tyre_id", seed.tyre.clone())
+        .text("rig_id", seed.pendulum.clone())
         .text("ambient_c", "22.5")
         .part(
             "file",
@@ -130,11 +140,11 @@ async fn multipart_upload_keeps_the_file_and_its_name() {
 
 #[tokio::test]
 async fn json_upload_converts_units_and_lists_by_tyre_and_kind() {
-    let app = TestApp::spawn().await;
-    app.seed_register().await;
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("json-").await;
     let times: Vec<f64> = (0..100).map(|i| i as f64 * 0.1).collect();
     let rpm: Vec<f64> = times.iter().map(|t| 212.0 - 2.0 * t).collect();
-    let upload = json!({"kind": "coastdown", "tyre_id": "T1", "rig_id": "D1", "load_n": 33354.0,
+    let upload = json!({"kind": "coastdown", "tyre_id": seed.tyre, "rig_id": seed.drum, "load_n": 33354.0,
                         "t_since_warmup_s": 1800, "columns": {"t_s": times, "drum [rpm]": rpm}});
     let (status, body) = app.post_json("/api/v1/traces", &upload).await;
     assert_eq!(status, 201, "{body}");
@@ -152,18 +162,22 @@ async fn json_upload_converts_units_and_lists_by_tyre_and_kind() {
         "rpm × drum radius = surface speed"
     );
 
-    let (status, _, _) = app.upload_csv(PENDULUM_QUERY, pendulum_csv(100)).await;
+    let (status, _, _) = app
+        .upload_csv(&pendulum_query(&seed), pendulum_csv(100))
+        .await;
     assert_eq!(status, 201);
-    let (_, all) = app.get_json("/api/v1/traces?tyre_id=T1").await;
+    // On the shared server every list is narrowed to this test's tyre.
+    let mine = format!("/api/v1/traces?tyre_id={}", seed.tyre);
+    let (_, all) = app.get_json(&mine).await;
     assert_eq!(all["items"].as_array().map(Vec::len), Some(2));
-    let (_, only) = app.get_json("/api/v1/traces?kind=coastdown").await;
+    let (_, only) = app.get_json(&format!("{mine}&kind=coastdown")).await;
     assert_eq!(only["items"].as_array().map(Vec::len), Some(1));
     assert_eq!(only["items"][0]["trace_id"], id);
-    let (_, page) = app.get_json("/api/v1/traces?limit=1").await;
-    let after = page["next_after"].as_i64().unwrap_or_default();
-    let (_, next) = app
-        .get_json(&format!("/api/v1/traces?limit=1&after={after}"))
-        .await;
+    let (_, page) = app.get_json(&format!("{mine}&limit=1")).await;
+    let after = page["next_after"]
+        .as_i64()
+        .unwrap_or_else(|| panic!("a second page: {page}"));
+    let (_, next) = app.get_json(&format!("{mine}&limit=1&after={after}")).await;
     assert_eq!(
         next["items"][0]["trace_id"], id,
         "newest first, then the older one"
@@ -245,6 +259,7 @@ fn bad_cases() -> Vec<Bad> {
 
 #[tokio::test]
 async fn bad_uploads_name_the_place_and_store_nothing() {
+    // A server of its own: the test counts the stored rows.
     let app = TestApp::spawn().await;
     app.seed_register().await;
     let cases = bad_cases();
@@ -301,6 +316,7 @@ async fn bad_uploads_name_the_place_and_store_nothing() {
 
 #[tokio::test]
 async fn oversized_body_is_413_and_stores_nothing() {
+    // A server of its own: a smaller body limit, and the test counts the stored rows.
     let app = TestApp::spawn_with(|config| config.max_upload_bytes = 64 * 1024).await;
     app.seed_register().await;
     let (status, content_type, body) = app.upload_csv(PENDULUM_QUERY, pendulum_csv(10_000)).await;
@@ -319,6 +335,7 @@ async fn oversized_body_is_413_and_stores_nothing() {
 
 #[tokio::test]
 async fn pathological_bodies_get_clear_answers() {
+    // A server of its own: the test counts the stored rows.
     let app = TestApp::spawn().await;
     app.seed_register().await;
     // Deeply nested JSON: refused with a place, never a stack overflow.

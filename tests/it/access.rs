@@ -1,0 +1,154 @@
+//! Access control and pipeline-safe writes: the role matrix over every documented operation,
+//! revoked tokens, idempotent retries (sequential and concurrent), and the first-start token.
+//! That no token value reaches the log is checked in `tests/token_log.rs`, a binary of its own.
+
+use serde_json::{Value, json};
+
+use crate::harness::{TestApp, operations, pendulum_csv};
+
+#[tokio::test]
+async fn every_route_answers_401_403_or_success_by_role() {
+    let app = TestApp::spawn().await;
+    operations::run_matrix(&app).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn retries_with_one_idempotency_key_store_one_trace() {
+    let app = TestApp::spawn().await;
+    app.seed_register().await;
+    let csv = pendulum_csv(300);
+    let post = |key: &'static str, body: String| {
+        app.client
+            .post(app.url("/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1"))
+            .header("content-type", "text/csv")
+            .header("idempotency-key", key)
+            .body(body)
+            .send()
+    };
+    let first = post("run-0042", csv.clone()).await.expect("first");
+    assert_eq!(first.status(), 201);
+    let first_body: Value = first.json().await.expect("json");
+    let again = post("run-0042", csv.clone()).await.expect("retry");
+    assert_eq!(again.status(), 201, "the retry gets the original status");
+    assert_eq!(
+        again
+            .headers()
+            .get("idempotent-replayed")
+            .and_then(|v| v.to_str().ok()),
+        Some("true")
+    );
+    let again_body: Value = again.json().await.expect("json");
+    assert_eq!(
+        again_body["trace"]["trace_id"], first_body["trace"]["trace_id"],
+        "same ids"
+    );
+    assert_eq!(app.stored_rows().await, [1, 1, 1]);
+
+    let other = post("run-0042", pendulum_csv(301))
+        .await
+        .expect("other body");
+    assert_eq!(other.status(), 422);
+    let problem: Value = other.json().await.expect("json");
+    assert!(
+        problem["detail"]
+            .as_str()
+            .unwrap_or_default()
+            .contains("different request")
+    );
+    assert_eq!(app.stored_rows().await, [1, 1, 1]);
+
+    // Eight concurrent retries of a new request: one trace.
+    let csv2 = pendulum_csv(250);
+    let mut tasks = Vec::new();
+    for _ in 0..8 {
+        let (client, url, body) = (
+            app.client.clone(),
+            app.url("/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1"),
+            csv2.clone(),
+        );
+        tasks.push(tokio::spawn(async move {
+            let response = client
+                .post(url)
+                .header("content-type", "text/csv")
+                .header("idempotency-key", "run-0043")
+                .body(body)
+                .send()
+                .await
+                .expect("request");
+            assert_eq!(response.status(), 201);
+            response.json::<Value>().await.expect("json")
+        }));
+    }
+    let mut ids = std::collections::BTreeSet::new();
+    for task in tasks {
+        ids.insert(task.await.expect("task")["trace"]["trace_id"].to_string());
+    }
+    assert_eq!(
+        ids.len(),
+        1,
+        "every concurrent retry names the same trace: {ids:?}"
+    );
+    assert_eq!(app.stored_rows().await, [2, 2, 2]);
+
+    // Fits take keys too.
+    let trace_id = first_body["trace"]["trace_id"].as_i64().unwrap_or_default();
+    let fit = |key: &'static str| {
+        app.client
+            .post(app.url("/api/v1/fits"))
+            .header("idempotency-key", key)
+            .json(&json!({"trace_ids": [trace_id], "options": {"contact_patch_m": 0.22}}))
+            .send()
+    };
+    let a = fit("fit-1").await.expect("fit");
+    let b = fit("fit-1").await.expect("fit");
+    assert_eq!(a.status(), 422, "this trace cannot be fitted");
+    assert_eq!(
+        b.status(),
+        a.status(),
+        "a refused fit is refused the same way on retry"
+    );
+    assert_eq!(
+        b.headers()
+            .get("idempotent-replayed")
+            .and_then(|v| v.to_str().ok()),
+        Some("true"),
+        "the retry is the stored answer, not a second attempt"
+    );
+}
+
+#[tokio::test]
+async fn first_start_writes_an_owner_only_token_and_refuses_open_binds_without_one() {
+    let app = TestApp::spawn().await;
+    let file = rrlab::app::admin_token_file(&rrlab::config::Config::for_database(&app.database));
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(&file)
+            .expect("token file")
+            .permissions()
+            .mode()
+            & 0o777;
+        assert_eq!(mode, 0o600, "owner-only");
+    }
+    let (status, tokens) = app.get_json("/api/v1/tokens").await;
+    assert_eq!(status, 200);
+    assert_eq!(tokens[0]["name"], "bootstrap admin");
+    assert!(
+        tokens.to_string().find(&app.admin_token).is_none(),
+        "listings never show token values"
+    );
+
+    let dir = tempfile::tempdir().expect("dir");
+    let mut open = rrlab::config::Config::for_database(dir.path().join("open.sqlite"));
+    open.bind = "0.0.0.0:0".parse().expect("addr");
+    let refused = rrlab::app::prepare(&open)
+        .await
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(
+        refused.contains("refusing to listen on 0.0.0.0"),
+        "{refused}"
+    );
+    assert!(!rrlab::app::admin_token_file(&open).exists());
+}

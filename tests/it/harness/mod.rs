@@ -1,0 +1,454 @@
+//! Test harness: the real server on a random port, a real SQLite file in a temp dir, and a
+//! real HTTP client. No component of ours is mocked.
+//!
+//! A test gets its server one of two ways:
+//! - [`TestApp::spawn`] / [`TestApp::spawn_with`]: a server of its own on a fresh database,
+//!   stopped when the test ends. For tests that count rows, change the settings, or need a
+//!   first start.
+//! - [`SharedServer::app`]: one server per module (a `static SharedServer`), started by the
+//!   first test that asks and kept for the whole run. Tests on it use tyre and rig ids of their
+//!   own, so they cannot see each other's data.
+//!
+//! Nothing here waits a fixed time: every wait polls the real condition (the health route, a
+//! counter, a child process) against a deadline and panics saying what did not happen.
+
+#![allow(dead_code)]
+
+pub mod browser;
+pub mod operations;
+pub mod process;
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::{Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+use rrlab::config::Config;
+use serde_json::{Value, json};
+use tokio::sync::oneshot;
+
+/// How long a server may take to open its database and answer its health route.
+pub const START_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// How often [`wait_until`] looks again.
+pub const POLL_INTERVAL: Duration = Duration::from_millis(5);
+
+/// Polls `ready` until it gives a value, and returns that value; panics naming `what` when
+/// `limit` passes first. The pause between polls is only the polling interval: the wait ends
+/// as soon as the condition holds.
+pub async fn wait_until<T, F, Fut>(what: &str, limit: Duration, mut ready: F) -> T
+where
+    F: FnMut() -> Fut,
+    Fut: Future<Output = Option<T>>,
+{
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(value) = ready().await {
+            return value;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "waited {limit:?} for {what}, in vain"
+        );
+        tokio::time::sleep(POLL_INTERVAL).await;
+    }
+}
+
+/// A client that sends `token` as its bearer token.
+pub fn client_with_token(token: &str) -> reqwest::Client {
+    let mut headers = reqwest::header::HeaderMap::new();
+    headers.insert(
+        reqwest::header::AUTHORIZATION,
+        format!("Bearer {token}").parse().expect("header"),
+    );
+    reqwest::Client::builder()
+        .default_headers(headers)
+        .build()
+        .expect("client")
+}
+
+/// Reads the first-start admin token the server wrote beside `database`.
+fn read_admin_token(database: &std::path::Path) -> String {
+    let file = rrlab::app::admin_token_file(&Config::for_database(database));
+    let token = std::fs::read_to_string(&file)
+        .unwrap_or_else(|e| panic!("no admin token file at {}: {e}", file.display()))
+        .trim()
+        .to_owned();
+    assert!(
+        !token.is_empty(),
+        "the admin token file {} is empty",
+        file.display()
+    );
+    token
+}
+
+/// A server of one test: stopped by [`TestApp::stop`], or cancelled with the test's runtime.
+struct Owned {
+    stop: Option<oneshot::Sender<()>>,
+    server: Option<tokio::task::JoinHandle<anyhow::Result<()>>>,
+    _dir: tempfile::TempDir,
+}
+
+/// A running server and what a test needs to talk to it.
+pub struct TestApp {
+    /// `http://127.0.0.1:port`.
+    pub base: String,
+    /// An HTTP client that sends the first-start admin token.
+    pub client: reqwest::Client,
+    /// The first-start admin token (read from its file, as an operator would).
+    pub admin_token: String,
+    /// The SQLite file the server uses.
+    pub database: PathBuf,
+    owned: Option<Owned>,
+}
+
+/// The ids [`TestApp::seed_register_as`] registered.
+pub struct Seed {
+    /// A C3 truck tyre.
+    pub tyre: String,
+    /// A pendulum rig (the reference truck rig).
+    pub pendulum: String,
+    /// A drum rig (2 m drum).
+    pub drum: String,
+}
+
+impl Seed {
+    /// The query of a pendulum upload of this seed's tyre on its pendulum rig.
+    pub fn pendulum_query(&self) -> String {
+        format!(
+            "kind=pendulum&tyre_id={}&rig_id={}",
+            self.tyre, self.pendulum
+        )
+    }
+}
+
+impl TestApp {
+    /// Starts a server with default settings on a fresh database.
+    pub async fn spawn() -> Self {
+        Self::spawn_with(|_| {}).await
+    }
+
+    /// Starts a server with settings changed by `adjust`, on a fresh database.
+    pub async fn spawn_with(adjust: impl FnOnce(&mut Config)) -> Self {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let database = dir.path().join("rrlab-test.sqlite");
+        let mut config = Config::for_database(&database);
+        adjust(&mut config);
+        // Opening the database and writing the first-start token happen here, before serving,
+        // so the token file exists when this returns.
+        let (db, _) = rrlab::app::prepare(&config)
+            .await
+            .expect("prepare the server");
+        let admin_token = read_admin_token(&database);
+        let listener = tokio::net::TcpListener::bind(SocketAddr::from(([127, 0, 0, 1], 0)))
+            .await
+            .expect("bind");
+        let base = format!("http://{}", listener.local_addr().expect("addr"));
+        let (stop, stopped) = oneshot::channel::<()>();
+        let server = tokio::spawn(rrlab::app::run(listener, db, config, async {
+            let _ = stopped.await;
+        }));
+        let app = Self {
+            base,
+            client: client_with_token(&admin_token),
+            admin_token,
+            database,
+            owned: Some(Owned {
+                stop: Some(stop),
+                server: Some(server),
+                _dir: dir,
+            }),
+        };
+        app.wait_healthy().await;
+        app
+    }
+
+    /// Waits until the health route answers 200 (demo seeding, for one, runs before that);
+    /// panics with the server's error if it stopped instead.
+    async fn wait_healthy(&self) {
+        let url = self.url("/api/v1/health");
+        let deadline = Instant::now() + START_TIMEOUT;
+        loop {
+            let answer = self.client.get(&url).send().await;
+            if answer.is_ok_and(|r| r.status().is_success()) {
+                return;
+            }
+            if let Some(server) = self.owned.as_ref().and_then(|o| o.server.as_ref())
+                && server.is_finished()
+            {
+                panic!(
+                    "the server at {} stopped before it answered {url}",
+                    self.base
+                );
+            }
+            assert!(
+                Instant::now() < deadline,
+                "the server at {} did not answer {url} within {START_TIMEOUT:?}",
+                self.base
+            );
+            tokio::time::sleep(POLL_INTERVAL).await;
+        }
+    }
+
+    /// Absolute URL of a path.
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    /// POST JSON, returning status and body as JSON (or `Null`).
+    pub async fn post_json(&self, path: &str, body: &Value) -> (u16, Value) {
+        let response = self
+            .client
+            .post(self.url(path))
+            .json(body)
+            .send()
+            .await
+            .expect("request");
+        let status = response.status().as_u16();
+        (status, response.json().await.unwrap_or(Value::Null))
+    }
+
+    /// GET, returning status and body as JSON (or `Null`).
+    pub async fn get_json(&self, path: &str) -> (u16, Value) {
+        let response = self
+            .client
+            .get(self.url(path))
+            .send()
+            .await
+            .expect("request");
+        let status = response.status().as_u16();
+        (status, response.json().await.unwrap_or(Value::Null))
+    }
+
+    /// POST a CSV body with metadata in the query; returns status, content type and JSON body.
+    pub async fn upload_csv(
+        &self,
+        query: &str,
+        csv: impl Into<reqwest::Body>,
+    ) -> (u16, String, Value) {
+        let response = self
+            .client
+            .post(self.url(&format!("/api/v1/traces?{query}")))
+            .header("content-type", "text/csv")
+            .body(csv)
+            .send()
+            .await
+            .expect("request");
+        let status = response.status().as_u16();
+        let content_type = response
+            .headers()
+            .get("content-type")
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or_default()
+            .to_owned();
+        (
+            status,
+            content_type,
+            response.json().await.unwrap_or(Value::Null),
+        )
+    }
+
+    /// Creates a token with `role` through the admin API and returns its value.
+    pub async fn token(&self, role: &str, name: &str) -> String {
+        let (status, body) = self
+            .post_json("/api/v1/tokens", &json!({"name": name, "role": role}))
+            .await;
+        assert_eq!(status, 201, "{body}");
+        body["token"].as_str().unwrap_or_default().to_owned()
+    }
+
+    /// Registers the standard tyre `T1` (C3), pendulum rig `P1` and drum rig `D1`.
+    pub async fn seed_register(&self) -> Seed {
+        self.seed_register_as("").await
+    }
+
+    /// Registers the standard tyre (C3), pendulum rig and drum rig as `{prefix}T1`,
+    /// `{prefix}P1` and `{prefix}D1`: with a prefix of its own, a test on a shared server has
+    /// ids no other test uses.
+    pub async fn seed_register_as(&self, prefix: &str) -> Seed {
+        let seed = Seed {
+            tyre: format!("{prefix}T1"),
+            pendulum: format!("{prefix}P1"),
+            drum: format!("{prefix}D1"),
+        };
+        let (status, body) = self
+            .post_json(
+                "/api/v1/tyres",
+                &json!({"tyre_id": seed.tyre, "class": "C3", "designation": "315/80R22.5 156/150L", "load_index": 156}),
+            )
+            .await;
+        assert_eq!(status, 201, "{body}");
+        let (status, body) = self
+            .post_json(
+                "/api/v1/rigs",
+                &json!({"rig_id": seed.pendulum, "kind": "pendulum", "mass_kg": 8000.0, "cg_offset_m": 0.25,
+                        "inertia_cm_kg_m2": 800.0, "rolling_radius_m": 0.52, "test_tyres": 2}),
+            )
+            .await;
+        assert_eq!(status, 201, "{body}");
+        let (status, body) = self
+            .post_json(
+                "/api/v1/rigs",
+                &json!({"rig_id": seed.drum, "kind": "drum", "drum_radius_m": 1.0, "drum_inertia_kg_m2": 1000.0}),
+            )
+            .await;
+        assert_eq!(status, 201, "{body}");
+        seed
+    }
+
+    /// Rows in each trace table, read straight from the SQLite file. Only meaningful on a
+    /// server of the test's own.
+    pub async fn stored_rows(&self) -> [i64; 3] {
+        assert!(
+            self.owned.is_some(),
+            "row counts need a database of the test's own (TestApp::spawn)"
+        );
+        let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", self.database.display()))
+            .await
+            .expect("open test database");
+        let mut counts = [0; 3];
+        for (i, table) in ["trace", "trace_raw", "trace_samples"].iter().enumerate() {
+            counts[i] =
+                sqlx::query_scalar(sqlx::AssertSqlSafe(format!("select count(*) from {table}")))
+                    .fetch_one(&pool)
+                    .await
+                    .expect("count");
+        }
+        pool.close().await;
+        counts
+    }
+
+    /// Stops the server of this test and waits for it to finish (a shared server keeps
+    /// running).
+    pub async fn stop(mut self) {
+        let Some(mut owned) = self.owned.take() else {
+            return;
+        };
+        if let Some(stop) = owned.stop.take() {
+            let _ = stop.send(());
+        }
+        if let Some(server) = owned.server.take() {
+            server.await.expect("join").expect("server");
+        }
+    }
+}
+
+/// Where a running shared server is.
+struct SharedInfo {
+    base: String,
+    admin_token: String,
+    database: PathBuf,
+}
+
+/// One server for all the tests of a module: `static SERVER: SharedServer = SharedServer::new();`
+/// then `SERVER.app().await` in each test.
+///
+/// The server runs on a thread of its own with its own tokio runtime, so it outlives the
+/// runtime of the test that started it (each `#[tokio::test]` has one, and what it spawns dies
+/// with it). Every [`TestApp`] it hands out has a new HTTP client for the same reason: a
+/// client's pooled connections belong to the runtime that opened them. The database directory
+/// is removed when the test binary exits.
+pub struct SharedServer {
+    info: OnceLock<SharedInfo>,
+}
+
+impl SharedServer {
+    /// A server not yet started.
+    pub const fn new() -> Self {
+        Self {
+            info: OnceLock::new(),
+        }
+    }
+
+    /// The module's server (started on first use, with default settings), with a new client.
+    pub async fn app(&'static self) -> TestApp {
+        let info = self.info.get_or_init(start_shared);
+        let app = TestApp {
+            base: info.base.clone(),
+            client: client_with_token(&info.admin_token),
+            admin_token: info.admin_token.clone(),
+            database: info.database.clone(),
+            owned: None,
+        };
+        app.wait_healthy().await;
+        app
+    }
+}
+
+/// Temp dirs of shared servers, removed at exit (statics are never dropped).
+static SHARED_DIRS: Mutex<Vec<tempfile::TempDir>> = Mutex::new(Vec::new());
+
+extern "C" fn remove_shared_dirs() {
+    if let Ok(mut dirs) = SHARED_DIRS.lock() {
+        dirs.clear();
+    }
+}
+
+fn start_shared() -> SharedInfo {
+    static AT_EXIT: std::sync::Once = std::sync::Once::new();
+    AT_EXIT.call_once(|| {
+        // SAFETY: registers a plain function without arguments to run at process exit.
+        let registered = unsafe { libc::atexit(remove_shared_dirs) };
+        assert_eq!(registered, 0, "atexit");
+    });
+    let dir = tempfile::tempdir().expect("temp dir");
+    let database = dir.path().join("rrlab-shared.sqlite");
+    let config = Config::for_database(&database);
+    let listener =
+        std::net::TcpListener::bind(SocketAddr::from(([127, 0, 0, 1], 0))).expect("bind");
+    listener
+        .set_nonblocking(true)
+        .expect("non-blocking listener");
+    let base = format!("http://{}", listener.local_addr().expect("addr"));
+    let (ready, prepared) = std::sync::mpsc::channel::<Result<(), String>>();
+    std::thread::Builder::new()
+        .name("shared rrlab server".into())
+        .spawn(move || {
+            let runtime = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(2)
+                .enable_all()
+                .build()
+                .expect("server runtime");
+            runtime.block_on(async move {
+                let db = match rrlab::app::prepare(&config).await {
+                    Ok((db, _)) => db,
+                    Err(err) => {
+                        let _ = ready.send(Err(format!("{err:#}")));
+                        return;
+                    }
+                };
+                let _ = ready.send(Ok(()));
+                let listener = tokio::net::TcpListener::from_std(listener).expect("listener");
+                if let Err(err) =
+                    rrlab::app::run(listener, db, config, std::future::pending()).await
+                {
+                    eprintln!("the shared test server stopped: {err:#}");
+                }
+            });
+        })
+        .expect("server thread");
+    match prepared.recv_timeout(START_TIMEOUT) {
+        Ok(Ok(())) => {}
+        Ok(Err(err)) => panic!("the shared server could not open its database: {err}"),
+        Err(_) => panic!("the shared server did not open its database within {START_TIMEOUT:?}"),
+    }
+    let admin_token = read_admin_token(&database);
+    SHARED_DIRS.lock().expect("shared dirs").push(dir);
+    SharedInfo {
+        base,
+        admin_token,
+        database,
+    }
+}
+
+/// A small pendulum CSV: a decaying swing sampled at 100 Hz for `rows` samples.
+pub fn pendulum_csv(rows: usize) -> String {
+    let mut out = String::from("t_s,angle_rad\n");
+    for i in 0..rows {
+        let t = i as f64 * 0.01;
+        let angle = 0.5 * (-0.05 * t).exp() * (std::f64::consts::TAU * t / 1.8).cos();
+        out.push_str(&format!("{t:.3},{angle:.6}\n"));
+    }
+    out
+}

@@ -1,0 +1,23 @@
+//! The integration tests, in one binary: the crate is linked once and the tests of every module
+//! run side by side. Each module is one area of the server; `harness` starts servers (one per
+//! module where the tests can share it, see `harness::SharedServer`), the server binary as a
+//! child process, and a headless browser.
+//!
+//! Run one area with `cargo test --test it traces::`. The check that no token reaches the log
+//! is a binary of its own (`tests/token_log.rs`), since it installs a process-wide subscriber.
+
+mod harness;
+
+mod access;
+mod backup;
+mod browser;
+mod coastdown;
+mod crash;
+mod history;
+mod load;
+mod openapi;
+mod parsers;
+mod pendulum;
+mod readme;
+mod register;
+mod traces;
