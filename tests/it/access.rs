@@ -8,6 +8,8 @@ use crate::harness::{TestApp, operations, pendulum_csv};
 
 #[tokio::test]
 async fn every_route_answers_401_403_or_success_by_role() {
+    // Servers of their own in this module: the matrix registers the standard ids, the retry
+    // test counts rows, and the first-start test reads the first start's token.
     let app = TestApp::spawn().await;
     operations::run_matrix(&app).await;
 }

@@ -6,6 +6,7 @@ use sqlx::Row;
 
 #[tokio::test]
 async fn backup_of_a_running_server_restores_identically() {
+    // A server of its own: the backup must hold exactly the traces stored before it.
     let app = TestApp::spawn().await;
     app.seed_register().await;
     for rows in [100, 200, 300] {

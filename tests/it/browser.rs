@@ -17,6 +17,7 @@ async fn a_new_lab_works_from_the_browser_alone() {
     let Some(browser) = browser::start().await else {
         return;
     };
+    // A server of its own: the test counts the stored rows at the end.
     let app = TestApp::spawn().await;
     let files = tempfile::tempdir().expect("temp dir");
 

@@ -29,6 +29,7 @@ fn curl_blocks() -> Vec<(String, String)> {
 
 #[tokio::test]
 async fn readme_curl_examples_work_verbatim() {
+    // A server of its own: the README's commands name the ids a fresh database gives.
     let app = TestApp::spawn().await;
     let address = app.base.trim_start_matches("http://").to_owned();
     let blocks = curl_blocks();
