@@ -1,13 +1,12 @@
 //! `rrlab backup` while the server runs: the copy opens, holds every trace with identical raw
 //! bytes, and passes SQLite's integrity check.
 
-mod common;
-
-use common::{TestApp, pendulum_csv};
+use crate::harness::{TestApp, pendulum_csv};
 use sqlx::Row;
 
 #[tokio::test]
 async fn backup_of_a_running_server_restores_identically() {
+    // A server of its own: the backup must hold exactly the traces stored before it.
     let app = TestApp::spawn().await;
     app.seed_register().await;
     for rows in [100, 200, 300] {
