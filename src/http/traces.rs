@@ -136,7 +136,10 @@ pub async fn upload(
 
 /// The fields of a multipart upload (documentation only: the handler reads the form directly).
 #[derive(Debug, ToSchema)]
-#[allow(dead_code)]
+#[expect(
+    dead_code,
+    reason = "read by the OpenAPI derive only: the handler reads the form itself"
+)]
 pub struct MultipartUpload {
     /// The CSV trace file.
     #[schema(format = Binary, value_type = String)]
@@ -234,7 +237,7 @@ pub async fn samples(
     params(("trace_id" = i64, Path, description = "Trace identifier")),
     responses(
         (status = 200, description = "The uploaded bytes", content(
-            (String = "text/csv"), (String = "application/json"))),
+            (String = "text/csv"), (serde_json::Value = "application/json"))),
         (status = 404, description = "No such trace", body = Problem, content_type = "application/problem+json"),
     ))]
 pub async fn raw(State(state): State<AppState>, trace_id: TraceId) -> ApiResult<Response> {

@@ -61,7 +61,7 @@ pub async fn fit_and_store(state: &AppState, job: FitJob, created_by: &str) -> A
     let conditions = [first.load_n, first.pressure_kpa, first.ambient_c];
     let measured_at = traces
         .iter()
-        .map(|t| t.summary.uploaded_at.clone())
+        .map(|t| t.summary.uploaded_at)
         .max()
         .unwrap_or_else(Timestamp::now);
     let parasitic = match rig.calibration {

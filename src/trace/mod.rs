@@ -402,6 +402,10 @@ pub fn decode_samples(bytes: &[u8]) -> Option<(Vec<f64>, Vec<f64>)> {
 }
 
 /// The checks every trace passes: enough samples, finite values, time strictly increasing.
+#[expect(
+    clippy::float_cmp,
+    reason = "a repeated time is the same number twice: exact equality is the question"
+)]
 fn check_samples(
     time_s: &[f64],
     signal: &[f64],

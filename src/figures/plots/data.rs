@@ -164,6 +164,10 @@ mod tests {
     use super::*;
 
     #[test]
+    #[expect(
+        clippy::float_cmp,
+        reason = "the reduction copies values; the test checks they are the same values"
+    )]
     fn reduction_keeps_extremes_in_x_order() {
         // A sawtooth of 10 000 points over 10 columns: each column keeps its min and max.
         let pts: Vec<(f64, f64)> = (0..10_000)

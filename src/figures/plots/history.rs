@@ -138,6 +138,10 @@ fn draw_bar(chart: &mut Chart<'_>, p: &HistoryPoint, c: RGBColor) -> Result<(), 
 }
 
 /// Keep at most two results (lowest and highest value) per time column; `pts` sorted by time.
+#[expect(
+    clippy::float_cmp,
+    reason = "finds the very points the reduction kept: identity, not closeness"
+)]
 fn decimate_history(pts: &[HistoryPoint], x0: f64, x1: f64, columns: usize) -> Vec<HistoryPoint> {
     if pts.len() <= 2 * columns {
         return pts.to_vec();

@@ -20,7 +20,7 @@
 //! being done. The driver runs in a process group of its own, and dropping a [`Browser`]
 //! (a test that panicked) ends the session and kills that group.
 
-#![allow(dead_code)]
+#![expect(dead_code, reason = "only the browser test uses these helpers")]
 
 use std::future::Future;
 use std::io::{Read, Write};

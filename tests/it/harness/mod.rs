@@ -12,7 +12,7 @@
 //! Nothing here waits a fixed time: every wait polls the real condition (the health route, a
 //! counter, a child process) against a deadline and panics saying what did not happen.
 
-#![allow(dead_code)]
+#![expect(dead_code, reason = "each test module uses part of the harness")]
 
 pub mod browser;
 pub mod operations;

@@ -40,6 +40,10 @@ fn pendulum_trace_renders_line_and_every_turning_point() {
 }
 
 #[test]
+#[expect(
+    clippy::float_cmp,
+    reason = "the reduction copies values; the test checks the maximum is among them"
+)]
 fn million_sample_trace_is_small_and_fast() {
     let (t, a, tps) = trace(1_000_000, 30.0);
     let start = Instant::now();
