@@ -7,8 +7,6 @@ use axum::http::Uri;
 use sqlx::SqlitePool;
 use tokio::net::TcpListener;
 use tower_http::trace::TraceLayer;
-use utoipa_axum::router::OpenApiRouter;
-use utoipa_axum::routes;
 
 use crate::config::Config;
 use crate::error::ApiError;
@@ -23,42 +21,9 @@ async fn wrong_method() -> ApiError {
     ApiError::MethodNotAllowed
 }
 
-/// Every API route with its OpenAPI operation, declared once: the router serves these and the
-/// document ([`crate::openapi::document`]) describes these. The second router holds the routes
-/// that honour `Idempotency-Key`, which [`router`] wraps in that middleware.
-pub fn api_routes() -> (OpenApiRouter<AppState>, OpenApiRouter<AppState>) {
-    let plain = OpenApiRouter::new()
-        .routes(routes!(http::health::health))
-        .routes(routes!(http::health::openapi))
-        .routes(routes!(http::tyres::list, http::tyres::create))
-        .routes(routes!(http::tyres::get))
-        .routes(routes!(http::rigs::list, http::rigs::create))
-        .routes(routes!(http::rigs::get))
-        .routes(routes!(
-            http::rigs::current_calibration,
-            http::rigs::calibrate
-        ))
-        .routes(routes!(http::traces::get, http::traces::delete_trace))
-        .routes(routes!(http::traces::samples))
-        .routes(routes!(http::traces::raw))
-        .routes(routes!(http::history::history))
-        .routes(routes!(http::history::post_result))
-        .routes(routes!(http::history::compare))
-        .routes(routes!(http::fits::get, http::fits::delete_fit))
-        .routes(routes!(http::tokens::list, http::tokens::create))
-        .routes(routes!(http::tokens::revoke))
-        .routes(routes!(http::figures::fit_plot))
-        .routes(routes!(http::figures::trace_plot))
-        .routes(routes!(http::figures::history_plot));
-    let idempotent = OpenApiRouter::new()
-        .routes(routes!(http::traces::list, http::traces::upload))
-        .routes(routes!(http::fits::create));
-    (plain, idempotent)
-}
-
 /// The whole application: every route, the body limit, tracing, and problem+json fallbacks.
 pub fn router(state: AppState) -> Router {
-    let (plain, idempotent) = api_routes();
+    let (plain, idempotent) = http::routes();
     let idempotent = idempotent.layer(axum::middleware::from_fn_with_state(
         state.clone(),
         http::idempotency::idempotent,
@@ -161,7 +126,11 @@ pub async fn run(
     let demo = config.demo;
     let state = AppState::new(db.clone(), config);
     if demo {
-        crate::demo::seed(&state).await?;
+        crate::demo::seed(&crate::demo::Target {
+            state: state.clone(),
+            router: router(state.clone()),
+        })
+        .await?;
     }
     axum::serve(listener, router(state))
         .with_graceful_shutdown(shutdown)

@@ -6,7 +6,6 @@ use axum::body::Body;
 use axum::http::{Request, StatusCode};
 use tower::ServiceExt;
 
-use crate::app::router;
 use crate::estimate::pendulum::PendulumRig;
 use crate::sim::pendulum::{PendulumSimConfig, simulate};
 use crate::state::AppState;
@@ -39,21 +38,35 @@ const TYRES: &[(&str, &str, &str, &str, f64, f64)] = &[
     ),
 ];
 
-async fn call(
-    state: &AppState,
-    mut request: Request<Body>,
-) -> anyhow::Result<(StatusCode, String)> {
+/// What the demo seeds through: the server's state and its router (the real routes,
+/// in-process).
+pub struct Target {
+    /// The server's state.
+    pub state: AppState,
+    /// Its router.
+    pub router: axum::Router,
+}
+
+impl std::ops::Deref for Target {
+    type Target = AppState;
+
+    fn deref(&self) -> &AppState {
+        &self.state
+    }
+}
+
+async fn call(state: &Target, mut request: Request<Body>) -> anyhow::Result<(StatusCode, String)> {
     // The demo acts as the server itself: an in-process principal, no token involved.
     request
         .extensions_mut()
         .insert(crate::auth::Principal::server("demo"));
-    let response = router(state.clone()).oneshot(request).await?;
+    let response = state.router.clone().oneshot(request).await?;
     let status = response.status();
     let bytes = axum::body::to_bytes(response.into_body(), usize::MAX).await?;
     Ok((status, String::from_utf8_lossy(&bytes).into_owned()))
 }
 
-async fn post_json(state: &AppState, path: &str, body: serde_json::Value) -> anyhow::Result<()> {
+async fn post_json(state: &Target, path: &str, body: serde_json::Value) -> anyhow::Result<()> {
     let request = Request::post(path)
         .header("content-type", "application/json")
         .body(Body::from(body.to_string()))?;
@@ -63,7 +76,7 @@ async fn post_json(state: &AppState, path: &str, body: serde_json::Value) -> any
 }
 
 /// Seeds the demo data unless the database already has tyres.
-pub async fn seed(state: &AppState) -> anyhow::Result<()> {
+pub async fn seed(state: &Target) -> anyhow::Result<()> {
     let existing: i64 = sqlx::query_scalar("select count(*) from tyre")
         .fetch_one(&state.db)
         .await?;
@@ -129,7 +142,7 @@ pub async fn seed(state: &AppState) -> anyhow::Result<()> {
 
 /// The first demo tyre also goes on a 2 m drum: issue 4's four-run design, fitted jointly,
 /// and its skim run stored as the drum's parasitic calibration.
-async fn seed_drum(state: &AppState) -> anyhow::Result<()> {
+async fn seed_drum(state: &Target) -> anyhow::Result<()> {
     post_json(
         state,
         "/api/v1/rigs",

@@ -19,7 +19,7 @@
 //! - [`db`]: SQLite queries and migrations;
 //! - [`http`]: one handler module per resource: extract, call one service function, answer;
 //! - [`web`]: HTML pages;
-//! - [`openapi`]: the generated API document.
+//! - [`openapi`]: the generated API document (from the same route list as the router).
 
 // Every public item of the library says what it is (the binary, tests and benches need not).
 #![warn(missing_docs)]
@@ -37,10 +37,12 @@ pub mod figures;
 pub mod http;
 pub mod ids;
 pub mod issue;
-pub mod openapi;
 pub mod service;
 pub mod sim;
 pub mod state;
 pub mod timestamp;
 pub mod trace;
 pub mod web;
+
+/// The generated API document (it lives with the routes it describes).
+pub use http::openapi;

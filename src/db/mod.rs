@@ -140,3 +140,10 @@ pub(crate) async fn soft_delete(
     let done = sqlx::query(sql).bind(by).bind(id).execute(db).await?;
     Ok(done.rows_affected() == 1)
 }
+
+/// The SQLite library's version.
+pub async fn engine_version(db: &SqlitePool) -> DbResult<String> {
+    Ok(sqlx::query_scalar("select sqlite_version()")
+        .fetch_one(db)
+        .await?)
+}

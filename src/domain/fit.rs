@@ -4,13 +4,11 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use crate::domain::RigCalibration;
 use crate::estimate::coastdown::{DrumOptions, VehicleOptions};
 use crate::estimate::pendulum::PendulumOptions;
 use crate::estimate::report::{FitReport, Parameter, Warning};
 use crate::estimate::standards;
 use crate::issue::Issue;
-use crate::trace::TraceKind;
 
 /// The models a fit can use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
@@ -40,16 +38,6 @@ impl Model {
     /// Parses the stored name.
     pub fn parse(text: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|m| m.as_str() == text)
-    }
-
-    /// The model a single trace of this kind on this rig gets by default.
-    pub fn default_for(kind: TraceKind, rig: &RigCalibration) -> Option<Self> {
-        match (kind, rig) {
-            (TraceKind::Pendulum, RigCalibration::Pendulum { .. }) => Some(Self::Pendulum),
-            (TraceKind::Coastdown, RigCalibration::Drum { .. }) => Some(Self::DrumCoastdown),
-            (TraceKind::Coastdown, RigCalibration::Vehicle { .. }) => Some(Self::VehicleCoastdown),
-            _ => None,
-        }
     }
 }
 

@@ -24,10 +24,7 @@ pub struct Health {
 #[utoipa::path(get, path = "/api/v1/health", tag = "service", security(()),
     responses((status = 200, description = "The server and its database answer", body = Health)))]
 pub async fn health(State(state): State<AppState>) -> ApiResult<Json<Health>> {
-    let sqlite_version: String = sqlx::query_scalar("select sqlite_version()")
-        .fetch_one(&state.db)
-        .await
-        .map_err(|err| anyhow::anyhow!("health check query failed: {err}"))?;
+    let sqlite_version = crate::service::database_version(&state).await?;
     Ok(Json(Health {
         status: "ok".into(),
         version: env!("CARGO_PKG_VERSION").into(),
@@ -39,5 +36,5 @@ pub async fn health(State(state): State<AppState>) -> ApiResult<Json<Health>> {
 #[utoipa::path(get, path = "/api/v1/openapi.json", tag = "service", security(()),
     responses((status = 200, description = "OpenAPI 3.1 document", content_type = "application/json")))]
 pub async fn openapi() -> impl IntoResponse {
-    Json(crate::openapi::api())
+    Json(super::openapi::api())
 }

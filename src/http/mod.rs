@@ -7,6 +7,7 @@ pub mod fits;
 pub mod health;
 pub mod history;
 pub mod idempotency;
+pub mod openapi;
 pub mod rigs;
 pub mod tokens;
 pub mod traces;
@@ -16,10 +17,13 @@ use axum::http::{StatusCode, header};
 use axum::response::IntoResponse;
 use serde::Deserialize;
 use utoipa::IntoParams;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use crate::error::ApiError;
 pub use crate::extract::{ApiJson, ApiQuery, has_media_type, json_error, read_body};
 use crate::issue::Issue;
+use crate::state::AppState;
 
 /// Keyset pagination parameters of the list routes.
 #[derive(Debug, Deserialize, IntoParams)]
@@ -66,4 +70,34 @@ pub fn created(location: String, body: impl serde::Serialize) -> axum::response:
         axum::Json(body),
     )
         .into_response()
+}
+
+/// Every API route with its OpenAPI operation, declared once: the router serves these and the
+/// document ([`openapi::document`]) describes these. The second router holds the routes
+/// that honour `Idempotency-Key`, which [`crate::app::router`] wraps in that middleware.
+pub fn routes() -> (OpenApiRouter<AppState>, OpenApiRouter<AppState>) {
+    let plain = OpenApiRouter::new()
+        .routes(routes!(health::health))
+        .routes(routes!(health::openapi))
+        .routes(routes!(tyres::list, tyres::create))
+        .routes(routes!(tyres::get))
+        .routes(routes!(rigs::list, rigs::create))
+        .routes(routes!(rigs::get))
+        .routes(routes!(rigs::current_calibration, rigs::calibrate))
+        .routes(routes!(traces::get, traces::delete_trace))
+        .routes(routes!(traces::samples))
+        .routes(routes!(traces::raw))
+        .routes(routes!(history::history))
+        .routes(routes!(history::post_result))
+        .routes(routes!(history::compare))
+        .routes(routes!(fits::get, fits::delete_fit))
+        .routes(routes!(tokens::list, tokens::create))
+        .routes(routes!(tokens::revoke))
+        .routes(routes!(figures::fit_plot))
+        .routes(routes!(figures::trace_plot))
+        .routes(routes!(figures::history_plot));
+    let idempotent = OpenApiRouter::new()
+        .routes(routes!(traces::list, traces::upload))
+        .routes(routes!(fits::create));
+    (plain, idempotent)
 }

@@ -10,6 +10,17 @@ use crate::issue::Issue;
 use crate::service::analysis::{self, FitInput, FitTrace};
 use crate::state::AppState;
 use crate::timestamp::Timestamp;
+use crate::trace::TraceKind;
+
+/// The model a single trace of this kind on this rig gets by default.
+pub fn default_model(kind: TraceKind, rig: &RigCalibration) -> Option<Model> {
+    match (kind, rig) {
+        (TraceKind::Pendulum, RigCalibration::Pendulum { .. }) => Some(Model::Pendulum),
+        (TraceKind::Coastdown, RigCalibration::Drum { .. }) => Some(Model::DrumCoastdown),
+        (TraceKind::Coastdown, RigCalibration::Vehicle { .. }) => Some(Model::VehicleCoastdown),
+        _ => None,
+    }
+}
 
 /// Most traces one fit may use.
 const MAX_TRACES_PER_FIT: usize = 50;
@@ -204,7 +215,7 @@ pub async fn create(state: &AppState, request: FitRequest, created_by: &str) -> 
     let kind = traces[0].trace.kind();
     let model = match request.model {
         Some(model) => model,
-        None => Model::default_for(kind, &rig.calibration).ok_or_else(|| {
+        None => default_model(kind, &rig.calibration).ok_or_else(|| {
             ApiError::invalid(
                 "No model fits these traces.",
                 Issue::field(

@@ -32,3 +32,10 @@ pub fn page_size(limit: Option<u32>) -> ApiResult<u32> {
         )),
     }
 }
+
+/// The database's engine version; asking for it proves the database answers.
+pub async fn database_version(state: &crate::state::AppState) -> ApiResult<String> {
+    crate::db::engine_version(&state.db)
+        .await
+        .map_err(|err| ApiError::Internal(anyhow::anyhow!("health check query failed: {err}")))
+}

@@ -117,7 +117,7 @@ async fn lookup(
 fn default_model(summary: &TraceSummary, rig: Option<Rig>) -> Option<(Model, Rig)> {
     let rig = rig?;
     let meta = &summary.meta;
-    let model = match Model::default_for(meta.kind, &rig.calibration)? {
+    let model = match fits::default_model(meta.kind, &rig.calibration)? {
         // Without L_cp a pendulum fit cannot separate Cr1 from Cr2; the client asks for it
         // explicitly then (POST /fits with options.contact_patch_m).
         Model::Pendulum => meta.contact_patch_m.map(|_| Model::Pendulum),

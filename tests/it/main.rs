@@ -14,6 +14,7 @@ mod browser;
 mod coastdown;
 mod crash;
 mod history;
+mod layers;
 mod load;
 mod openapi;
 mod parsers;

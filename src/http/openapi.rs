@@ -59,7 +59,7 @@ impl utoipa::Modify for BearerScheme {
                 else {
                     continue;
                 };
-                let note = match crate::http::auth::required_role(&method, path) {
+                let note = match super::auth::required_role(&method, path) {
                     None => "Public: no token needed.".to_owned(),
                     Some(role) => format!(
                         "Needs a token with role `{}` or higher (401 without a valid token, 403 without the role).",
@@ -68,7 +68,7 @@ impl utoipa::Modify for BearerScheme {
                 };
                 add_common_responses(
                     operation,
-                    crate::http::auth::required_role(&method, path).is_some(),
+                    super::auth::required_role(&method, path).is_some(),
                 );
                 let text = operation.description.take().unwrap_or_default();
                 operation.description = Some(if text.is_empty() {
@@ -139,9 +139,9 @@ fn add_common_responses(operation: &mut utoipa::openapi::path::Operation, protec
 }
 
 /// The API description: the info and schemas of [`ApiDoc`], the operations of the router's
-/// own route list ([`crate::app::api_routes`]), then the role notes and common answers.
+/// own route list ([`super::routes`]), then the role notes and common answers.
 pub fn api() -> utoipa::openapi::OpenApi {
-    let (plain, idempotent) = crate::app::api_routes();
+    let (plain, idempotent) = super::routes();
     let (_, mut openapi) = OpenApiRouter::with_openapi(ApiDoc::openapi())
         .merge(plain)
         .merge(idempotent)
