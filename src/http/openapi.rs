@@ -1,5 +1,5 @@
 //! The OpenAPI document, generated from the handlers' annotations and the types' `///` docs.
-//! `api/openapi.json` is this document; `tests/openapi.rs` fails when the two drift apart.
+//! `api/openapi.json` is this document; `tests/it/openapi.rs` fails when the two drift apart.
 
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
