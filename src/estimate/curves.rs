@@ -1,19 +1,19 @@
 //! Model curves for plots: what a fitted model predicts over a run, so it can be drawn over
 //! the measurement.
 //!
-//! Coast-down speed (DESIGN.md §4): the fitted force model integrated forward,
+//! Coast-down speed (`docs/coastdown.md`): the fitted force model integrated forward,
 //! `m_eq dv/dt = −F(v, t)`, from the speed the fitted run energy implies,
 //! `v₀ = √(2 E_r / m_eq)`, with classical RK4 between the sample times (sub-stepped to at
 //! most 0.1 s). `t` in the transient is the run's time since warm-up plus the time in the run.
 
-use crate::estimate::coastdown::{ForceModel, RunSummary};
+use crate::estimate::coastdown::{CoastdownRunResult, ForceModel};
 
 /// Largest RK4 step, s: far below the seconds-to-minutes time scale of a coast-down.
 const MAX_STEP_S: f64 = 0.1;
 
 /// The speed the fitted model predicts at each of `time_s` (m/s); empty when the run's
 /// fitted energy or mass is not positive. Speeds stop at zero (the drum or vehicle is at rest).
-pub fn coastdown_speed(model: &ForceModel, run: &RunSummary, time_s: &[f64]) -> Vec<f64> {
+pub fn coastdown_speed(model: &ForceModel, run: &CoastdownRunResult, time_s: &[f64]) -> Vec<f64> {
     let mass = run.equivalent_mass_kg;
     let (Some(&t0), true) = (time_s.first(), mass > 0.0 && run.fitted_energy_j > 0.0) else {
         return Vec::new();

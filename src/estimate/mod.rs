@@ -1,15 +1,24 @@
-//! Pure, synchronous estimation maths (DESIGN.md §3, §5, §6, §8): no HTTP, no SQL.
+//! Pure, synchronous estimation maths (`docs/architecture.md`): no HTTP, no SQL.
 //!
-//! - [`lsq`]: weighted linear least squares on faer's column-pivoted QR (§6);
-//! - [`signal`]: Savitzky–Golay smoothing/derivatives and turning points (§3.3);
-//! - [`pendulum`]: cumulative-energy fit of Cr1 and ℓ2 = Cr2 · L_cp (§3);
-//! - [`coastdown`]: cumulative-energy drum and vehicle coast-down fits (§4);
-//! - [`standards`]: N/kN, temperature, drum-curvature and label conversions (§5);
-//! - [`report`]: result types shared by every model (§6, §7).
+//! - [`lsq`]: weighted linear least squares on faer's column-pivoted QR
+//!   (`docs/statistics.md`);
+//! - [`signal`]: Savitzky–Golay smoothing/derivatives and turning points
+//!   (`docs/pendulum.md`);
+//! - [`pendulum`]: cumulative-energy fit of Cr1 and ℓ2 = Cr2 · L_cp (`docs/pendulum.md`);
+//! - [`coastdown`]: cumulative-energy drum and vehicle coast-down fits
+//!   (`docs/coastdown.md`);
+//! - [`standards`]: N/kN, temperature, drum-curvature and label conversions
+//!   (`docs/standards.md`);
+//! - [`report`]: result types shared by every model, with the warning codes
+//!   (`docs/statistics.md`, `docs/api.md`);
+//! - [`constants`] and [`units`]: gravity, the 95 % quantiles, the N/kN factor and the
+//!   [`units::Cr`] newtype, defined once.
 //!
 //! Run these under `spawn_blocking`: a fit is CPU-bound.
 
 pub mod coastdown;
+mod codes;
+pub mod constants;
 pub mod curves;
 pub mod lsq;
 pub mod pendulum;
@@ -17,3 +26,4 @@ pub mod report;
 pub mod signal;
 pub mod standards;
 pub mod summary;
+pub mod units;

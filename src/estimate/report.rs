@@ -1,5 +1,6 @@
-//! Result types shared by every model (pendulum §3.3, drum and vehicle coast-down §4),
-//! following the stable field names of DESIGN.md §7 and the statistics of §6.
+//! Result types shared by every model (pendulum: `docs/pendulum.md`; drum and vehicle
+//! coast-down: `docs/coastdown.md`), following the stable field names of `docs/api.md` and
+//! the statistics of `docs/statistics.md`.
 //!
 //! A [`FitReport`] carries each identified parameter with its standard error and 95 %
 //! Student-t interval `value ± t_{0.975, n−p} · se`, the full covariance `s² (RᵀR)⁻¹`
@@ -11,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::estimate::coastdown::CoastdownDetails;
+pub use crate::estimate::codes::{Termination, WarningCode};
 use crate::estimate::lsq::LsqFit;
 use crate::estimate::pendulum::PendulumDetails;
 
@@ -32,17 +34,17 @@ pub struct Parameter {
 /// A plain-language warning with a stable machine-readable code.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 pub struct Warning {
-    /// Stable reason code, e.g. `cannot_separate_transient`.
-    pub code: String,
+    /// Stable reason code, e.g. `cannot_separate_transient` (serialised as that string).
+    pub code: WarningCode,
     /// What happened and what to do about it, for a person.
     pub message: String,
 }
 
 impl Warning {
     /// Builds a warning from a code and a message.
-    pub fn new(code: &str, message: impl Into<String>) -> Self {
+    pub fn new(code: WarningCode, message: impl Into<String>) -> Self {
         Self {
-            code: code.to_string(),
+            code,
             message: message.into(),
         }
     }
@@ -57,7 +59,7 @@ pub struct NamedMatrix {
     pub matrix: Vec<Vec<f64>>,
 }
 
-/// Numerical diagnostics of a fit (DESIGN.md §6).
+/// Numerical diagnostics of a fit (`docs/statistics.md`).
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct Diagnostics {
     /// Number of observations (rows of the design).
@@ -86,16 +88,16 @@ pub struct Diagnostics {
     /// determines a parameter by itself.
     pub max_leverage: f64,
     /// Why the fit ended (e.g. `solved`, `offset_iteration_converged`).
-    pub termination: String,
+    pub termination: Termination,
 }
 
 /// Model-specific details of a fit.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ModelDetails {
-    /// Rolling-pendulum details (DESIGN.md §3): turning points, per-swing table.
+    /// Rolling-pendulum details (`docs/pendulum.md`): turning points, per-swing table.
     Pendulum(PendulumDetails),
-    /// Drum and vehicle coast-down details (DESIGN.md §4): runs, force curves, Cr(v),
+    /// Drum and vehicle coast-down details (`docs/coastdown.md`): runs, force curves, Cr(v),
     /// ISO value, τ profile. Boxed: it is much larger than the pendulum variant;
     /// serialisation is unchanged.
     Coastdown(Box<CoastdownDetails>),
@@ -129,7 +131,7 @@ impl FitReport {
     }
 
     /// Whether a warning with `code` was raised.
-    pub fn has_warning(&self, code: &str) -> bool {
+    pub fn has_warning(&self, code: WarningCode) -> bool {
         self.warnings.iter().any(|w| w.code == code)
     }
 }
@@ -167,7 +169,7 @@ impl NamedMatrix {
 
 impl Diagnostics {
     /// Diagnostics of an [`LsqFit`].
-    pub fn from_fit(fit: &LsqFit, residual_unit: &str, termination: &str) -> Self {
+    pub fn from_fit(fit: &LsqFit, residual_unit: &str, termination: Termination) -> Self {
         Self {
             n_observations: fit.n_observations,
             n_parameters: fit.coefficients.len(),
@@ -180,7 +182,7 @@ impl Diagnostics {
             condition_number: fit.condition_number,
             rank: fit.rank,
             max_leverage: fit.leverage.iter().copied().fold(0.0, f64::max),
-            termination: termination.to_string(),
+            termination,
         }
     }
 }

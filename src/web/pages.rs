@@ -115,7 +115,7 @@ fn parameters_table(parameters: &[Parameter]) -> Markup {
 fn warnings(list: &[Warning]) -> Markup {
     html! {
         @if list.is_empty() { p.muted { "No warnings." } }
-        @for w in list { div.warning { strong { (w.code.replace('_', " ")) } ": " (w.message) } }
+        @for w in list { div.warning { strong { (w.code.as_str().replace('_', " ")) } ": " (w.message) } }
     }
 }
 

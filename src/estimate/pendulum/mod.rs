@@ -44,7 +44,7 @@ use utoipa::ToSchema;
 
 use crate::estimate::lsq::{LsqError, LsqFit, LsqOptions, LsqProblem};
 use crate::estimate::report::{
-    Diagnostics, FitReport, ModelDetails, NamedMatrix, Parameter, Warning,
+    Diagnostics, FitReport, ModelDetails, NamedMatrix, Parameter, Termination, Warning, WarningCode,
 };
 use crate::estimate::signal::{
     SignalError, TurningPointAnalysis, TurningPointKind, TurningPointOptions, find_turning_points,
@@ -54,8 +54,9 @@ use crate::estimate::signal::{
 pub const MODEL_VERSION: &str = "pendulum-energy/1";
 /// Model name in reports.
 pub const MODEL_NAME: &str = "pendulum";
-/// Standard gravity, m/s².
-pub const GRAVITY_M_S2: f64 = 9.80665;
+/// Standard gravity, m/s² (defined in [`crate::estimate::constants`]; re-exported here
+/// for the simulators and older imports).
+pub use crate::estimate::constants::GRAVITY_M_S2;
 
 /// Calibration values of a rolling-pendulum rig (DESIGN.md §2, §3.1).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -100,14 +101,14 @@ impl PendulumRig {
         ] {
             if !(v.is_finite() && v > 0.0) {
                 out.push(Warning::new(
-                    "invalid_rig",
+                    WarningCode::InvalidRig,
                     format!("rig {name} must be a positive number, got {v}"),
                 ));
             }
         }
         if !(self.inertia_cm_kg_m2.is_finite() && self.inertia_cm_kg_m2 >= 0.0) {
             out.push(Warning::new(
-                "invalid_rig",
+                WarningCode::InvalidRig,
                 format!(
                     "rig inertia_cm_kg_m2 must be ≥ 0, got {}",
                     self.inertia_cm_kg_m2
@@ -116,7 +117,7 @@ impl PendulumRig {
         }
         if self.test_tyres == 0 {
             out.push(Warning::new(
-                "invalid_rig",
+                WarningCode::InvalidRig,
                 "rig test_tyres must be at least 1",
             ));
         }
@@ -215,7 +216,7 @@ pub struct PendulumFitError {
 }
 
 impl PendulumFitError {
-    fn one(code: &str, message: impl Into<String>) -> Self {
+    fn one(code: WarningCode, message: impl Into<String>) -> Self {
         Self {
             reasons: vec![Warning::new(code, message)],
         }
@@ -498,17 +499,17 @@ fn solve_pass(
 fn signal_error(e: SignalError) -> PendulumFitError {
     match e {
         SignalError::NoMotion { threshold_rad } => PendulumFitError::one(
-            "no_motion",
+            WarningCode::NoMotion,
             format!(
                 "the angle never moves more than {threshold_rad:.2e} rad from its start: \
                  the rig was not released, or the angle column is not the swing angle"
             ),
         ),
         SignalError::TooShort { n, needed } => PendulumFitError::one(
-            "trace_too_short",
+            WarningCode::TraceTooShort,
             format!("the trace has {n} samples; at least {needed} are needed"),
         ),
-        other => PendulumFitError::one("invalid_input", other.to_string()),
+        other => PendulumFitError::one(WarningCode::InvalidInput, other.to_string()),
     }
 }
 
@@ -526,7 +527,7 @@ pub fn fit_pendulum(
     let l_cp = options.contact_patch_m.unwrap_or(contact_patch_m);
     if !(l_cp.is_finite() && l_cp > 0.0) {
         reasons.push(Warning::new(
-            "invalid_contact_patch",
+            WarningCode::InvalidContactPatch,
             format!("the contact-patch length must be a positive number of metres, got {l_cp}"),
         ));
     }
@@ -536,7 +537,7 @@ pub fn fit_pendulum(
         && options.weight_floor_rad >= 0.0;
     if !options_valid {
         reasons.push(Warning::new(
-            "invalid_options",
+            WarningCode::InvalidOptions,
             "slip_mu_threshold must be positive and weight_floor_rad non-negative",
         ));
     }
@@ -566,7 +567,7 @@ pub fn fit_pendulum(
     let needed_rows = layout.names().len() + 1;
     if tps.len() < needed_rows {
         return Err(PendulumFitError::one(
-            "too_few_swings",
+            WarningCode::TooFewSwings,
             format!(
                 "only {n_half} half-swings were found; at least {} are needed for this fit. \
                  Release from a larger angle, or record until the rig stops",
@@ -576,7 +577,7 @@ pub fn fit_pendulum(
     }
     if n_half < options.min_half_swings {
         warnings.push(Warning::new(
-            "too_few_swings",
+            WarningCode::TooFewSwings,
             format!(
                 "only {n_half} half-swings were found (at least {} recommended): the \
                  uncertainties are large",
@@ -586,7 +587,7 @@ pub fn fit_pendulum(
     }
     if !separated {
         warnings.push(Warning::new(
-            "cannot_separate_transient",
+            WarningCode::CannotSeparateTransient,
             format!(
                 "no half-swing is longer than the contact patch ({l_cp:.3} m), so steady-state \
                  and transient resistance cannot be told apart: only their sum is reported as \
@@ -597,14 +598,14 @@ pub fn fit_pendulum(
     }
     if !tpa.ends_at_rest {
         warnings.push(Warning::new(
-            "trace_ends_before_rest",
+            WarningCode::TraceEndsBeforeRest,
             "the trace ends while the rig is still swinging: the last partial half-swing was \
              dropped. Record until the rig has stopped",
         ));
     }
     if tpa.clipped {
         warnings.push(Warning::new(
-            "angle_clipped",
+            WarningCode::AngleClipped,
             "the angle stays at its extreme value for a long time at a reversal, as if the \
              encoder or its range clipped it: check the sensor range",
         ));
@@ -613,7 +614,7 @@ pub fn fit_pendulum(
         && (measured - period_rig).abs() > 0.15 * period_rig
     {
         warnings.push(Warning::new(
-            "period_mismatch",
+            WarningCode::PeriodMismatch,
             format!(
                 "the measured period ({measured:.3} s) differs from the rig's small-swing period                  ({period_rig:.3} s) by more than 15 %: check the rig values (mass, c.g. offset,                  inertia, rolling radius) — the energy balance depends on them"
             ),
@@ -621,7 +622,7 @@ pub fn fit_pendulum(
     }
     if tpa.static_samples == 0 {
         warnings.push(Warning::new(
-            "no_static_samples",
+            WarningCode::NoStaticSamples,
             "no static samples before the release: the release angle is taken from the first \
              samples. Start recording before releasing the rig",
         ));
@@ -636,7 +637,7 @@ pub fn fit_pendulum(
             && q > 0.05 * dec
         {
             warnings.push(Warning::new(
-                "angle_quantised_coarsely",
+                WarningCode::AngleQuantisedCoarsely,
                 format!(
                     "the angle is quantised in steps of {q:.2e} rad, more than 5 % of the typical \
                      amplitude loss per half-swing ({dec:.2e} rad): use a finer encoder"
@@ -658,7 +659,7 @@ pub fn fit_pendulum(
                 if layout.viscous && dependent.iter().any(|d| d == "viscous_n_s_per_m") =>
             {
                 warnings.push(Warning::new(
-                    "viscous_unidentifiable",
+                    WarningCode::ViscousUnidentifiable,
                     "the viscous loss term cannot be separated from the others in this trace \
                      and was dropped",
                 ));
@@ -667,7 +668,7 @@ pub fn fit_pendulum(
             }
             Err(LsqError::RankDeficient { dependent, .. }) if layout.separated => {
                 warnings.push(Warning::new(
-                    "cannot_separate_transient",
+                    WarningCode::CannotSeparateTransient,
                     format!(
                         "the fit cannot separate {}: only cr_combined is reported",
                         dependent.join(", ")
@@ -678,7 +679,7 @@ pub fn fit_pendulum(
             }
             Err(e) => {
                 return Err(PendulumFitError::one(
-                    "fit_failed",
+                    WarningCode::FitFailed,
                     format!("the least-squares fit could not be made: {e}"),
                 ));
             }
@@ -693,7 +694,10 @@ pub fn fit_pendulum(
         offset += step;
     }
     let Some(pass) = result else {
-        return Err(PendulumFitError::one("fit_failed", "no fit pass completed"));
+        return Err(PendulumFitError::one(
+            WarningCode::FitFailed,
+            "no fit pass completed",
+        ));
     };
     let fit = &pass.fit;
     let layout = pass.layout;
@@ -804,7 +808,7 @@ pub fn fit_pendulum(
     if !slip.is_empty() {
         let worst = swings.iter().map(|s| s.max_mu_required).fold(0.0, f64::max);
         warnings.push(Warning::new(
-            "slip_risk",
+            WarningCode::SlipRisk,
             format!(
                 "half-swings {slip:?} need a friction coefficient up to {worst:.2} (threshold \
                  {:.2}): the tyre may have slipped; release from a smaller angle",
@@ -818,15 +822,15 @@ pub fn fit_pendulum(
     });
     if !all_finite {
         return Err(PendulumFitError::one(
-            "non_finite_result",
+            WarningCode::NonFiniteResult,
             "the fit produced non-finite values: the trace does not constrain the model",
         ));
     }
 
     let termination = if converged {
-        "offset_iteration_converged"
+        Termination::OffsetIterationConverged
     } else {
-        "offset_iteration_limit"
+        Termination::OffsetIterationLimit
     };
     Ok(FitReport {
         model: MODEL_NAME.into(),
@@ -1044,7 +1048,7 @@ mod tests {
         let mut cfg = PendulumSimConfig::reference(9);
         cfg.release_angle_rad = 0.15;
         let r = fit_sim(&cfg, &PendulumOptions::default());
-        assert!(r.has_warning("cannot_separate_transient"));
+        assert!(r.has_warning(WarningCode::CannotSeparateTransient));
         assert!(r.parameter("cr2").is_none());
         assert!(r.parameter("l2_m").is_none());
         let (c, se) = value(&r, "cr_combined");
@@ -1169,7 +1173,11 @@ mod tests {
         let mut cfg = PendulumSimConfig::reference(41);
         cfg.static_before_s = 0.0;
         let r = fit_sim(&cfg, &PendulumOptions::default());
-        assert!(r.has_warning("no_static_samples"), "{:?}", r.warnings);
+        assert!(
+            r.has_warning(WarningCode::NoStaticSamples),
+            "{:?}",
+            r.warnings
+        );
         let (cr1, se) = value(&r, "cr1");
         assert!((cr1 - 0.005).abs() < 4.0 * se.max(1e-6), "{cr1} ± {se}");
     }
@@ -1181,7 +1189,7 @@ mod tests {
         cfg.noise_sigma_rad = 0.0;
         let r = fit_sim(&cfg, &PendulumOptions::default());
         assert!(
-            r.has_warning("angle_quantised_coarsely"),
+            r.has_warning(WarningCode::AngleQuantisedCoarsely),
             "{:?}",
             r.warnings
         );
@@ -1199,7 +1207,7 @@ mod tests {
             &clipped,
             &PendulumOptions::default(),
         ) {
-            Ok(r) => assert!(r.has_warning("angle_clipped"), "{:?}", r.warnings),
+            Ok(r) => assert!(r.has_warning(WarningCode::AngleClipped), "{:?}", r.warnings),
             Err(e) => panic!("clipped trace should still be analysed with a warning: {e}"),
         }
     }
@@ -1209,7 +1217,7 @@ mod tests {
         let mut cfg = PendulumSimConfig::reference(5);
         cfg.max_duration_s = 8.0;
         let r = fit_sim(&cfg, &PendulumOptions::default());
-        assert!(r.has_warning("trace_ends_before_rest"));
+        assert!(r.has_warning(WarningCode::TraceEndsBeforeRest));
         let ModelDetails::Pendulum(d) = &r.details else {
             panic!("not a pendulum report")
         };
@@ -1245,11 +1253,11 @@ mod tests {
         let rig = PendulumSimConfig::reference(1).rig;
         let opts = PendulumOptions::default();
         let empty = fit_pendulum(&rig, 0.22, &[], &[], &opts).unwrap_err();
-        assert_eq!(empty.reasons[0].code, "trace_too_short");
+        assert_eq!(empty.reasons[0].code, WarningCode::TraceTooShort);
         let t: Vec<f64> = (0..2000).map(|i| i as f64 * 0.002).collect();
         let flat = vec![0.1; 2000];
         let e = fit_pendulum(&rig, 0.22, &t, &flat, &opts).unwrap_err();
-        assert_eq!(e.reasons[0].code, "no_motion");
+        assert_eq!(e.reasons[0].code, WarningCode::NoMotion);
         let mut bad = rig;
         bad.mass_kg = 0.0;
         let e = fit_pendulum(&bad, -1.0, &t, &flat, &opts).unwrap_err();
@@ -1300,7 +1308,7 @@ mod tests {
                 p.std_error
             );
         } else {
-            assert!(r.has_warning("viscous_unidentifiable"));
+            assert!(r.has_warning(WarningCode::ViscousUnidentifiable));
         }
         let (cr1, se) = value(&r, "cr1");
         assert!((cr1 - 0.005).abs() <= 4.0 * se);

@@ -1,0 +1,708 @@
+//! Unit tests of the coast-down fits on simulated runs (`crate::sim::coastdown`).
+
+use super::*;
+use crate::estimate::constants::GRAVITY_M_S2;
+use crate::estimate::report::ModelDetails;
+use crate::sim::coastdown::{
+    CoastdownSampling, CoastdownSimTrace, DrumCoastdownSim, VehicleCoastdownSim, simulate_drum,
+    simulate_vehicle,
+};
+
+const KMH: f64 = 1.0 / 3.6;
+/// 85 % of a 4000 kg load capacity.
+fn full_load() -> f64 {
+    0.85 * 4000.0 * GRAVITY_M_S2
+}
+
+fn rig() -> DrumRig {
+    DrumRig {
+        drum_radius_m: 1.0,
+        drum_inertia_kg_m2: 1000.0,
+        tyre_inertia_kg_m2: 20.0,
+        tyre_rolling_radius_m: 0.52,
+    }
+}
+
+struct Sim {
+    cfg: DrumCoastdownSim,
+    trace: CoastdownSimTrace,
+}
+
+fn sim(load_n: f64, t_since_warmup_s: f64, seed: u64) -> Sim {
+    let cfg = DrumCoastdownSim::truck_reference(load_n, t_since_warmup_s, seed);
+    let trace = simulate_drum(&cfg).unwrap();
+    Sim { cfg, trace }
+}
+
+fn runs(sims: &[Sim]) -> Vec<CoastdownRun<'_>> {
+    sims.iter()
+        .map(|s| CoastdownRun {
+            t_since_warmup_s: Some(s.cfg.t_since_warmup_s),
+            ..CoastdownRun::new(&s.trace.time_s, &s.trace.speed_m_s, s.cfg.load_n)
+        })
+        .collect()
+}
+
+fn details(r: &FitReport) -> &CoastdownDetails {
+    match &r.details {
+        ModelDetails::Coastdown(d) => d,
+        other => panic!("not a coast-down report: {other:?}"),
+    }
+}
+
+fn value(r: &FitReport, name: &str) -> (f64, f64) {
+    let p = r
+        .parameter(name)
+        .unwrap_or_else(|| panic!("{name} missing; warnings {:?}", r.warnings));
+    (p.value, p.std_error)
+}
+
+fn transient_options() -> DrumOptions {
+    DrumOptions {
+        transient: true,
+        speed_noise_m_s: Some(0.01 * KMH),
+        ..DrumOptions::default()
+    }
+}
+
+/// Relative error and error in standard errors of every drum parameter.
+fn check_within_3_se(r: &FitReport, truth: &DrumCoastdownSim) {
+    for (name, want) in [
+        ("a", truth.a),
+        ("b", truth.b),
+        ("c", truth.c),
+        ("d", truth.d),
+        ("tau_s", truth.tau_s),
+        ("p0", truth.p0_n),
+        ("p1", truth.p1_n_s_per_m),
+        ("p2", truth.p2_n_s2_per_m2),
+    ] {
+        let (got, se) = value(r, name);
+        let z = (got - want) / se;
+        eprintln!("{name}: {got:.6e} (truth {want:.6e}, se {se:.2e}, z {z:+.2})");
+        assert!(z.abs() < 3.0, "{name}: {got} vs {want}, se {se}");
+    }
+}
+
+#[test]
+fn single_drum_run_gives_total_force_within_half_a_percent() {
+    let s = sim(full_load(), 3600.0, 11);
+    let report = fit_drum(
+        &runs(std::slice::from_ref(&s)),
+        &rig(),
+        &DrumOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(report.model, DRUM_MODEL_NAME);
+    assert!(report.has_warning(WarningCode::TyreParasiticInseparable));
+    assert!(report.has_warning(WarningCode::ParasiticNotSubtracted));
+    let d = details(&report);
+    for kmh in [30.0, 50.0, 70.0] {
+        let v = kmh * KMH;
+        let t = s.trace.time_at_speed_s(v).unwrap();
+        let want = s.cfg.resisting_force_n(v, t);
+        let got = d.force_model.total_force(v, s.cfg.load_n, None);
+        let rel = (got.value - want) / want;
+        eprintln!(
+            "F({kmh} km/h) = {:.3} N (truth {want:.3}, {:+.4} %, se {:.3} N)",
+            got.value,
+            rel * 100.0,
+            got.std_error
+        );
+        assert!(rel.abs() < 0.005);
+        assert!(got.ci95[0] < got.value && got.value < got.ci95[1]);
+    }
+    // The apparent Cr includes the parasitic loss and says so.
+    let cr = d.cr_curve.as_ref().unwrap();
+    assert!(!cr.parasitic_subtracted);
+    assert!(d.runs[0].rmse_speed_m_s < 0.02 * KMH);
+}
+
+#[test]
+fn four_run_design_recovers_a_and_d_within_three_standard_errors() {
+    let z = full_load();
+    let sims = [
+        sim(z, 0.0, 21),
+        sim(0.6 * z, 600.0, 22),
+        sim(z, 3000.0, 23),
+        sim(1000.0, 3600.0, 24),
+    ];
+    let report = fit_drum(&runs(&sims), &rig(), &transient_options()).unwrap();
+    eprintln!("warnings {:?}", report.warnings);
+    let truth = &sims[0].cfg;
+    let (a, _) = value(&report, "a");
+    let (d, _) = value(&report, "d");
+    eprintln!(
+        "A {:+.3} %, D {:+.3} %",
+        (a / truth.a - 1.0) * 100.0,
+        (d / truth.d - 1.0) * 100.0
+    );
+    assert!((a / truth.a - 1.0).abs() < 0.025);
+    assert!((d / truth.d - 1.0).abs() < 0.08);
+    check_within_3_se(&report, truth);
+    let det = details(&report);
+    assert!(det.tyre_parasitic_separated && det.transient_fitted);
+    let prof = det.tau_profile.as_ref().unwrap();
+    eprintln!("tau profile interval {:?}", prof.interval_s);
+    assert!(prof.interval_s[0] < truth.tau_s && truth.tau_s < prof.interval_s[1]);
+}
+
+#[test]
+fn warm_up_series_pins_the_transient() {
+    let z = full_load();
+    let mut sims: Vec<Sim> = [0.0, 300.0, 900.0, 1800.0, 3600.0]
+        .iter()
+        .enumerate()
+        .map(|(i, &t)| sim(z, t, 31 + i as u64))
+        .collect();
+    sims.push(sim(0.6 * z, 1200.0, 41));
+    sims.push(sim(1000.0, 4000.0, 42));
+    let report = fit_drum(&runs(&sims), &rig(), &transient_options()).unwrap();
+    eprintln!("warnings {:?}", report.warnings);
+    let truth = &sims[0].cfg;
+    let (a, _) = value(&report, "a");
+    let (d, _) = value(&report, "d");
+    let (tau, _) = value(&report, "tau_s");
+    eprintln!(
+        "A {:+.3} %, D {:+.3} %, tau {:+.3} %",
+        (a / truth.a - 1.0) * 100.0,
+        (d / truth.d - 1.0) * 100.0,
+        (tau / truth.tau_s - 1.0) * 100.0
+    );
+    assert!((a / truth.a - 1.0).abs() < 0.015);
+    assert!((d / truth.d - 1.0).abs() < 0.02);
+    assert!((tau / truth.tau_s - 1.0).abs() < 0.05);
+    check_within_3_se(&report, truth);
+}
+
+#[test]
+fn single_run_cannot_separate_the_transient() {
+    let s = sim(full_load(), 0.0, 51);
+    let report = fit_drum(
+        &runs(std::slice::from_ref(&s)),
+        &rig(),
+        &transient_options(),
+    )
+    .unwrap();
+    assert!(report.has_warning(WarningCode::TransientUnidentifiable));
+    assert!(report.parameter("d").is_none());
+    assert!(report.parameter("tau_s").is_none());
+    assert!(!details(&report).transient_fitted);
+    let w = report
+        .warnings
+        .iter()
+        .find(|w| w.code == WarningCode::TransientUnidentifiable)
+        .unwrap();
+    assert!(
+        w.message.contains("different time since warm-up"),
+        "{}",
+        w.message
+    );
+}
+
+#[test]
+fn two_loads_at_one_thermal_state_cannot_separate_the_transient() {
+    // Full load and skim, both long after warm-up: tyre and parasitic separate, but
+    // nothing tells the transient from the steady loss.
+    let sims = [sim(full_load(), 3600.0, 131), sim(1000.0, 3600.0, 132)];
+    let report = fit_drum(&runs(&sims), &rig(), &transient_options()).unwrap();
+    assert!(report.has_warning(WarningCode::TransientUnidentifiable));
+    assert!(report.parameter("d").is_none() && report.parameter("tau_s").is_none());
+    assert!(!report.has_warning(WarningCode::TyreParasiticInseparable));
+    let (a, se) = value(&report, "a");
+    // The unmodelled transient (Z D e^(−4) ≈ 0.6 N ≈ 1.8e-5 in Cr) biases A slightly.
+    assert!((a / 5e-3 - 1.0).abs() < 0.01, "{a} ± {se}");
+}
+
+#[test]
+fn single_load_without_skim_cannot_separate_parasitic_losses() {
+    let z = full_load();
+    let sims = [sim(z, 0.0, 61), sim(z, 3000.0, 62)];
+    let report = fit_drum(&runs(&sims), &rig(), &transient_options()).unwrap();
+    assert!(report.has_warning(WarningCode::TyreParasiticInseparable));
+    for name in ["p0", "p1", "p2", "a", "b", "c"] {
+        assert!(report.parameter(name).is_none(), "{name} must be absent");
+    }
+    // The total force and the transient (two thermal states at one load) remain.
+    assert!(report.parameter("f0").is_some());
+    let (d, se) = value(&report, "d");
+    assert!((d - 1e-3).abs() < 3.0 * se, "{d} ± {se}");
+}
+
+const MPH: f64 = 0.44704;
+
+fn vehicle(f1: f64, grade_rad: f64, seed: u64) -> VehicleCoastdownSim {
+    VehicleCoastdownSim {
+        mass_kg: 1600.0,
+        rotating_mass_kg: 48.0,
+        f0_n: 130.0,
+        f1_n_s_per_m: f1,
+        f2_n_s2_per_m2: 0.40,
+        grade_rad,
+        headwind_m_s: 0.0,
+        sampling: CoastdownSampling {
+            v_start_m_s: 80.0 * MPH,
+            v_end_m_s: 15.0 * MPH,
+            sample_rate_hz: 10.0,
+            noise_sigma_m_s: 0.05 * MPH,
+            seed,
+            max_step_s: 1e-3,
+            max_duration_s: 3600.0,
+        },
+    }
+}
+
+/// Two pairs of runs in opposite directions on a road with grade ±`grade_rad`.
+fn vehicle_pairs(f1: f64, grade_rad: f64, seed: u64) -> (Vec<CoastdownSimTrace>, Vec<f64>) {
+    let grades = [grade_rad, -grade_rad, grade_rad, -grade_rad];
+    let traces = grades
+        .iter()
+        .enumerate()
+        .map(|(i, &g)| simulate_vehicle(&vehicle(f1, g, seed + i as u64)).unwrap())
+        .collect();
+    (traces, grades.to_vec())
+}
+
+fn vehicle_runs<'a>(
+    traces: &'a [CoastdownSimTrace],
+    grades: &[f64],
+    known: bool,
+) -> Vec<CoastdownRun<'a>> {
+    traces
+        .iter()
+        .zip(grades)
+        .enumerate()
+        .map(|(i, (t, &g))| CoastdownRun {
+            direction: Some(if i % 2 == 0 { "east" } else { "west" }.to_string()),
+            grade_rad: known.then_some(g),
+            ..CoastdownRun::new(&t.time_s, &t.speed_m_s, 0.0)
+        })
+        .collect()
+}
+
+fn vehicle_rig() -> VehicleRig {
+    VehicleRig {
+        mass_kg: 1600.0,
+        rotating_mass_kg: Some(48.0),
+    }
+}
+
+fn check_road_load(report: &FitReport, truth: &VehicleCoastdownSim) {
+    let d = details(report);
+    for mph in [20.0, 40.0, 60.0] {
+        let v = mph * MPH;
+        let want = truth.road_load_n(v);
+        let got = d.force_model.total_force(v, 0.0, None);
+        let rel = (got.value - want) / want;
+        eprintln!(
+            "road load {mph} mph: {:.3} N (truth {want:.3}, {:+.4} %, se {:.3})",
+            got.value,
+            rel * 100.0,
+            got.std_error
+        );
+        assert!(rel.abs() < 0.005);
+    }
+}
+
+#[test]
+fn vehicle_coastdowns_in_both_directions_recover_the_road_load() {
+    let (traces, grades) = vehicle_pairs(1.5, 0.0, 71);
+    let opts = VehicleOptions {
+        speed_noise_m_s: Some(0.05 * MPH),
+        ..VehicleOptions::default()
+    };
+    let report = fit_vehicle(&vehicle_runs(&traces, &grades, true), &vehicle_rig(), &opts).unwrap();
+    assert_eq!(report.model, VEHICLE_MODEL_NAME);
+    assert!(report.warnings.is_empty(), "{:?}", report.warnings);
+    let truth = vehicle(1.5, 0.0, 0);
+    check_road_load(&report, &truth);
+    for (name, want) in [("f0", 130.0), ("f1", 1.5), ("f2", 0.40)] {
+        let (got, se) = value(&report, name);
+        eprintln!(
+            "{name}: {got:.4} (truth {want}, {:+.3} %, se {se:.4})",
+            (got / want - 1.0) * 100.0
+        );
+        assert!((got - want).abs() < 3.0 * se);
+    }
+    let (f0, _) = value(&report, "f0");
+    let (f2, _) = value(&report, "f2");
+    assert!((f0 / 130.0 - 1.0).abs() < 0.02);
+    assert!((f2 / 0.40 - 1.0).abs() < 0.02);
+    let d = details(&report);
+    let bound = d.cr_upper_bound.as_ref().unwrap();
+    assert!((bound.value - f0 / (1600.0 * GRAVITY_M_S2)).abs() < 1e-12);
+    let noise = d.speed_noise_m_s / (0.05 * MPH);
+    assert!((0.9..1.1).contains(&noise), "noise ratio {noise}");
+}
+
+#[test]
+fn vehicle_grade_is_fitted_from_opposite_directions() {
+    let (traces, grades) = vehicle_pairs(1.5, 0.002, 81);
+    let opts = VehicleOptions {
+        fit_grade: true,
+        ..VehicleOptions::default()
+    };
+    let report = fit_vehicle(
+        &vehicle_runs(&traces, &grades, false),
+        &vehicle_rig(),
+        &opts,
+    )
+    .unwrap();
+    let truth = vehicle(1.5, 0.0, 0);
+    check_road_load(&report, &truth);
+    let (g, se) = value(&report, "grade_sin");
+    eprintln!("grade {g:.6} ± {se:.6}");
+    assert!((g - 0.002f64.sin()).abs() < 3.0 * se);
+    // One direction only: the grade is not identifiable.
+    let one = vehicle_runs(&traces[..1], &grades[..1], false);
+    let r1 = fit_vehicle(&one, &vehicle_rig(), &opts).unwrap();
+    assert!(
+        r1.has_warning(WarningCode::GradeUnidentifiable)
+            && r1.has_warning(WarningCode::SingleDirection)
+    );
+    assert!(r1.parameter("grade_sin").is_none());
+}
+
+/// "Not significant" is a 95 % statement, so one seed would fail by design one time
+/// in twenty (seed 91 gives z = 2.8, a tail draw: the 200-campaign coverage test
+/// shows sd(z) ≈ 0.85). Ten seeded campaigns: nearly all must leave 0 inside the
+/// interval, and the pooled estimate must be consistent with 0.
+#[test]
+fn vehicle_without_linear_loss_does_not_invent_one() {
+    let (mut inside, mut sw, mut swx) = (0, 0.0, 0.0);
+    for campaign in 0..10u64 {
+        let (traces, grades) = vehicle_pairs(0.0, 0.0, 300 + 10 * campaign);
+        let report = fit_vehicle(
+            &vehicle_runs(&traces, &grades, true),
+            &vehicle_rig(),
+            &VehicleOptions::default(),
+        )
+        .unwrap();
+        let p = report.parameter("f1").unwrap();
+        let z = p.value / p.std_error;
+        eprintln!(
+            "campaign {campaign}: f1 = {:+.4} ± {:.4} (z {z:+.2})",
+            p.value, p.std_error
+        );
+        if z.abs() < 2.0 && p.ci95[0] < 0.0 && 0.0 < p.ci95[1] {
+            inside += 1;
+        }
+        let w = p.std_error.powi(-2);
+        sw += w;
+        swx += w * p.value;
+        if campaign == 0 {
+            check_road_load(&report, &vehicle(0.0, 0.0, 0));
+        }
+    }
+    let pooled = swx / sw;
+    let pooled_se = sw.powf(-0.5);
+    eprintln!("pooled f1 = {pooled:+.4} ± {pooled_se:.4}; {inside}/10 intervals contain 0");
+    assert!(inside >= 8, "{inside}/10");
+    assert!(pooled.abs() < 2.5 * pooled_se);
+}
+
+#[test]
+fn parasitic_calibration_round_trip_carries_its_uncertainty() {
+    let skim = sim(1000.0, 3600.0, 101);
+    let (cal, cal_report) =
+        calibrate_parasitic(&runs(std::slice::from_ref(&skim)), &rig(), Some(0.01 * KMH)).unwrap();
+    assert!(cal_report.has_warning(WarningCode::TyreParasiticInseparable));
+    // The calibration is the skim-run force: parasitic + the tyre at 1 kN.
+    let v = 50.0 * KMH;
+    let want_skim = skim.cfg.resisting_force_n(v, 40.0);
+    assert!((cal.force_n(v) - want_skim).abs() < 0.01 * want_skim);
+    let json = serde_json::to_string(&cal).unwrap();
+    let cal: ParasiticCalibration = serde_json::from_str(&json).unwrap();
+
+    let full = sim(full_load(), 7200.0, 102);
+    let full_runs = runs(std::slice::from_ref(&full));
+    let tyre = TyreInfo {
+        class: TyreClass::C3,
+        load_index: 156,
+    };
+    let with = fit_drum(
+        &full_runs,
+        &rig(),
+        &DrumOptions {
+            parasitic_calibration: Some(cal.clone()),
+            tyre: Some(tyre),
+            ambient_c: Some(25.0),
+            ..DrumOptions::default()
+        },
+    )
+    .unwrap();
+    let without = fit_drum(&full_runs, &rig(), &DrumOptions::default()).unwrap();
+    assert!(
+        !with.has_warning(WarningCode::ParasiticNotSubtracted),
+        "{:?}",
+        with.warnings
+    );
+    assert!(without.has_warning(WarningCode::ParasiticNotSubtracted));
+    let dw = details(&with);
+    let dwo = details(&without);
+    assert!(dw.cr_curve.as_ref().unwrap().parasitic_subtracted);
+    for kmh in [30.0, 50.0, 70.0] {
+        let v = kmh * KMH;
+        let truth = full.cfg.a + full.cfg.b * v + full.cfg.c * v * v;
+        let got = dw.force_model.cr(v).unwrap();
+        let apparent = cr_band(&dwo.force_model, &[v], full.cfg.load_n)[0];
+        eprintln!(
+            "Cr({kmh}) = {:.5e} ± {:.2e} (truth {truth:.5e}, {:+.3} %); without calibration \
+             {:.5e} ± {:.2e}",
+            got.value,
+            got.std_error,
+            (got.value / truth - 1.0) * 100.0,
+            apparent.value,
+            apparent.std_error
+        );
+        assert!((got.value / truth - 1.0).abs() < 0.005);
+        assert!((got.value - truth).abs() < 3.0 * got.std_error);
+        assert!(got.std_error > apparent.std_error);
+        assert!(apparent.value > 1.1 * truth);
+    }
+    let (a, se_a) = value(&with, "a");
+    assert!((a - full.cfg.a).abs() < 3.0 * se_a);
+    assert!(with.parameter("p0").is_none());
+    // ISO value: C3 LI 156 → 60 km/h; 2 m drum and 25 °C need no correction.
+    let iso = dw.iso.as_ref().unwrap();
+    let v = 60.0 * KMH;
+    let truth = full.cfg.a + full.cfg.b * v + full.cfg.c * v * v;
+    assert!((iso.reference_speed_kmh - 60.0).abs() < 1e-12);
+    assert!(iso.within_measured_range && iso.temperature_corrected && iso.parasitic_subtracted);
+    assert!((iso.cr / truth - 1.0).abs() < 0.005);
+    assert!((iso.cr_n_per_kn - 5.3).abs() < 1e-9, "{}", iso.cr_n_per_kn);
+    assert_eq!(iso.label_class, LabelClass::C);
+}
+
+#[test]
+fn iso_value_applies_temperature_and_drum_corrections() {
+    let s = sim(full_load(), 7200.0, 111);
+    let small_drum = DrumRig {
+        drum_radius_m: 0.854,
+        ..rig()
+    };
+    let opts = DrumOptions {
+        tyre: Some(TyreInfo {
+            class: TyreClass::C3,
+            load_index: 156,
+        }),
+        ambient_c: Some(28.0),
+        parasitic: false,
+        ..DrumOptions::default()
+    };
+    let r = fit_drum(&runs(std::slice::from_ref(&s)), &small_drum, &opts).unwrap();
+    assert!(r.has_warning(WarningCode::ParasiticNotModelled));
+    let iso = details(&r).iso.clone().unwrap();
+    let want = iso.cr_measured
+        * (1.0 + 0.006 * 3.0)
+        * (0.854f64 / 1.0 * (1.0 + 0.52) / (0.854 + 0.52)).sqrt();
+    assert!((iso.cr - want).abs() < 1e-12);
+    let r = fit_drum(
+        &runs(std::slice::from_ref(&s)),
+        &small_drum,
+        &DrumOptions {
+            ambient_c: Some(35.0),
+            ..opts
+        },
+    )
+    .unwrap();
+    assert!(r.has_warning(WarningCode::TemperatureNotCorrected));
+    assert!(!details(&r).iso.as_ref().unwrap().temperature_corrected);
+}
+
+#[test]
+fn bad_inputs_are_reasons_not_panics() {
+    let t = [0.0, 1.0, 2.0];
+    let v = [10.0, 9.0, 8.0];
+    let err = fit_drum(
+        &[CoastdownRun::new(&t, &v, 1000.0)],
+        &rig(),
+        &DrumOptions::default(),
+    )
+    .unwrap_err();
+    assert_eq!(err.reasons[0].code, WarningCode::RunTooShort);
+    let t: Vec<f64> = (0..20).map(f64::from).collect();
+    let up: Vec<f64> = (0..20).map(|i| 5.0 + f64::from(i)).collect();
+    let err = fit_drum(
+        &[CoastdownRun::new(&t, &up, 1000.0)],
+        &rig(),
+        &DrumOptions::default(),
+    )
+    .unwrap_err();
+    assert_eq!(err.reasons[0].code, WarningCode::NoDeceleration);
+    assert!(fit_drum(&[], &rig(), &DrumOptions::default()).is_err());
+    let bad_rig = DrumRig {
+        drum_radius_m: -1.0,
+        ..rig()
+    };
+    let down: Vec<f64> = (0..20).map(|i| 25.0 - f64::from(i)).collect();
+    assert!(
+        fit_drum(
+            &[CoastdownRun::new(&t, &down, 1000.0)],
+            &bad_rig,
+            &DrumOptions::default()
+        )
+        .is_err()
+    );
+    let err = fit_vehicle(
+        &[CoastdownRun::new(&t, &down, 0.0)],
+        &VehicleRig {
+            mass_kg: f64::NAN,
+            rotating_mass_kg: None,
+        },
+        &VehicleOptions::default(),
+    )
+    .unwrap_err();
+    assert_eq!(err.reasons[0].code, WarningCode::InvalidRig);
+}
+
+#[test]
+fn report_serialises_as_a_coastdown_variant() {
+    let s = sim(full_load(), 3600.0, 121);
+    let r = fit_drum(
+        &runs(std::slice::from_ref(&s)),
+        &rig(),
+        &DrumOptions::default(),
+    )
+    .unwrap();
+    let json = serde_json::to_value(&r).unwrap();
+    assert!(json["details"]["coastdown"]["force_curves"].is_array());
+    if std::env::var_os("PRINT_REPORT").is_some() {
+        eprintln!("{}", serde_json::to_string_pretty(&json).unwrap());
+    }
+    assert_eq!(json["model"], "drum_coastdown");
+    assert!(
+        json["parameters"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|p| p["name"] == "f0")
+    );
+}
+
+/// Fit times (test profile, opt-level 2): four-run drum fit with τ profiling
+/// (10 Hz, ~4 × 80 s) and one 100 Hz vehicle run.
+#[test]
+#[ignore]
+fn fit_timing() {
+    let z = full_load();
+    let sims = [
+        sim(z, 0.0, 21),
+        sim(0.6 * z, 600.0, 22),
+        sim(z, 3000.0, 23),
+        sim(1000.0, 3600.0, 24),
+    ];
+    // The issue's benchmark: 4 × 80 s at 10 Hz (each run cut to its first 80 s).
+    let rs: Vec<CoastdownRun<'_>> = runs(&sims)
+        .into_iter()
+        .map(|r| CoastdownRun {
+            time_s: &r.time_s[..r.time_s.len().min(801)],
+            speed_m_s: &r.speed_m_s[..r.speed_m_s.len().min(801)],
+            ..r
+        })
+        .collect();
+    let cut: usize = rs.iter().map(|r| r.time_s.len()).sum();
+    let opts = transient_options();
+    let n = 20;
+    let t0 = std::time::Instant::now();
+    for _ in 0..n {
+        let r = fit_drum(&rs, &rig(), &opts).unwrap();
+        assert!(r.parameter("tau_s").is_some());
+        std::hint::black_box(r);
+    }
+    let drum_ms = t0.elapsed().as_secs_f64() * 1e3 / n as f64;
+    let full = runs(&sims);
+    let t0 = std::time::Instant::now();
+    for _ in 0..n {
+        std::hint::black_box(fit_drum(&full, &rig(), &opts).unwrap());
+    }
+    let full_ms = t0.elapsed().as_secs_f64() * 1e3 / n as f64;
+    let samples: usize = sims.iter().map(|s| s.trace.time_s.len()).sum();
+    eprintln!("whole four-run design ({samples} samples): {full_ms:.2} ms");
+    let mut cfg = vehicle(1.5, 0.0, 5);
+    cfg.sampling.sample_rate_hz = 100.0;
+    let tr = simulate_vehicle(&cfg).unwrap();
+    let vr = [CoastdownRun::new(&tr.time_s, &tr.speed_m_s, 0.0)];
+    let t0 = std::time::Instant::now();
+    for _ in 0..n {
+        std::hint::black_box(fit_vehicle(&vr, &vehicle_rig(), &VehicleOptions::default()).unwrap());
+    }
+    let veh_ms = t0.elapsed().as_secs_f64() * 1e3 / n as f64;
+    eprintln!(
+        "drum 4-run τ-profiled fit ({cut} samples, ≤ 80 s each): {drum_ms:.2} ms; vehicle 100 Hz run \
+         ({} samples): {veh_ms:.2} ms",
+        tr.time_s.len()
+    );
+    assert!(drum_ms < 20.0 && veh_ms < 20.0);
+}
+
+/// Standard deviation of z-scores and 95 % coverage over `reps` seeded replicates.
+fn z_stats(z: &[f64]) -> (f64, f64) {
+    let n = z.len() as f64;
+    let sd = (z.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
+    let cover = z.iter().filter(|v| v.abs() < 1.96).count() as f64 / n;
+    (sd, cover)
+}
+
+#[test]
+#[ignore]
+fn coverage_of_vehicle_coefficients() {
+    let mut z: [Vec<f64>; 3] = Default::default();
+    for rep in 0..200u64 {
+        let (traces, grades) = vehicle_pairs(0.0, 0.0, 1000 + 10 * rep);
+        let r = fit_vehicle(
+            &vehicle_runs(&traces, &grades, true),
+            &vehicle_rig(),
+            &VehicleOptions::default(),
+        )
+        .unwrap();
+        for (k, (name, want)) in [("f0", 130.0), ("f1", 0.0), ("f2", 0.40)]
+            .iter()
+            .enumerate()
+        {
+            let (v, se) = value(&r, name);
+            z[k].push((v - want) / se);
+        }
+    }
+    for (k, name) in ["f0", "f1", "f2"].iter().enumerate() {
+        let (sd, cover) = z_stats(&z[k]);
+        eprintln!("{name}: sd(z) {sd:.3}, 95 % coverage {cover:.3}");
+    }
+}
+
+#[test]
+#[ignore]
+fn coverage_of_the_four_run_design() {
+    let z_full = full_load();
+    let names = ["a", "b", "c", "d", "tau_s", "p0", "p1", "p2"];
+    let mut z: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
+    for rep in 0..60u64 {
+        let s0 = 5000 + 10 * rep;
+        let sims = [
+            sim(z_full, 0.0, s0),
+            sim(0.6 * z_full, 600.0, s0 + 1),
+            sim(z_full, 3000.0, s0 + 2),
+            sim(1000.0, 3600.0, s0 + 3),
+        ];
+        let r = fit_drum(&runs(&sims), &rig(), &transient_options()).unwrap();
+        let t = &sims[0].cfg;
+        let truth = [
+            t.a,
+            t.b,
+            t.c,
+            t.d,
+            t.tau_s,
+            t.p0_n,
+            t.p1_n_s_per_m,
+            t.p2_n_s2_per_m2,
+        ];
+        for (k, name) in names.iter().enumerate() {
+            let (v, se) = value(&r, name);
+            z[k].push((v - truth[k]) / se);
+        }
+    }
+    for (k, name) in names.iter().enumerate() {
+        let (sd, cover) = z_stats(&z[k]);
+        eprintln!("{name}: sd(z) {sd:.3}, 95 % coverage {cover:.3}");
+    }
+}
