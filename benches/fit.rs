@@ -38,8 +38,9 @@ fn pendulum(c: &mut Criterion) {
     group.finish();
 }
 
-/// Issue 4: a four-run drum fit with τ profiling (10 Hz, each run cut to its first 80 s) and
-/// one 100 Hz vehicle run.
+/// Issue 4: a four-run drum fit with τ profiling (10 Hz, each run cut to its first 80 s, and
+/// the whole runs) and one 100 Hz vehicle run. The same fits (seeds, options) as the unit
+/// tests of `estimate::coastdown`, whose former timing assertion (< 20 ms) lives here now.
 fn coastdown(c: &mut Criterion) {
     use rrlab::estimate::coastdown::{
         CoastdownRun, DrumOptions, DrumRig, VehicleOptions, VehicleRig, fit_drum, fit_vehicle,
@@ -48,7 +49,7 @@ fn coastdown(c: &mut Criterion) {
         CoastdownSampling, DrumCoastdownSim, VehicleCoastdownSim, simulate_drum, simulate_vehicle,
     };
     let mut group = c.benchmark_group("coastdown_fit");
-    let full = 0.85 * 4000.0 * 9.806_65;
+    let full = 0.85 * 4000.0 * rrlab::estimate::constants::GRAVITY_M_S2;
     let design = [
         (full, 0.0),
         (0.6 * full, 600.0),
@@ -56,9 +57,10 @@ fn coastdown(c: &mut Criterion) {
         (1000.0, 3600.0),
     ];
     let mut traces = Vec::new();
+    let mut whole = Vec::new();
     for (i, (load, warm)) in design.into_iter().enumerate() {
-        let Ok(trace) = simulate_drum(&DrumCoastdownSim::truck_reference(load, warm, i as u64))
-        else {
+        let seed = 21 + i as u64;
+        let Ok(trace) = simulate_drum(&DrumCoastdownSim::truck_reference(load, warm, seed)) else {
             return;
         };
         let keep = trace
@@ -72,14 +74,10 @@ fn coastdown(c: &mut Criterion) {
             load,
             warm,
         ));
+        whole.push((trace.time_s, trace.speed_m_s, load, warm));
     }
-    let runs: Vec<CoastdownRun> = traces
-        .iter()
-        .map(|(t, v, load, warm)| CoastdownRun {
-            t_since_warmup_s: Some(*warm),
-            ..CoastdownRun::new(t, v, *load)
-        })
-        .collect();
+    let runs = to_runs(&traces);
+    let whole_runs = to_runs(&whole);
     let rig = DrumRig {
         drum_radius_m: 1.0,
         drum_inertia_kg_m2: 1000.0,
@@ -88,6 +86,7 @@ fn coastdown(c: &mut Criterion) {
     };
     let options = DrumOptions {
         transient: true,
+        speed_noise_m_s: Some(0.01 / 3.6),
         ..DrumOptions::default()
     };
     eprintln!(
@@ -96,6 +95,13 @@ fn coastdown(c: &mut Criterion) {
     );
     group.bench_function("drum_4_runs_tau_profile", |b| {
         b.iter(|| fit_drum(black_box(&runs), &rig, &options).is_ok())
+    });
+    eprintln!(
+        "drum, whole runs: {} samples in 4 runs",
+        whole_runs.iter().map(|r| r.time_s.len()).sum::<usize>()
+    );
+    group.bench_function("drum_4_runs_whole_tau_profile", |b| {
+        b.iter(|| fit_drum(black_box(&whole_runs), &rig, &options).is_ok())
     });
 
     let mph = 0.447_04;
@@ -112,7 +118,7 @@ fn coastdown(c: &mut Criterion) {
             v_end_m_s: 15.0 * mph,
             sample_rate_hz: 100.0,
             noise_sigma_m_s: 0.05 * mph,
-            seed: 1,
+            seed: 5,
             max_step_s: 1e-3,
             max_duration_s: 3600.0,
         },
@@ -130,6 +136,21 @@ fn coastdown(c: &mut Criterion) {
         b.iter(|| fit_vehicle(black_box(&run), &rig, &VehicleOptions::default()).is_ok())
     });
     group.finish();
+}
+
+/// Runs of `(time, speed, load, time since warm-up)` traces.
+fn to_runs(
+    traces: &[(Vec<f64>, Vec<f64>, f64, f64)],
+) -> Vec<rrlab::estimate::coastdown::CoastdownRun<'_>> {
+    traces
+        .iter()
+        .map(
+            |(t, v, load, warm)| rrlab::estimate::coastdown::CoastdownRun {
+                t_since_warmup_s: Some(*warm),
+                ..rrlab::estimate::coastdown::CoastdownRun::new(t, v, *load)
+            },
+        )
+        .collect()
 }
 
 criterion_group!(benches, pendulum, coastdown);

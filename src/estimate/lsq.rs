@@ -1,4 +1,4 @@
-//! Weighted linear least squares on faer's column-pivoted QR (DESIGN.md §6).
+//! Weighted linear least squares on faer's column-pivoted QR (`docs/statistics.md`).
 //!
 //! Solves `min_β Σ_i w_i (y_i − x_iᵀ β)²` for an `n × p` design `X`:
 //!
@@ -17,12 +17,15 @@
 //!    `C_ij / √(C_ii C_jj)`, leverage `h_i = ‖Q_{i,·}‖²` (diagonal of the hat matrix of
 //!    the weighted problem), lag-1 autocorrelation of the weighted residuals.
 //!
-//! The same core serves the pendulum (§3.3) and the coast-down fits (§4): it knows
+//! The same core serves the pendulum (`docs/pendulum.md`) and the coast-down fits
+//! (`docs/coastdown.md`): it knows
 //! nothing about either.
 
 use faer::linalg::triangular_solve::solve_upper_triangular_in_place;
 use faer::{Mat, MatRef, Par};
 use statrs::distribution::{ContinuousCDF, StudentsT};
+
+use crate::estimate::constants::{CONFIDENCE_95, Z_975};
 
 /// Default relative tolerance on singular values of the scaled design below which a
 /// direction counts as unidentifiable (a condition number above 10¹⁰ is treated as
@@ -102,7 +105,7 @@ impl Default for LsqOptions {
     fn default() -> Self {
         Self {
             rank_tolerance: DEFAULT_RANK_TOLERANCE,
-            confidence: 0.95,
+            confidence: CONFIDENCE_95,
         }
     }
 }
@@ -451,7 +454,7 @@ pub fn weighted_lsq(
 
 /// Residual sums of squares when one extra column is added to a fixed weighted design,
 /// for many candidate columns: the profile of a nonlinear parameter that enters a
-/// single column (the transient time constant τ of DESIGN.md §4.1).
+/// single column (the transient time constant τ of `docs/coastdown.md`).
 ///
 /// With the weighted, column-scaled fixed design `X_w = Q R` (thin QR, Q orthonormal)
 /// and the residual `r = y_w − Q Qᵀ y_w`, adding a column `x` gives
@@ -628,7 +631,7 @@ pub fn student_t_quantile(confidence: f64, dof: usize) -> f64 {
     match StudentsT::new(0.0, 1.0, dof.max(1) as f64) {
         Ok(t) => t.inverse_cdf(0.5 + 0.5 * level),
         // Unreachable for dof ≥ 1; the normal 97.5 % point keeps the contract "no panic".
-        Err(_) => 1.959_963_984_540_054,
+        Err(_) => Z_975,
     }
 }
 

@@ -1,5 +1,5 @@
 //! Savitzky–Golay smoothing and differentiation, noise and quantisation estimates, and
-//! turning-point detection for pendulum traces (DESIGN.md §3.3 steps 1–2).
+//! turning-point detection for pendulum traces (`docs/pendulum.md`).
 //!
 //! **Savitzky–Golay** (cubic, window `2m + 1` samples, uniform step `dt`): at each sample
 //! the cubic `p(z) = c₀ + c₁z + c₂z² + c₃z³`, `z = j/m`, is fitted by least squares to the
@@ -10,7 +10,7 @@
 //! capped (`max_sg_half_width`). At the first and last `m` samples the polynomial of the
 //! first / last full window is evaluated off-centre (`u ≠ 0`) instead of padding.
 //!
-//! **Turning points** (§3.3 step 2): the release angle θ₀ is a robust mean of the static
+//! **Turning points** (`docs/pendulum.md`): the release angle θ₀ is a robust mean of the static
 //! samples before release; reversals are extremes of the smoothed angle confirmed by
 //! hysteresis — the angle must come back from the running extreme by more than a motion
 //! threshold (a multiple of the noise) and at least `min_spacing_fraction · T` after the
@@ -233,7 +233,7 @@ pub fn quantisation_step(x: &[f64]) -> Option<f64> {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct TurningPointOptions {
-    /// SG window length as a fraction of the period (§3.3: about T/20).
+    /// SG window length as a fraction of the period (`docs/pendulum.md`: about T/20).
     pub sg_window_fraction: f64,
     /// Minimum spacing between turning points as a fraction of the period (T/4).
     pub min_spacing_fraction: f64,
@@ -339,8 +339,10 @@ pub fn interquartile_mean(values: &[f64]) -> Option<f64> {
 
 /// Solves the symmetric positive-definite `N × N` system `g x = b` by Cholesky;
 /// `None` when `g` is not numerically positive definite. Also returns `(g⁻¹)₀₀`.
-// Index loops mirror the textbook Cholesky recurrences.
-#[allow(clippy::needless_range_loop)]
+#[expect(
+    clippy::needless_range_loop,
+    reason = "index loops mirror the textbook Cholesky recurrences"
+)]
 fn solve_spd<const N: usize>(g: &[[f64; N]; N], b: &[f64; N]) -> Option<([f64; N], f64)> {
     let mut l = [[0.0; N]; N];
     for i in 0..N {
@@ -759,7 +761,7 @@ mod tests {
 
     #[test]
     fn sg_derivative_of_a_sine_is_accurate() {
-        // Window T/20 as in §3.3: the cubic's truncation error is O((ωh)⁴).
+        // Window T/20 as in `docs/pendulum.md`: the cubic's truncation error is O((ωh)⁴).
         let (dt, w) = (0.002, 2.0 * std::f64::consts::PI / 1.6);
         let x: Vec<f64> = (0..2000).map(|i| (w * i as f64 * dt).sin()).collect();
         let m = 20; // 41 samples ≈ T/20 at 500 Hz.

@@ -1,4 +1,4 @@
-//! Standards layer (DESIGN.md §5; ISO 28580, Regulation (EU) 2020/740).
+//! Standards layer (`docs/standards.md`; ISO 28580:2018, Regulation (EU) 2020/740).
 //!
 //! - Cr in N/kN: `Cr_N/kN = 1000 · Cr`, reported rounded to 0.1.
 //! - Temperature correction to 25 °C, valid for 20–30 °C ambient only:
@@ -17,6 +17,8 @@
 
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
+
+use crate::estimate::units::Cr;
 
 /// Tyre class, shared with the register.
 pub use crate::domain::TyreClass;
@@ -54,7 +56,7 @@ pub enum StandardsError {
 
 /// Cr (dimensionless) in N/kN, unrounded.
 pub fn cr_to_n_per_kn(cr: f64) -> f64 {
-    1000.0 * cr
+    Cr(cr).n_per_kn()
 }
 
 /// Cr in N/kN rounded to 0.1 as labs report it.
@@ -62,7 +64,7 @@ pub fn cr_n_per_kn_rounded(cr: f64) -> f64 {
     (cr_to_n_per_kn(cr) * 10.0).round() / 10.0
 }
 
-/// Temperature coefficient K of §5 for a class and load index, 1/°C.
+/// Temperature coefficient K (`docs/standards.md`) for a class and load index, 1/°C.
 pub fn temperature_coefficient(class: TyreClass, load_index: u32) -> f64 {
     match class {
         TyreClass::C1 => 0.008,

@@ -1,4 +1,4 @@
-//! Summaries of repeated runs (DESIGN.md §6; ISO 28580 repeatability): the inverse-variance
+//! Summaries of repeated runs (`docs/statistics.md`; ISO 28580 repeatability): the inverse-variance
 //! weighted mean of a coefficient over runs, its standard error, the between-run standard
 //! deviation, and the difference of two such means.
 //!
@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::domain::TyreClass;
+use crate::estimate::constants::Z_975;
 
 /// The summary of one coefficient over repeated runs, in N/kN.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -50,9 +51,6 @@ pub fn repeatability_target_n_per_kn(class: TyreClass) -> f64 {
         TyreClass::C3 => 0.06,
     }
 }
-
-/// Two-sided 95 % normal quantile.
-const Z95: f64 = 1.959_963_984_540_054;
 
 /// The sums a summary needs, so a database can aggregate them without sending every run:
 /// `n`, `Σw`, `Σwx`, `Σx`, `Σx²` with `w = 1/s²` (x and s in N/kN).
@@ -116,7 +114,7 @@ pub fn summarise_totals(t: &RunTotals, class: TyreClass) -> Option<RunSummary> {
         internal_std_error_n_per_kn: internal,
         between_run_sd_n_per_kn: between,
         std_error_n_per_kn: se,
-        ci95_n_per_kn: [mean - Z95 * se, mean + Z95 * se],
+        ci95_n_per_kn: [mean - Z_975 * se, mean + Z_975 * se],
         repeatability_target_n_per_kn: target,
         meets_repeatability_target: between.map(|sd| sd <= target),
     })
@@ -139,7 +137,7 @@ pub struct Difference {
 pub fn difference(a: &RunSummary, b: &RunSummary) -> Difference {
     let d = a.weighted_mean_n_per_kn - b.weighted_mean_n_per_kn;
     let se = a.std_error_n_per_kn.hypot(b.std_error_n_per_kn);
-    let ci = [d - Z95 * se, d + Z95 * se];
+    let ci = [d - Z_975 * se, d + Z_975 * se];
     Difference {
         difference_n_per_kn: d,
         std_error_n_per_kn: se,

@@ -580,74 +580,63 @@ fn report_serialises_as_a_coastdown_variant() {
     );
 }
 
-/// Fit times (test profile, opt-level 2): four-run drum fit with τ profiling
-/// (10 Hz, ~4 × 80 s) and one 100 Hz vehicle run.
-#[test]
-#[ignore]
-fn fit_timing() {
-    let z = full_load();
-    let sims = [
-        sim(z, 0.0, 21),
-        sim(0.6 * z, 600.0, 22),
-        sim(z, 3000.0, 23),
-        sim(1000.0, 3600.0, 24),
-    ];
-    // The issue's benchmark: 4 × 80 s at 10 Hz (each run cut to its first 80 s).
-    let rs: Vec<CoastdownRun<'_>> = runs(&sims)
-        .into_iter()
-        .map(|r| CoastdownRun {
-            time_s: &r.time_s[..r.time_s.len().min(801)],
-            speed_m_s: &r.speed_m_s[..r.speed_m_s.len().min(801)],
-            ..r
-        })
-        .collect();
-    let cut: usize = rs.iter().map(|r| r.time_s.len()).sum();
-    let opts = transient_options();
-    let n = 20;
-    let t0 = std::time::Instant::now();
-    for _ in 0..n {
-        let r = fit_drum(&rs, &rig(), &opts).unwrap();
-        assert!(r.parameter("tau_s").is_some());
-        std::hint::black_box(r);
-    }
-    let drum_ms = t0.elapsed().as_secs_f64() * 1e3 / n as f64;
-    let full = runs(&sims);
-    let t0 = std::time::Instant::now();
-    for _ in 0..n {
-        std::hint::black_box(fit_drum(&full, &rig(), &opts).unwrap());
-    }
-    let full_ms = t0.elapsed().as_secs_f64() * 1e3 / n as f64;
-    let samples: usize = sims.iter().map(|s| s.trace.time_s.len()).sum();
-    eprintln!("whole four-run design ({samples} samples): {full_ms:.2} ms");
-    let mut cfg = vehicle(1.5, 0.0, 5);
-    cfg.sampling.sample_rate_hz = 100.0;
-    let tr = simulate_vehicle(&cfg).unwrap();
-    let vr = [CoastdownRun::new(&tr.time_s, &tr.speed_m_s, 0.0)];
-    let t0 = std::time::Instant::now();
-    for _ in 0..n {
-        std::hint::black_box(fit_vehicle(&vr, &vehicle_rig(), &VehicleOptions::default()).unwrap());
-    }
-    let veh_ms = t0.elapsed().as_secs_f64() * 1e3 / n as f64;
-    eprintln!(
-        "drum 4-run τ-profiled fit ({cut} samples, ≤ 80 s each): {drum_ms:.2} ms; vehicle 100 Hz run \
-         ({} samples): {veh_ms:.2} ms",
-        tr.time_s.len()
-    );
-    assert!(drum_ms < 20.0 && veh_ms < 20.0);
+/// Empirical coverage of the reported 95 % intervals over seeded replicates.
+///
+/// Each replicate's interval `ci95` either contains the truth or not: the count is
+/// Binomial(N, 0.95) when the intervals are right, with standard error
+/// `√(0.95 · 0.05 / N)`. A coverage within ±3 of those standard errors of 0.95 passes
+/// (a false alarm about 3 times in 1000 per parameter).
+struct Coverage {
+    name: &'static str,
+    hits: usize,
+    z: Vec<f64>,
 }
 
-/// Standard deviation of z-scores and 95 % coverage over `reps` seeded replicates.
-fn z_stats(z: &[f64]) -> (f64, f64) {
-    let n = z.len() as f64;
-    let sd = (z.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
-    let cover = z.iter().filter(|v| v.abs() < 1.96).count() as f64 / n;
-    (sd, cover)
+impl Coverage {
+    fn new(name: &'static str) -> Self {
+        Self {
+            name,
+            hits: 0,
+            z: Vec::new(),
+        }
+    }
+
+    fn add(&mut self, r: &FitReport, truth: f64) {
+        let p = r
+            .parameter(self.name)
+            .unwrap_or_else(|| panic!("{} missing; warnings {:?}", self.name, r.warnings));
+        if p.ci95[0] <= truth && truth <= p.ci95[1] {
+            self.hits += 1;
+        }
+        self.z.push((p.value - truth) / p.std_error);
+    }
+
+    /// Asserts `|coverage − 0.95| ≤ 3 √(0.95 · 0.05 / N)`.
+    fn check(&self) {
+        let n = self.z.len() as f64;
+        let cover = self.hits as f64 / n;
+        let tolerance = 3.0 * (0.95 * 0.05 / n).sqrt();
+        let sd = (self.z.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
+        eprintln!(
+            "{}: 95 % coverage {cover:.3} ({}/{n}), sd(z) {sd:.3}",
+            self.name, self.hits
+        );
+        assert!(
+            (cover - 0.95).abs() <= tolerance,
+            "{}: coverage {cover:.3} is not within {tolerance:.3} of 0.95",
+            self.name
+        );
+    }
 }
 
+/// N = 200 campaigns of four vehicle runs (seeds 1000 + 10 k): the binomial standard error
+/// of the coverage is √(0.95 · 0.05 / 200) = 0.0154, so each of f0, f1, f2 must cover its
+/// truth in 0.904–0.996 of the campaigns.
 #[test]
-#[ignore]
+#[ignore = "slow: run with `cargo test --lib -- --ignored coverage_of_vehicle_coefficients`"]
 fn coverage_of_vehicle_coefficients() {
-    let mut z: [Vec<f64>; 3] = Default::default();
+    let truth = [("f0", 130.0), ("f1", 0.0), ("f2", 0.40)];
+    let mut cov: Vec<Coverage> = truth.iter().map(|(n, _)| Coverage::new(n)).collect();
     for rep in 0..200u64 {
         let (traces, grades) = vehicle_pairs(0.0, 0.0, 1000 + 10 * rep);
         let r = fit_vehicle(
@@ -656,26 +645,22 @@ fn coverage_of_vehicle_coefficients() {
             &VehicleOptions::default(),
         )
         .unwrap();
-        for (k, (name, want)) in [("f0", 130.0), ("f1", 0.0), ("f2", 0.40)]
-            .iter()
-            .enumerate()
-        {
-            let (v, se) = value(&r, name);
-            z[k].push((v - want) / se);
+        for (c, (_, want)) in cov.iter_mut().zip(truth) {
+            c.add(&r, want);
         }
     }
-    for (k, name) in ["f0", "f1", "f2"].iter().enumerate() {
-        let (sd, cover) = z_stats(&z[k]);
-        eprintln!("{name}: sd(z) {sd:.3}, 95 % coverage {cover:.3}");
-    }
+    cov.iter().for_each(Coverage::check);
 }
 
+/// N = 60 seeded four-run drum designs (seeds 5000 + 10 k): the binomial standard error is
+/// √(0.95 · 0.05 / 60) = 0.0281, so every parameter (τ by its profile interval) must cover
+/// its truth in at least 0.866 of the designs (the upper bound 1.034 cannot fail).
 #[test]
-#[ignore]
+#[ignore = "slow: run with `cargo test --lib -- --ignored coverage_of_the_four_run_design`"]
 fn coverage_of_the_four_run_design() {
     let z_full = full_load();
     let names = ["a", "b", "c", "d", "tau_s", "p0", "p1", "p2"];
-    let mut z: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
+    let mut cov: Vec<Coverage> = names.iter().map(|n| Coverage::new(n)).collect();
     for rep in 0..60u64 {
         let s0 = 5000 + 10 * rep;
         let sims = [
@@ -696,13 +681,9 @@ fn coverage_of_the_four_run_design() {
             t.p1_n_s_per_m,
             t.p2_n_s2_per_m2,
         ];
-        for (k, name) in names.iter().enumerate() {
-            let (v, se) = value(&r, name);
-            z[k].push((v - truth[k]) / se);
+        for (c, want) in cov.iter_mut().zip(truth) {
+            c.add(&r, want);
         }
     }
-    for (k, name) in names.iter().enumerate() {
-        let (sd, cover) = z_stats(&z[k]);
-        eprintln!("{name}: sd(z) {sd:.3}, 95 % coverage {cover:.3}");
-    }
+    cov.iter().for_each(Coverage::check);
 }
