@@ -246,101 +246,19 @@ pub fn weighted_lsq(
 ) -> Result<LsqFit, LsqError> {
     let n = design.nrows();
     let p = design.ncols();
-    if y.len() != n || names.len() != p || weights.is_some_and(|w| w.len() != n) {
-        return Err(LsqError::ShapeMismatch {
-            detail: format!(
-                "design {n}×{p}, {} observations, {} names, {} weights",
-                y.len(),
-                names.len(),
-                weights.map_or(n, <[f64]>::len)
-            ),
-        });
-    }
-    if p == 0 || n < p + 1 {
-        return Err(LsqError::TooFewRows {
-            n_rows: n,
-            n_columns: p,
-            needed: p + 1,
-        });
-    }
-    for i in 0..n {
-        if !y[i].is_finite() {
-            return Err(LsqError::NonFinite {
-                what: "y",
-                index: i,
-            });
-        }
-        if let Some(w) = weights
-            && (!w[i].is_finite() || w[i] < 0.0)
-        {
-            return Err(LsqError::NonFinite {
-                what: "weights",
-                index: i,
-            });
-        }
-        for j in 0..p {
-            if !design[(i, j)].is_finite() {
-                return Err(LsqError::NonFinite {
-                    what: "design",
-                    index: i,
-                });
-            }
-        }
-    }
+    check_inputs(design, y, weights, names)?;
 
     let sqrt_w: Vec<f64> = match weights {
         Some(w) => w.iter().map(|v| v.sqrt()).collect(),
         None => vec![1.0; n],
     };
-    // Weighted design, then unit-norm columns. A zero column gets scale 1 so that it
-    // shows up as a zero singular value (rank deficiency) instead of a division by 0.
-    let mut xs = Mat::from_fn(n, p, |i, j| design[(i, j)] * sqrt_w[i]);
-    let mut scale = vec![1.0; p];
-    let mut zero_columns = Vec::new();
-    for (j, s) in scale.iter_mut().enumerate() {
-        let norm = xs.col(j).norm_l2();
-        if norm > 0.0 && norm.is_finite() {
-            *s = 1.0 / norm;
-            for i in 0..n {
-                xs[(i, j)] *= *s;
-            }
-        } else {
-            zero_columns.push(j);
-        }
-    }
-    // A column that is identically zero (after weighting) carries no information at all.
-    if !zero_columns.is_empty() {
-        return Err(LsqError::RankDeficient {
-            rank: p - zero_columns.len(),
-            n_columns: p,
-            dependent: zero_columns.iter().map(|&j| names[j].clone()).collect(),
-            dependent_indices: zero_columns,
-            condition_number: f64::INFINITY,
-        });
-    }
+    let (xs, scale) = scaled_design(design, &sqrt_w, names)?;
     let yw: Vec<f64> = (0..n).map(|i| y[i] * sqrt_w[i]).collect();
 
     let qr = xs.as_ref().col_piv_qr();
     let r_full = qr.thin_R();
     let r = Mat::from_fn(p, p, |i, j| if i <= j { r_full[(i, j)] } else { 0.0 });
-    // Singular values of R equal those of X_s (Q has orthonormal columns): a p×p SVD.
-    // Should the SVD not converge, the pivoted diagonal |R_ii| (non-increasing) is the
-    // fallback estimate; it under-states the condition number but never hides a zero.
-    let sv = match r.as_ref().singular_values() {
-        Ok(sv) if sv.iter().all(|v| v.is_finite()) => sv,
-        _ => (0..p).map(|k| r[(k, k)].abs()).collect(),
-    };
-    let s_max = sv.iter().copied().fold(0.0, f64::max);
-    let s_min = sv.iter().copied().fold(f64::INFINITY, f64::min);
-    let condition_number = if s_min > 0.0 {
-        s_max / s_min
-    } else {
-        f64::INFINITY
-    };
-    let rank = sv
-        .iter()
-        .filter(|&&s| s > options.rank_tolerance * s_max)
-        .count();
+    let (condition_number, rank) = condition_and_rank(&r, options.rank_tolerance);
     let (perm_fwd, _) = qr.P().arrays();
     if rank < p {
         // Pivoted QR moves the columns it could not use to the end: those past the
@@ -385,14 +303,7 @@ pub fn weighted_lsq(
     let dof = n - p;
     let sigma2 = rss / dof as f64;
 
-    let mut covariance = vec![vec![0.0; p]; p];
-    for a in 0..p {
-        for b in 0..p {
-            let c: f64 = (a.max(b)..p).map(|k| r_inv[(a, k)] * r_inv[(b, k)]).sum();
-            let (ja, jb) = (perm_fwd[a], perm_fwd[b]);
-            covariance[ja][jb] = sigma2 * c * scale[ja] * scale[jb];
-        }
-    }
+    let covariance = covariance_from_r_inv(&r_inv, perm_fwd, &scale, sigma2);
     let std_errors: Vec<f64> = (0..p).map(|j| covariance[j][j].max(0.0).sqrt()).collect();
     let correlation = correlation_from_covariance(&covariance);
 
@@ -408,24 +319,8 @@ pub fn weighted_lsq(
         .map(|i| (0..p).map(|j| q[(i, j)] * q[(i, j)]).sum())
         .collect();
 
-    let w_sum: f64 = sqrt_w.iter().map(|s| s * s).sum();
-    let r_squared = if w_sum > 0.0 {
-        let mean = (0..n).map(|i| sqrt_w[i] * sqrt_w[i] * y[i]).sum::<f64>() / w_sum;
-        let tss: f64 = (0..n)
-            .map(|i| sqrt_w[i] * sqrt_w[i] * (y[i] - mean).powi(2))
-            .sum();
-        if tss > 0.0 { 1.0 - rss / tss } else { 0.0 }
-    } else {
-        0.0
-    };
-    let lag1_autocorrelation = if rss > 0.0 {
-        (1..n)
-            .map(|i| residuals[i] * sqrt_w[i] * residuals[i - 1] * sqrt_w[i - 1])
-            .sum::<f64>()
-            / rss
-    } else {
-        0.0
-    };
+    let r_squared = weighted_r_squared(y, &sqrt_w, rss);
+    let lag1_autocorrelation = lag1_autocorrelation(&residuals, &sqrt_w, rss);
     let rmse = (residuals.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
 
     Ok(LsqFit {
@@ -450,6 +345,164 @@ pub fn weighted_lsq(
         n_observations: n,
         dof,
     })
+}
+
+/// Rejects inconsistent shapes, too few rows and non-finite or negative inputs.
+fn check_inputs(
+    design: MatRef<'_, f64>,
+    y: &[f64],
+    weights: Option<&[f64]>,
+    names: &[String],
+) -> Result<(), LsqError> {
+    let n = design.nrows();
+    let p = design.ncols();
+    if y.len() != n || names.len() != p || weights.is_some_and(|w| w.len() != n) {
+        return Err(LsqError::ShapeMismatch {
+            detail: format!(
+                "design {n}×{p}, {} observations, {} names, {} weights",
+                y.len(),
+                names.len(),
+                weights.map_or(n, <[f64]>::len)
+            ),
+        });
+    }
+    if p == 0 || n < p + 1 {
+        return Err(LsqError::TooFewRows {
+            n_rows: n,
+            n_columns: p,
+            needed: p + 1,
+        });
+    }
+    for i in 0..n {
+        if !y[i].is_finite() {
+            return Err(LsqError::NonFinite {
+                what: "y",
+                index: i,
+            });
+        }
+        if let Some(w) = weights
+            && (!w[i].is_finite() || w[i] < 0.0)
+        {
+            return Err(LsqError::NonFinite {
+                what: "weights",
+                index: i,
+            });
+        }
+        for j in 0..p {
+            if !design[(i, j)].is_finite() {
+                return Err(LsqError::NonFinite {
+                    what: "design",
+                    index: i,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The weighted design `X_w` with unit-norm columns, and the scales `D` (1/‖X_w e_j‖).
+/// A zero column is refused as rank deficient: it carries no information at all.
+fn scaled_design(
+    design: MatRef<'_, f64>,
+    sqrt_w: &[f64],
+    names: &[String],
+) -> Result<(Mat<f64>, Vec<f64>), LsqError> {
+    let (n, p) = (design.nrows(), design.ncols());
+    // Weighted design, then unit-norm columns. A zero column gets scale 1 so that it
+    // shows up as a zero singular value (rank deficiency) instead of a division by 0.
+    let mut xs = Mat::from_fn(n, p, |i, j| design[(i, j)] * sqrt_w[i]);
+    let mut scale = vec![1.0; p];
+    let mut zero_columns = Vec::new();
+    for (j, s) in scale.iter_mut().enumerate() {
+        let norm = xs.col(j).norm_l2();
+        if norm > 0.0 && norm.is_finite() {
+            *s = 1.0 / norm;
+            for i in 0..n {
+                xs[(i, j)] *= *s;
+            }
+        } else {
+            zero_columns.push(j);
+        }
+    }
+    // A column that is identically zero (after weighting) carries no information at all.
+    if !zero_columns.is_empty() {
+        return Err(LsqError::RankDeficient {
+            rank: p - zero_columns.len(),
+            n_columns: p,
+            dependent: zero_columns.iter().map(|&j| names[j].clone()).collect(),
+            dependent_indices: zero_columns,
+            condition_number: f64::INFINITY,
+        });
+    }
+    Ok((xs, scale))
+}
+
+/// Condition number and numerical rank of the scaled design from the singular values of R.
+fn condition_and_rank(r: &Mat<f64>, rank_tolerance: f64) -> (f64, usize) {
+    let p = r.ncols();
+    // Singular values of R equal those of X_s (Q has orthonormal columns): a p×p SVD.
+    // Should the SVD not converge, the pivoted diagonal |R_ii| (non-increasing) is the
+    // fallback estimate; it under-states the condition number but never hides a zero.
+    let sv = match r.as_ref().singular_values() {
+        Ok(sv) if sv.iter().all(|v| v.is_finite()) => sv,
+        _ => (0..p).map(|k| r[(k, k)].abs()).collect(),
+    };
+    let s_max = sv.iter().copied().fold(0.0, f64::max);
+    let s_min = sv.iter().copied().fold(f64::INFINITY, f64::min);
+    let condition_number = if s_min > 0.0 {
+        s_max / s_min
+    } else {
+        f64::INFINITY
+    };
+    let rank = sv.iter().filter(|&&s| s > rank_tolerance * s_max).count();
+    (condition_number, rank)
+}
+
+/// `Cov(β) = s² D P (R⁻¹ R⁻ᵀ) Pᵀ D` in the original column order.
+fn covariance_from_r_inv(
+    r_inv: &Mat<f64>,
+    perm_fwd: &[usize],
+    scale: &[f64],
+    sigma2: f64,
+) -> Vec<Vec<f64>> {
+    let p = scale.len();
+    let mut covariance = vec![vec![0.0; p]; p];
+    for a in 0..p {
+        for b in 0..p {
+            let c: f64 = (a.max(b)..p).map(|k| r_inv[(a, k)] * r_inv[(b, k)]).sum();
+            let (ja, jb) = (perm_fwd[a], perm_fwd[b]);
+            covariance[ja][jb] = sigma2 * c * scale[ja] * scale[jb];
+        }
+    }
+    covariance
+}
+
+/// Weighted R² `1 − RSS_w / TSS_w` (0 when undefined).
+fn weighted_r_squared(y: &[f64], sqrt_w: &[f64], rss: f64) -> f64 {
+    let n = y.len();
+    let w_sum: f64 = sqrt_w.iter().map(|s| s * s).sum();
+    if w_sum > 0.0 {
+        let mean = (0..n).map(|i| sqrt_w[i] * sqrt_w[i] * y[i]).sum::<f64>() / w_sum;
+        let tss: f64 = (0..n)
+            .map(|i| sqrt_w[i] * sqrt_w[i] * (y[i] - mean).powi(2))
+            .sum();
+        if tss > 0.0 { 1.0 - rss / tss } else { 0.0 }
+    } else {
+        0.0
+    }
+}
+
+/// Lag-1 autocorrelation of the weighted residuals (0 when the residuals vanish).
+fn lag1_autocorrelation(residuals: &[f64], sqrt_w: &[f64], rss: f64) -> f64 {
+    let n = residuals.len();
+    if rss > 0.0 {
+        (1..n)
+            .map(|i| residuals[i] * sqrt_w[i] * residuals[i - 1] * sqrt_w[i - 1])
+            .sum::<f64>()
+            / rss
+    } else {
+        0.0
+    }
 }
 
 /// Residual sums of squares when one extra column is added to a fixed weighted design,
