@@ -476,18 +476,14 @@ fn refine_reversal(
     Some((tc + tk, angle, var_a))
 }
 
-/// Detects the release, the reversals and the final stick of a pendulum trace.
-///
-/// `t` (s) and `theta` (rad) are sorted, finite and of equal length; `period_s` is the
-/// expected period (from the rig), which sets the SG window, the minimum spacing and
-/// the parabola window; `noise_sigma_rad` overrides the noise estimate.
-pub fn find_turning_points(
+/// Rejects mismatched lengths, too few samples, a non-increasing time and invalid options;
+/// the time span otherwise.
+fn check_inputs(
     t: &[f64],
     theta: &[f64],
     period_s: f64,
-    noise_sigma_rad: Option<f64>,
     options: &TurningPointOptions,
-) -> Result<TurningPointAnalysis, SignalError> {
+) -> Result<f64, SignalError> {
     let n = theta.len();
     if t.len() != n {
         return Err(SignalError::LengthMismatch {
@@ -522,26 +518,91 @@ pub fn find_turning_points(
             return Err(SignalError::Invalid(format!("{name} = {v}")));
         }
     }
-    let dt = span / (n - 1) as f64;
-    let samples_per_period = period_s / dt;
-    let m = ((options.sg_window_fraction * samples_per_period / 2.0).round() as usize)
-        .clamp(2, options.max_sg_half_width.max(2));
-    let sg = savitzky_golay(theta, m, dt)?;
-    let m = sg.half_width;
-    let q = quantisation_step(theta);
-    let q_floor = q.map_or(0.0, |q| q / 12f64.sqrt());
-    let (sigma, noise_estimated) = match noise_sigma_rad {
-        Some(s) if s.is_finite() && s > 0.0 => (s, false),
-        _ => (noise_from_residual(theta, &sg).max(q_floor), true),
-    };
-    // Motion must exceed the noise by a wide margin, and a few quantisation steps.
-    let threshold = (options.motion_threshold_sigmas * sigma)
-        .max(4.0 * q.unwrap_or(0.0))
-        .max(1e-12);
-    let s = &sg.smooth;
+    Ok(span)
+}
 
-    // Release: first clear departure from the starting angle, then back to where the
-    // smoothed angle was still within the noise of it.
+/// Reversals by hysteresis on the smoothed angle `s`: an extreme is confirmed once the
+/// angle has come back by more than `threshold`, at least `min_spacing` after the last.
+fn reversal_candidates(
+    s: &[f64],
+    t: &[f64],
+    release: usize,
+    first_dir: f64,
+    threshold: f64,
+    min_spacing: f64,
+) -> Vec<usize> {
+    let mut dir = first_dir;
+    let mut ext = s[release];
+    let mut ext_idx = release;
+    let mut last_time = t[release];
+    let mut candidates = Vec::new();
+    for (i, &v) in s.iter().enumerate().skip(release + 1) {
+        if dir * (v - ext) > 0.0 {
+            ext = v;
+            ext_idx = i;
+        } else if dir * (ext - v) > threshold && t[ext_idx] - last_time >= min_spacing {
+            candidates.push(ext_idx);
+            last_time = t[ext_idx];
+            dir = -dir;
+            ext = v;
+            ext_idx = i;
+        }
+    }
+    candidates
+}
+
+/// Whether the raw angle stays at its extreme near reversal `idx` for longer than `half`
+/// samples (clipping: a quantised peak lingers far shorter).
+fn lingers_at_extreme(theta: &[f64], s: &[f64], idx: usize, half: usize) -> bool {
+    let n = theta.len();
+    // Clipping: a run of identical raw samples at the extreme lasting longer than
+    // half the parabola window (a quantised peak lingers far shorter).
+    let lo = idx.saturating_sub(half);
+    let hi = (idx + half).min(n - 1);
+    let window = &theta[lo..=hi];
+    let peak = if s[idx] > s[lo] {
+        window.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+    } else {
+        window.iter().copied().fold(f64::INFINITY, f64::min)
+    };
+    let tol = 1e-12 * peak.abs().max(1.0);
+    let mut run = 0usize;
+    let mut best = 0usize;
+    for v in window {
+        if (v - peak).abs() <= tol {
+            run += 1;
+            best = best.max(run);
+        } else {
+            run = 0;
+        }
+    }
+    best > half
+}
+
+/// The release found by [`release_point`].
+struct Release {
+    /// First sample clearly away from the starting angle.
+    clear: usize,
+    /// Last sample still within the noise of the starting angle.
+    release: usize,
+    /// Release angle θ₀ from the static samples (or the first smoothed sample), rad.
+    theta0: f64,
+    /// Static samples averaged for θ₀.
+    static_samples: usize,
+    /// Precision of θ₀, rad.
+    precision_rad: f64,
+}
+
+/// Release: first clear departure from the starting angle, then back to where the smoothed
+/// angle was still within the noise of it; θ₀ is the robust mean of the static samples
+/// before it. `NoMotion` when the angle never departs.
+fn release_point(
+    tr: &Smoothed<'_>,
+    threshold: f64,
+    noise: &AngleNoise,
+) -> Result<Release, SignalError> {
+    let Smoothed { theta, s, m, .. } = *tr;
+    let AngleNoise { sigma, q, q_floor } = *noise;
     let start = s[0];
     let Some(clear) = s.iter().position(|v| (v - start).abs() > 3.0 * threshold) else {
         return Err(SignalError::NoMotion {
@@ -568,44 +629,47 @@ pub fn find_turning_points(
     } else {
         (start, 0, sigma)
     };
-    let mut turning_points = vec![TurningPoint {
-        index: release,
-        time_s: t[release],
-        angle_rad: theta0,
+    Ok(Release {
+        clear,
+        release,
+        theta0,
+        static_samples,
         precision_rad: theta0_precision,
-        kind: TurningPointKind::Release,
-    }];
+    })
+}
 
-    // Hysteresis on the smoothed angle.
-    let min_spacing = options.min_spacing_fraction * period_s;
-    // Direction of the first swing from a large excursion: the smoother can overshoot
-    // the wrong way right at the release kink, so `clear` itself is not trusted for it.
-    let excursion = s.iter().fold(0.0f64, |a, v| a.max((v - start).abs()));
-    let big = s
-        .iter()
-        .position(|v| (v - start).abs() > (0.2 * excursion).max(3.0 * threshold))
-        .unwrap_or(clear);
-    let mut dir = if s[big] > theta0 { 1.0 } else { -1.0 };
-    let mut ext = s[release];
-    let mut ext_idx = release;
-    let mut last_time = t[release];
-    let mut candidates = Vec::new();
-    for (i, &v) in s.iter().enumerate().skip(release + 1) {
-        if dir * (v - ext) > 0.0 {
-            ext = v;
-            ext_idx = i;
-        } else if dir * (ext - v) > threshold && t[ext_idx] - last_time >= min_spacing {
-            candidates.push(ext_idx);
-            last_time = t[ext_idx];
-            dir = -dir;
-            ext = v;
-            ext_idx = i;
-        }
-    }
+/// The trace with its smoothed angle, for the helpers of [`find_turning_points`].
+struct Smoothed<'a> {
+    /// Times, s.
+    t: &'a [f64],
+    /// Raw angle, rad.
+    theta: &'a [f64],
+    /// SG-smoothed angle, rad.
+    s: &'a [f64],
+    /// SG half-width, samples.
+    m: usize,
+}
 
-    // Rest at the end: the final stretch of smoothed angle stays within the threshold.
-    let last_confirmed = candidates.last().copied().unwrap_or(release);
-    let rest_len = ((min_spacing / dt).round() as usize).max(2 * m + 1);
+/// The angle noise σ, the quantisation step q and its floor q/√12.
+struct AngleNoise {
+    sigma: f64,
+    q: Option<f64>,
+    q_floor: f64,
+}
+
+/// Rest at the end: the final `rest_len` samples of smoothed angle stay within the
+/// threshold. Whether the trace ends at rest, and the stick turning point when the rig
+/// moved after the last confirmed reversal.
+fn final_rest(
+    tr: &Smoothed<'_>,
+    rest_len: usize,
+    last_confirmed: usize,
+    threshold: f64,
+    noise: &AngleNoise,
+) -> (bool, Option<TurningPoint>) {
+    let Smoothed { t, theta, s, m } = *tr;
+    let AngleNoise { sigma, q, q_floor } = *noise;
+    let n = theta.len();
     let mut ends_at_rest = false;
     let mut stick: Option<TurningPoint> = None;
     if n > rest_len && n - rest_len > last_confirmed {
@@ -649,6 +713,96 @@ pub fn find_turning_points(
             }
         }
     }
+    (ends_at_rest, stick)
+}
+
+/// Twice the median spacing of consecutive turning points ending in a reversal.
+fn measured_period(turning_points: &[TurningPoint]) -> Option<f64> {
+    let mut gaps: Vec<f64> = turning_points
+        .windows(2)
+        .filter(|w| w[1].kind == TurningPointKind::Reversal)
+        .map(|w| w[1].time_s - w[0].time_s)
+        .collect();
+    gaps.sort_by(f64::total_cmp);
+    if gaps.is_empty() {
+        None
+    } else {
+        Some(2.0 * gaps[gaps.len() / 2])
+    }
+}
+
+/// Detects the release, the reversals and the final stick of a pendulum trace.
+///
+/// `t` (s) and `theta` (rad) are sorted, finite and of equal length; `period_s` is the
+/// expected period (from the rig), which sets the SG window, the minimum spacing and
+/// the parabola window; `noise_sigma_rad` overrides the noise estimate.
+pub fn find_turning_points(
+    t: &[f64],
+    theta: &[f64],
+    period_s: f64,
+    noise_sigma_rad: Option<f64>,
+    options: &TurningPointOptions,
+) -> Result<TurningPointAnalysis, SignalError> {
+    let n = theta.len();
+    let span = check_inputs(t, theta, period_s, options)?;
+    let dt = span / (n - 1) as f64;
+    let samples_per_period = period_s / dt;
+    let m = ((options.sg_window_fraction * samples_per_period / 2.0).round() as usize)
+        .clamp(2, options.max_sg_half_width.max(2));
+    let sg = savitzky_golay(theta, m, dt)?;
+    let m = sg.half_width;
+    let q = quantisation_step(theta);
+    let q_floor = q.map_or(0.0, |q| q / 12f64.sqrt());
+    let (sigma, noise_estimated) = match noise_sigma_rad {
+        Some(s) if s.is_finite() && s > 0.0 => (s, false),
+        _ => (noise_from_residual(theta, &sg).max(q_floor), true),
+    };
+    // Motion must exceed the noise by a wide margin, and a few quantisation steps.
+    let threshold = (options.motion_threshold_sigmas * sigma)
+        .max(4.0 * q.unwrap_or(0.0))
+        .max(1e-12);
+    let s = &sg.smooth;
+
+    // Release: first clear departure from the starting angle, then back to where the
+    // smoothed angle was still within the noise of it.
+    let start = s[0];
+    let rel = release_point(
+        &Smoothed { t, theta, s, m },
+        threshold,
+        &AngleNoise { sigma, q, q_floor },
+    )?;
+    let (clear, release, theta0, static_samples) =
+        (rel.clear, rel.release, rel.theta0, rel.static_samples);
+    let mut turning_points = vec![TurningPoint {
+        index: release,
+        time_s: t[release],
+        angle_rad: theta0,
+        precision_rad: rel.precision_rad,
+        kind: TurningPointKind::Release,
+    }];
+
+    // Hysteresis on the smoothed angle.
+    let min_spacing = options.min_spacing_fraction * period_s;
+    // Direction of the first swing from a large excursion: the smoother can overshoot
+    // the wrong way right at the release kink, so `clear` itself is not trusted for it.
+    let excursion = s.iter().fold(0.0f64, |a, v| a.max((v - start).abs()));
+    let big = s
+        .iter()
+        .position(|v| (v - start).abs() > (0.2 * excursion).max(3.0 * threshold))
+        .unwrap_or(clear);
+    let first_dir = if s[big] > theta0 { 1.0 } else { -1.0 };
+    let candidates = reversal_candidates(s, t, release, first_dir, threshold, min_spacing);
+
+    // Rest at the end: the final stretch of smoothed angle stays within the threshold.
+    let last_confirmed = candidates.last().copied().unwrap_or(release);
+    let rest_len = ((min_spacing / dt).round() as usize).max(2 * m + 1);
+    let (ends_at_rest, stick) = final_rest(
+        &Smoothed { t, theta, s, m },
+        rest_len,
+        last_confirmed,
+        threshold,
+        &AngleNoise { sigma, q, q_floor },
+    );
 
     // Parabola refinement of each reversal on the raw angle.
     let half = ((options.parabola_half_width_fraction * samples_per_period).round() as usize)
@@ -668,28 +822,7 @@ pub fn find_turning_points(
             Some((tk, av, var_a)) => (tk, av, sigma * var_a.sqrt()),
             None => (t[idx], s[idx], sigma),
         };
-        // Clipping: a run of identical raw samples at the extreme lasting longer than
-        // half the parabola window (a quantised peak lingers far shorter).
-        let lo = idx.saturating_sub(half);
-        let hi = (idx + half).min(n - 1);
-        let window = &theta[lo..=hi];
-        let peak = if s[idx] > s[lo] {
-            window.iter().copied().fold(f64::NEG_INFINITY, f64::max)
-        } else {
-            window.iter().copied().fold(f64::INFINITY, f64::min)
-        };
-        let tol = 1e-12 * peak.abs().max(1.0);
-        let mut run = 0usize;
-        let mut best = 0usize;
-        for v in window {
-            if (v - peak).abs() <= tol {
-                run += 1;
-                best = best.max(run);
-            } else {
-                run = 0;
-            }
-        }
-        if best > half {
+        if lingers_at_extreme(theta, s, idx, half) {
             clipped = true;
         }
         turning_points.push(TurningPoint {
@@ -704,17 +837,7 @@ pub fn find_turning_points(
         turning_points.push(st);
     }
 
-    let mut gaps: Vec<f64> = turning_points
-        .windows(2)
-        .filter(|w| w[1].kind == TurningPointKind::Reversal)
-        .map(|w| w[1].time_s - w[0].time_s)
-        .collect();
-    gaps.sort_by(f64::total_cmp);
-    let measured_period_s = if gaps.is_empty() {
-        None
-    } else {
-        Some(2.0 * gaps[gaps.len() / 2])
-    };
+    let measured_period_s = measured_period(&turning_points);
 
     Ok(TurningPointAnalysis {
         sg,
