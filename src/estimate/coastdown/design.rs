@@ -12,22 +12,37 @@ use crate::estimate::report::{Warning, WarningCode};
 /// One unknown of the linear design (`Energy(r)` is run r's initial kinetic energy).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Term {
+    /// E_r, kinetic energy of run r at its first sample, J.
     Energy(usize),
+    /// Tyre constant A (column `Z s`).
     A,
+    /// Tyre linear term B (column `Z ∫v² dt`).
     B,
+    /// Tyre quadratic term C (column `Z ∫v³ dt`).
     C,
+    /// Transient amplitude D (column `Z ∫e^(−t/τ) v dt`).
     D,
+    /// Parasitic constant p0 (column `s`).
     P0,
+    /// Parasitic linear term p1 (column `∫v² dt`).
     P1,
+    /// Parasitic quadratic term p2 (column `∫v³ dt`).
     P2,
+    /// Total-force constant f0 (one load, or a vehicle).
     F0,
+    /// Total-force linear term f1.
     F1,
+    /// Total-force quadratic term f2.
     F2,
+    /// Road grade sin φ (column `M g σ_r s`, vehicle).
     Grade,
+    /// Gauss–Newton τ column `D̂ ∂X_D/∂τ`: its coefficient is a τ step, so its variance is
+    /// τ's and the others' standard errors include τ's uncertainty.
     TauStep,
 }
 
 impl Term {
+    /// Public parameter name (the report's and the covariance's).
     pub(super) fn name(self) -> String {
         match self {
             Term::Energy(r) => format!("e_run{r}_j"),
@@ -46,6 +61,7 @@ impl Term {
         }
     }
 
+    /// Unit of the parameter.
     pub(super) fn unit(self) -> &'static str {
         match self {
             Term::Energy(_) => "J",
@@ -59,6 +75,7 @@ impl Term {
         }
     }
 
+    /// The non-energy term of a public name.
     pub(super) fn from_name(name: &str) -> Option<Self> {
         [
             Term::A,
@@ -119,14 +136,17 @@ pub(super) struct Design<'a> {
 }
 
 impl Design<'_> {
+    /// Rows: all samples of all runs.
     pub(super) fn n(&self) -> usize {
         self.runs.iter().map(RunData::n).sum()
     }
 
+    /// Stacked left-hand side.
     pub(super) fn y(&self) -> Vec<f64> {
         self.runs.iter().flat_map(|r| r.y.iter().copied()).collect()
     }
 
+    /// Stacked weights.
     pub(super) fn w(&self) -> Vec<f64> {
         self.runs.iter().flat_map(|r| r.w.iter().copied()).collect()
     }
@@ -174,11 +194,13 @@ impl Design<'_> {
         out
     }
 
+    /// The design matrix of `terms`.
     pub(super) fn matrix(&self, terms: &[Term], tau: f64, d_hat: f64) -> Mat<f64> {
         let cols: Vec<Vec<f64>> = terms.iter().map(|&t| self.column(t, tau, d_hat)).collect();
         Mat::from_fn(self.n(), terms.len(), |i, j| cols[j][i])
     }
 
+    /// Weighted least squares on `terms` (a rank deficiency is an error here).
     pub(super) fn solve(&self, terms: &[Term], tau: f64, d_hat: f64) -> Result<LsqFit, LsqError> {
         let x = self.matrix(terms, tau, d_hat);
         let names: Vec<String> = terms.iter().map(|t| t.name()).collect();

@@ -40,14 +40,18 @@ pub(super) struct RunData {
 }
 
 impl RunData {
+    /// Samples.
     pub(super) fn n(&self) -> usize {
         self.v.len()
     }
 
+    /// Duration, s.
     pub(super) fn duration_s(&self) -> f64 {
         self.t.last().copied().unwrap_or(0.0)
     }
 
+    /// Time since warm-up at mid-run, s: where the transient is linearised for the
+    /// identifiability rule and evaluated for the force curves.
     pub(super) fn mid_time_since_warmup_s(&self) -> Option<f64> {
         self.t_warm.map(|t| t + 0.5 * self.duration_s())
     }
