@@ -12,9 +12,10 @@
 //! ```
 //!
 //! with `t` the time since warm-up start (the run's `t_since_warmup_s` plus the time
-//! within the run). The tyre's steady-state coefficient is `Cr(v) = A + B v + C v²`; the
-//! single-point value is taken at the ISO 28580 reference speed. Vehicle, `m_e = M + m_r`
-//! (3 % of M when m_r is not given), the road-load polynomial of SAE J2452:
+//! within the run). The tyre's steady-state coefficient is `Cr(v) = A + B v + C v²`, the
+//! quadratic speed dependence of SAE J2452's stepwise coast-down at fixed pressure and
+//! load; the single-point value is taken at the ISO 28580 reference speed. Vehicle,
+//! `m_e = M + m_r` (3 % of M when m_r is not given), with the road-load polynomial:
 //!
 //! ```text
 //! m_e dv/dt = − (f0 + f1 v + f2 v²) − M g sin φ
