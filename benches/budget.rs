@@ -1,4 +1,4 @@
-//! The performance budget of issue 7, against the release server binary on loopback:
+//! The performance budget, against the release server binary on loopback:
 //! small-trace upload rate with 16 concurrent clients, and history query latency with
 //! 100,000 fits stored. Run with `cargo bench --bench budget`; figures go to
 //! `benches/README.md`. (Peak RSS of a 1M-row upload: `bash benches/upload_rss.sh`.)

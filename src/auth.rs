@@ -1,4 +1,4 @@
-//! Who may do what (issue 6): roles, tokens, and the principal a request acts as.
+//! Who may do what: roles, tokens, and the principal a request acts as.
 //!
 //! Tokens are `rrlab_` + 64 hex digits (256 random bits from the OS generator). The server keeps
 //! only their SHA-256, so a leaked database does not leak usable tokens, and the token itself

@@ -48,7 +48,7 @@ pub enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
-    /// Write issue 4's simulated four-run drum coast-down design (full load, 0.6 × load, a
+    /// Write the simulated four-run drum coast-down design (full load, 0.6 × load, a
     /// late full-load run, a skim run) as JSON uploads into a folder.
     SimulateDrumSet {
         /// Folder to write `run-*.json` into (created if missing).

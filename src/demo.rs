@@ -140,7 +140,7 @@ pub async fn seed(state: &Target) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The first demo tyre also goes on a 2 m drum: issue 4's four-run design, fitted jointly,
+/// The first demo tyre also goes on a 2 m drum: the four-run design, fitted jointly,
 /// and its skim run stored as the drum's parasitic calibration.
 async fn seed_drum(state: &Target) -> anyhow::Result<()> {
     post_json(

@@ -287,15 +287,17 @@ pub async fn totals(
               group by model, trace_key),
          runs as (
              select model as method, 0 as external, steady_name as coefficient,
-                    1000.0 * cr_steady as x, 1000.0 * cr_steady_se as s, 1 as newest
+                    {k} * cr_steady as x, {k} * cr_steady_se as s, 1 as newest
                from fit join newest using (fit_id)
              union all
-             select method, 1, 'cr', 1000.0 * cr, 1000.0 * cr_se, 1
+             select method, 1, 'cr', {k} * cr, {k} * cr_se, 1
                from result where tyre_id = ?1 and {filter})
          select method, external, coefficient, count(*) as n, sum(1.0 / (s * s)) as sum_w,
                 sum(x / (s * s)) as sum_wx, sum(x) as sum_x, sum(x * x) as sum_xx
            from runs where newest = 1 group by method, external, coefficient order by method, external, coefficient",
-        filter = FILTER
+        filter = FILTER,
+        // Summaries are in N/kN, the lab's unit: the one conversion factor, as a literal.
+        k = crate::estimate::constants::N_PER_KN_PER_CR,
     );
     let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), tyre_id, filter)
         .fetch_all(db)

@@ -1,4 +1,4 @@
-//! The register: tyres and rigs as the lab describes them (DESIGN.md §2), parsed once at the
+//! The register: tyres and rigs as the lab describes them (docs/quantities.md), parsed once at the
 //! edge into values that are physically plausible.
 //!
 //! `New*` types are what a client sends; their `validate` turns them into the stored type or
@@ -11,37 +11,7 @@ use utoipa::ToSchema;
 
 use crate::issue::{Issue, Issues};
 
-/// Tyre class of UNECE R117 / EU 2020/740: passenger (C1), light truck (C2), truck and bus (C3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
-pub enum TyreClass {
-    /// Passenger-car tyres.
-    C1,
-    /// Light commercial tyres.
-    C2,
-    /// Truck and bus tyres.
-    C3,
-}
-
-impl TyreClass {
-    /// The class as stored and shown ("C1", "C2", "C3").
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::C1 => "C1",
-            Self::C2 => "C2",
-            Self::C3 => "C3",
-        }
-    }
-
-    /// Parses the stored form.
-    pub fn parse(text: &str) -> Option<Self> {
-        match text {
-            "C1" => Some(Self::C1),
-            "C2" => Some(Self::C2),
-            "C3" => Some(Self::C3),
-            _ => None,
-        }
-    }
-}
+pub use crate::estimate::standards::TyreClass;
 
 /// A tyre as registered by the lab.
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -178,7 +148,7 @@ impl NewTyre {
     }
 }
 
-/// Calibration values of a test machine (DESIGN.md §2), tagged by `kind`.
+/// Calibration values of a test machine (docs/quantities.md), tagged by `kind`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(tag = "kind", rename_all = "lowercase")]
 pub enum RigCalibration {

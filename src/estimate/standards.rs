@@ -21,7 +21,37 @@ use utoipa::ToSchema;
 use crate::estimate::units::Cr;
 
 /// Tyre class, shared with the register.
-pub use crate::domain::TyreClass;
+/// Tyre class of UNECE R117 / EU 2020/740: passenger (C1), light truck (C2), truck and bus (C3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
+pub enum TyreClass {
+    /// Passenger-car tyres.
+    C1,
+    /// Light commercial tyres.
+    C2,
+    /// Truck and bus tyres.
+    C3,
+}
+
+impl TyreClass {
+    /// The class as stored and shown ("C1", "C2", "C3").
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::C1 => "C1",
+            Self::C2 => "C2",
+            Self::C3 => "C3",
+        }
+    }
+
+    /// Parses the stored form.
+    pub fn parse(text: &str) -> Option<Self> {
+        match text {
+            "C1" => Some(Self::C1),
+            "C2" => Some(Self::C2),
+            "C3" => Some(Self::C3),
+            _ => None,
+        }
+    }
+}
 
 /// Indicative EU rolling-resistance label class.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, ToSchema)]

@@ -18,8 +18,8 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use crate::domain::TyreClass;
 use crate::estimate::constants::Z_975;
+use crate::estimate::standards::TyreClass;
 
 /// The summary of one coefficient over repeated runs, in N/kN.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]

@@ -39,6 +39,10 @@ mod tests {
     use super::*;
 
     #[test]
+    #[expect(
+        clippy::float_cmp,
+        reason = "0.005 × 1000 is exactly 5 in binary floating point"
+    )]
     fn n_per_kn_round_trips_and_scales_by_a_thousand() {
         assert_eq!(Cr(0.005).n_per_kn(), 5.0);
         assert_eq!(Cr::from_n_per_kn(5.0), Cr(0.005));

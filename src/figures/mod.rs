@@ -10,6 +10,7 @@ use crate::db::history::HistoryEntry;
 use crate::estimate::coastdown::CoastdownDetails;
 use crate::estimate::pendulum::PendulumDetails;
 use crate::estimate::report::{FitReport, ModelDetails};
+use crate::estimate::units::Cr;
 use crate::trace::{Trace, TraceKind};
 
 use plots::{CrCurve, ForceCurve, HistoryPoint, HistorySeries, SpeedRun, SwingPoint};
@@ -153,9 +154,9 @@ pub fn history_figure(entries: &[HistoryEntry]) -> Result<String, PlotError> {
         };
         let point = HistoryPoint {
             time_unix_s: time,
-            value_n_per_kn: 1000.0 * steady.value,
-            lo_n_per_kn: 1000.0 * steady.ci95[0],
-            hi_n_per_kn: 1000.0 * steady.ci95[1],
+            value_n_per_kn: Cr(steady.value).n_per_kn(),
+            lo_n_per_kn: Cr(steady.ci95[0]).n_per_kn(),
+            hi_n_per_kn: Cr(steady.ci95[1]).n_per_kn(),
         };
         match series.iter_mut().find(|s| s.label == label) {
             Some(s) => s.points.push(point),

@@ -9,6 +9,7 @@ use super::{ApiJson, ApiQuery, created};
 use crate::db::history::{EntrySource, HistoryEntry};
 use crate::domain::NewResult;
 use crate::error::{ApiResult, Problem};
+use crate::estimate::units::Cr;
 use crate::service::history::{self as service, Comparison, History, HistoryParams};
 use crate::state::AppState;
 
@@ -110,7 +111,7 @@ fn history_csv(entries: &[HistoryEntry]) -> Result<String, csv::Error> {
             number(steady.map(|p| p.std_error)),
             number(steady.map(|p| p.ci95[0])),
             number(steady.map(|p| p.ci95[1])),
-            number(steady.map(|p| 1000.0 * p.value)),
+            number(steady.map(|p| Cr(p.value).n_per_kn())),
             transient.map(|p| p.name.clone()).unwrap_or_default(),
             number(transient.map(|p| p.value)),
             number(transient.map(|p| p.std_error)),

@@ -13,9 +13,11 @@ use crate::domain::{Rig, RigCalibration, Tyre};
 use crate::estimate::coastdown::{
     self, CoastdownRun, DrumRig, ParasiticCalibration, TyreInfo, VehicleOptions, VehicleRig,
 };
+use crate::estimate::constants::Z_975;
 use crate::estimate::pendulum::{self, PendulumOptions, PendulumRig};
 use crate::estimate::report::{FitReport, ModelDetails, Parameter};
 use crate::estimate::standards;
+use crate::estimate::units::Cr;
 use crate::issue::Issue;
 use crate::trace::{Trace, TraceKind};
 
@@ -172,7 +174,7 @@ pub fn summarise(
     StandardsSummary {
         parameter: steady.name.clone(),
         cr_n_per_kn: measured,
-        cr_n_per_kn_std_error: 1000.0 * steady.std_error,
+        cr_n_per_kn_std_error: Cr(steady.std_error).n_per_kn(),
         surface: match drum_radius_m {
             None => "flat".to_owned(),
             Some(r) => format!("drum, radius {r} m"),
@@ -298,7 +300,7 @@ fn run_drum(input: &FitInput<'_>, sent: &DrumFitOptions) -> Result<FitOutcome, F
         .map(|iso| {
             // The value at one speed is a linear combination of the fit: a normal 95 % interval
             // (the fit has thousands of degrees of freedom).
-            let half = 1.959_964 * iso.cr_measured_std_error;
+            let half = Z_975 * iso.cr_measured_std_error;
             Parameter {
                 name: "cr_at_reference_speed".into(),
                 value: iso.cr_measured,

@@ -1,4 +1,4 @@
-//! Coast-down simulators (DESIGN.md §4.1 drum, §4.2 vehicle): synthetic time–speed
+//! Coast-down simulators (docs/coastdown.md): synthetic time–speed
 //! traces with known coefficients, for tests, benchmarks and the demo.
 //!
 //! Drum (speed `v` at the drum surface, `t` time within the run, `t_w` time since

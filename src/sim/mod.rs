@@ -1,5 +1,5 @@
 //! Simulators that make synthetic traces with known parameters (tests, benchmarks,
-//! the demo), DESIGN.md §8.
+//! the demo), docs/architecture.md.
 //!
 //! - [`pendulum`]: rolling pendulum with steady and transient resistance (§3.1–3.2);
 //! - [`coastdown`]: drum and vehicle coast-downs (§4.1–4.2).

@@ -1,4 +1,4 @@
-//! Rolling-pendulum simulator (DESIGN.md §3.1–3.2): synthetic traces with known Cr1, Cr2.
+//! Rolling-pendulum simulator (docs/pendulum.md): synthetic traces with known Cr1, Cr2.
 //!
 //! Integrates, with `σ = sgn(θ̇)` fixed between events,
 //!
@@ -77,7 +77,7 @@ pub struct PendulumSimConfig {
 }
 
 impl PendulumSimConfig {
-    /// The reference case of issue 3: M 8000 kg on 2 tyres, e 0.25 m, J_cm 800 kg m²,
+    /// The reference case: M 8000 kg on 2 tyres, e 0.25 m, J_cm 800 kg m²,
     /// r_e 0.52 m, L_cp 0.22 m, Cr1 0.005, Cr2 0.004, θ₀ 0.6 rad, 500 Hz, 17-bit
     /// encoder plus σ 2e-5 rad.
     pub fn reference(seed: u64) -> Self {

@@ -1,4 +1,4 @@
-//! CSV traces as labs write them (DESIGN.md §7): a header row naming columns with units,
+//! CSV traces as labs write them (docs/api.md): a header row naming columns with units,
 //! optional `#` comment lines, a UTF-8 BOM, CRLF or LF line ends, comma, semicolon or tab
 //! separators, and decimal comma when the separator is a semicolon or tab.
 //!

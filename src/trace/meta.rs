@@ -1,4 +1,4 @@
-//! Trace metadata: who, what, on which rig and under which test conditions (DESIGN.md §2, §7).
+//! Trace metadata: who, what, on which rig and under which test conditions (docs/quantities.md, docs/api.md).
 //!
 //! The same fields arrive as query parameters (curl), form fields (web form) or JSON members
 //! (pipelines). [`RawMeta`] is what any of them can say; [`RawMeta::validate`] is the one place

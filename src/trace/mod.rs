@@ -16,7 +16,7 @@ use crate::domain::{RigCalibration, RigKind};
 use crate::issue::Issue;
 pub use units::{ColumnHeader, Quantity, Unit};
 
-/// Fewest samples a trace may have: below this no model of DESIGN.md §3–4 has data to fit.
+/// Fewest samples a trace may have: below this no model of docs/pendulum.md and docs/coastdown.md has data to fit.
 pub const MIN_SAMPLES: usize = 20;
 
 /// At most this many problems are listed for one upload; a file broken everywhere would

@@ -1,6 +1,6 @@
 //! Column headers and their units: `t_s`, `time [s]`, `angle (deg)`, `speed_kmh`, `omega_rpm`.
 //!
-//! A header names a column and its unit. Everything is converted to SI at the edge (DESIGN.md §2)
+//! A header names a column and its unit. Everything is converted to SI at the edge (docs/quantities.md)
 //! and the unit as written is kept, so a summary can say what the lab uploaded.
 
 use std::f64::consts::PI;

@@ -9,6 +9,7 @@ use crate::db::traces::TraceSummary;
 use crate::domain::fit::StandardsSummary;
 use crate::domain::{Rig, Tyre};
 use crate::estimate::report::{ModelDetails, Parameter, Warning};
+use crate::estimate::units::Cr;
 use crate::issue::Issue;
 use crate::service::history::{Comparison, History, MethodSummary};
 
@@ -490,7 +491,7 @@ fn entry_row(e: &HistoryEntry) -> Markup {
             td { (e.method) }
             td.num { (e.load_n.map(|v| format!("{v:.0}")).unwrap_or_default()) }
             td.num { (e.pressure_kpa.map(|v| format!("{v:.0}")).unwrap_or_default()) }
-            td.num { @if let Some(s) = &e.steady { (format!("{:.3} ± {:.3}", 1000.0 * s.value, 1000.0 * s.std_error)) } }
+            td.num { @if let Some(s) = &e.steady { (format!("{:.3} ± {:.3}", Cr(s.value).n_per_kn(), Cr(s.std_error).n_per_kn())) } }
             td { @if let Some(s) = &e.steady { (s.name) } }
             td.num { @if let Some(t) = &e.transient { (t.name) " " (number(t.value)) } }
             td { (e.warnings.iter().map(|w| w.code.as_str()).collect::<Vec<_>>().join(", ")) }

@@ -1,6 +1,7 @@
 //! The pendulum figures: the angle trace with its turning points, and the apparent rolling
 //! resistance per half-swing with the fitted `Cr1 + ℓ2 / d`.
 
+use crate::estimate::units::Cr;
 use plotters::prelude::*;
 
 use super::chart::{Chart, Spec, chart_x_range, guarded, render};
@@ -127,7 +128,9 @@ impl CrLayout {
     fn new(swings: &[SwingPoint], fit: Option<CrCurve>, contact_patch_m: f64) -> CrLayout {
         let mut skipped = 0usize;
         let pts = finite_pairs(
-            swings.iter().map(|s| (s.length_m, s.apparent_cr * 1000.0)),
+            swings
+                .iter()
+                .map(|s| (s.length_m, Cr(s.apparent_cr).n_per_kn())),
             &mut skipped,
         );
         let l_cp =
@@ -240,8 +243,8 @@ impl CrLayout {
             .collect();
         let label = format!(
             "fit Cr1 + ℓ2/d: Cr1 = {:.2} N/kN, ℓ2 = {:.2} mm",
-            f.cr1 * 1000.0,
-            f.l2_m * 1000.0
+            Cr(f.cr1).n_per_kn(),
+            Cr(f.l2_m).n_per_kn()
         );
         chart
             .draw_series(std::iter::once(PathElement::new(
@@ -317,14 +320,14 @@ fn cr_curve(f: &CrCurve, d0: f64, d1: f64) -> (Vec<(f64, f64)>, Vec<BandPoint>) 
         if d <= 0.0 {
             continue;
         }
-        let v = (f.cr1 + f.l2_m / d) * 1000.0;
+        let v = Cr(f.cr1 + f.l2_m / d).n_per_kn();
         if !plottable(v) {
             continue;
         }
         curve.push((d, v));
         if with_band {
             let var = (f.var_cr1 + f.var_l2_m2 / (d * d) + 2.0 * f.cov_cr1_l2_m / d).max(0.0);
-            let h = f.t_95.abs() * var.sqrt() * 1000.0;
+            let h = Cr(f.t_95.abs() * var.sqrt()).n_per_kn();
             if plottable(h) {
                 band.push((d, v - h, v + h));
             }
