@@ -43,7 +43,8 @@ fn pendulum(c: &mut Criterion) {
 /// tests of `estimate::coastdown`, whose former timing assertion (< 20 ms) lives here now.
 fn coastdown(c: &mut Criterion) {
     use rrlab::estimate::coastdown::{
-        CoastdownRun, DrumOptions, DrumRig, VehicleOptions, VehicleRig, fit_drum, fit_vehicle,
+        CoastdownRun, DrumOptions, DrumRig, DrumSettings, VehicleOptions, VehicleRig, fit_drum,
+        fit_vehicle,
     };
     use rrlab::sim::coastdown::{
         CoastdownSampling, DrumCoastdownSim, VehicleCoastdownSim, simulate_drum, simulate_vehicle,
@@ -85,8 +86,11 @@ fn coastdown(c: &mut Criterion) {
         tyre_rolling_radius_m: 0.52,
     };
     let options = DrumOptions {
-        transient: true,
-        speed_noise_m_s: Some(0.01 / 3.6),
+        settings: DrumSettings {
+            transient: true,
+            speed_noise_m_s: Some(0.01 / 3.6),
+            ..DrumSettings::default()
+        },
         ..DrumOptions::default()
     };
     eprintln!(

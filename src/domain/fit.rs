@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use crate::estimate::coastdown::{DrumOptions, VehicleOptions};
+use crate::estimate::coastdown::{DrumOptions, DrumSettings, VehicleOptions};
 use crate::estimate::pendulum::PendulumOptions;
 use crate::estimate::report::{FitReport, Parameter, Warning};
 use crate::estimate::standards;
@@ -41,84 +41,6 @@ impl Model {
     }
 }
 
-/// What a client may set for a drum fit. The server fills in the rest of the estimator's
-/// [`DrumOptions`] (the rig's parasitic calibration, the tyre's class and load index, the
-/// ambient temperature of the run); a request that tries to set those is refused.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(default, deny_unknown_fields)]
-pub struct DrumFitOptions {
-    /// Fit the thermal transient `Z D e^(−t/τ)` (needs runs with different times since
-    /// warm-up).
-    pub transient: bool,
-    /// Fit the tyre's linear speed term B.
-    pub fit_b: bool,
-    /// Fit the tyre's quadratic speed term C.
-    pub fit_c: bool,
-    /// Model the parasitic loss p0 + p1 v + p2 v² (fitted with ≥ 2 loads; otherwise the
-    /// total force is fitted and a calibration, if given, subtracted).
-    pub parasitic: bool,
-    /// Lower end of the τ grid, s.
-    pub tau_min_s: f64,
-    /// Upper end of the τ grid, s.
-    pub tau_max_s: f64,
-    /// Number of log-spaced τ grid points.
-    pub tau_grid_points: usize,
-    /// Speed-noise standard deviation, m/s (only scales the weights).
-    pub speed_noise_m_s: Option<f64>,
-    /// Subtract the rig's current parasitic calibration, when it has one (default true).
-    pub subtract_rig_calibration: bool,
-}
-
-impl Default for DrumFitOptions {
-    fn default() -> Self {
-        // The estimator's defaults are the one source; this only adds the server's own flag.
-        let d = DrumOptions::default();
-        Self {
-            transient: d.transient,
-            fit_b: d.fit_b,
-            fit_c: d.fit_c,
-            parasitic: d.parasitic,
-            tau_min_s: d.tau_min_s,
-            tau_max_s: d.tau_max_s,
-            tau_grid_points: d.tau_grid_points,
-            speed_noise_m_s: d.speed_noise_m_s,
-            subtract_rig_calibration: true,
-        }
-    }
-}
-
-impl DrumFitOptions {
-    /// The estimator's options: what the client chose, plus what the server knows.
-    pub fn to_estimator(&self, context: DrumContext) -> DrumOptions {
-        DrumOptions {
-            transient: self.transient,
-            fit_b: self.fit_b,
-            fit_c: self.fit_c,
-            parasitic: self.parasitic,
-            tau_min_s: self.tau_min_s,
-            tau_max_s: self.tau_max_s,
-            tau_grid_points: self.tau_grid_points,
-            speed_noise_m_s: self.speed_noise_m_s,
-            parasitic_calibration: context
-                .parasitic_calibration
-                .filter(|_| self.subtract_rig_calibration),
-            tyre: context.tyre,
-            ambient_c: context.ambient_c,
-        }
-    }
-}
-
-/// What the server knows of a drum fit that the client does not choose.
-#[derive(Debug, Clone, Default)]
-pub struct DrumContext {
-    /// The rig's current parasitic calibration, if it has one.
-    pub parasitic_calibration: Option<crate::estimate::coastdown::ParasiticCalibration>,
-    /// Class and load index of the tyre.
-    pub tyre: Option<crate::estimate::coastdown::TyreInfo>,
-    /// Ambient temperature of the first run, °C.
-    pub ambient_c: Option<f64>,
-}
-
 /// Options the server fills in from the rig, the tyre and the trace; a client may not set them.
 const SERVER_FILLED_DRUM_OPTIONS: &[&str] = &["parasitic_calibration", "tyre", "ambient_c"];
 
@@ -130,8 +52,9 @@ const SERVER_FILLED_DRUM_OPTIONS: &[&str] = &["parasitic_calibration", "tyre", "
 pub enum FitOptions {
     /// Options of a pendulum fit.
     Pendulum(PendulumOptions),
-    /// Options of a drum coast-down fit.
-    DrumCoastdown(DrumFitOptions),
+    /// Options of a drum coast-down fit (the server adds the rig's calibration, the tyre and
+    /// the run's ambient temperature: a request that sets those is refused).
+    DrumCoastdown(DrumSettings),
     /// Options of a vehicle coast-down fit.
     VehicleCoastdown(VehicleOptions),
 }
@@ -176,7 +99,7 @@ impl FitOptions {
         Ok(match model {
             Model::Pendulum => Self::Pendulum(PendulumOptions::deserialize(sent).map_err(refuse)?),
             Model::DrumCoastdown => {
-                Self::DrumCoastdown(DrumFitOptions::deserialize(sent).map_err(refuse)?)
+                Self::DrumCoastdown(DrumSettings::deserialize(sent).map_err(refuse)?)
             }
             Model::VehicleCoastdown => {
                 Self::VehicleCoastdown(VehicleOptions::deserialize(sent).map_err(refuse)?)
@@ -188,7 +111,7 @@ impl FitOptions {
     pub fn defaults(model: Model) -> Self {
         match model {
             Model::Pendulum => Self::Pendulum(PendulumOptions::default()),
-            Model::DrumCoastdown => Self::DrumCoastdown(DrumFitOptions::default()),
+            Model::DrumCoastdown => Self::DrumCoastdown(DrumSettings::default()),
             Model::VehicleCoastdown => Self::VehicleCoastdown(VehicleOptions::default()),
         }
     }
@@ -210,14 +133,8 @@ impl FitOptions {
 pub enum UsedOptions {
     /// A pendulum fit's options.
     Pendulum(PendulumOptions),
-    /// A drum fit's estimator options and whether the rig's calibration was subtracted.
-    DrumCoastdown {
-        /// The estimator's options.
-        #[serde(flatten)]
-        options: DrumOptions,
-        /// Whether the rig's parasitic calibration was asked to be subtracted.
-        subtract_rig_calibration: bool,
-    },
+    /// A drum fit's settings with what the server filled in.
+    DrumCoastdown(DrumOptions),
     /// A vehicle fit's options.
     VehicleCoastdown(VehicleOptions),
 }

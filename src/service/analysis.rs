@@ -6,12 +6,11 @@
 //! worker, and stores what comes back.
 
 use crate::db::traces::TraceSummary;
-use crate::domain::fit::{
-    DrumContext, DrumFitOptions, FitOptions, FitOutcome, FitRefusal, StandardsSummary, UsedOptions,
-};
+use crate::domain::fit::{FitOptions, FitOutcome, FitRefusal, StandardsSummary, UsedOptions};
 use crate::domain::{Rig, RigCalibration, Tyre};
 use crate::estimate::coastdown::{
-    self, CoastdownRun, DrumRig, ParasiticCalibration, TyreInfo, VehicleOptions, VehicleRig,
+    self, CoastdownRun, DrumOptions, DrumRig, DrumSettings, ParasiticCalibration, TyreInfo,
+    VehicleOptions, VehicleRig,
 };
 use crate::estimate::constants::Z_975;
 use crate::estimate::pendulum::{self, PendulumOptions, PendulumRig};
@@ -276,16 +275,17 @@ fn drum_rig(rig: &Rig, traces: &[FitTrace]) -> Result<DrumRig, FitRefusal> {
     }
 }
 
-fn run_drum(input: &FitInput<'_>, sent: &DrumFitOptions) -> Result<FitOutcome, FitRefusal> {
+fn run_drum(input: &FitInput<'_>, sent: &DrumSettings) -> Result<FitOutcome, FitRefusal> {
     let rig = drum_rig(input.rig, input.traces)?;
-    let options = sent.to_estimator(DrumContext {
+    let options = DrumOptions {
+        settings: sent.clone(),
         parasitic_calibration: input.parasitic.cloned(),
         tyre: Some(TyreInfo {
             class: input.tyre.class,
             load_index: u32::from(input.tyre.load_index.unwrap_or(0)),
         }),
         ambient_c: input.traces.first().and_then(|t| t.summary.meta.ambient_c),
-    });
+    };
     let runs = coastdown_runs(input.traces, true)?;
     let report =
         coastdown::fit_drum(&runs, &rig, &options).map_err(|err| FitRefusal::Data(err.reasons))?;
@@ -322,10 +322,7 @@ fn run_drum(input: &FitInput<'_>, sent: &DrumFitOptions) -> Result<FitOutcome, F
     Ok(FitOutcome {
         report,
         standards,
-        options: UsedOptions::DrumCoastdown {
-            options,
-            subtract_rig_calibration: sent.subtract_rig_calibration,
-        },
+        options: UsedOptions::DrumCoastdown(options),
         steady,
         transient,
     })

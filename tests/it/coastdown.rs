@@ -2,7 +2,9 @@
 //! identifiability warnings, the rig's parasitic calibration, and a vehicle in both directions.
 
 use crate::harness::{SharedServer, TestApp};
-use rrlab::estimate::coastdown::{CoastdownRun, DrumOptions, DrumRig, TyreInfo, fit_drum};
+use rrlab::estimate::coastdown::{
+    CoastdownRun, DrumOptions, DrumRig, DrumSettings, TyreInfo, fit_drum,
+};
 use rrlab::estimate::standards::TyreClass;
 use rrlab::sim::coastdown::{
     CoastdownSampling, DrumCoastdownSim, VehicleCoastdownSim, simulate_drum, simulate_vehicle,
@@ -182,7 +184,10 @@ async fn four_run_drum_design_is_fitted_jointly_with_the_transient() {
         })
         .collect();
     let options = DrumOptions {
-        transient: true,
+        settings: DrumSettings {
+            transient: true,
+            ..DrumSettings::default()
+        },
         tyre: Some(TyreInfo {
             class: TyreClass::C3,
             load_index: 156,

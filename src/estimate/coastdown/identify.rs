@@ -55,7 +55,7 @@ pub(super) fn drum_terms(
     let mut terms: Vec<Term> = (0..n_runs).map(Term::Energy).collect();
     if let LoadDesign::Combined { .. } = loads {
         terms.extend([Term::F0, Term::F1, Term::F2]);
-        if options.parasitic_calibration.is_none() {
+        if options.calibration().is_none() {
             warnings.push(Warning::new(
                 WarningCode::TyreParasiticInseparable,
                 "tyre and parasitic losses are not separable at a single load: add a skim run \
@@ -87,7 +87,7 @@ pub(super) fn drum_terms(
              is attributed to the tyre",
         ));
     }
-    if separated && options.parasitic_calibration.is_some() {
+    if separated && options.calibration().is_some() {
         warnings.push(Warning::new(
             WarningCode::CalibrationNotUsed,
             "the runs separate tyre and parasitic losses themselves: the stored parasitic \

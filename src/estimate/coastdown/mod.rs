@@ -243,10 +243,10 @@ pub struct TyreInfo {
     pub load_index: u32,
 }
 
-/// Options of a drum fit.
+/// What the person running a drum fit chooses: the options a client sends.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(default)]
-pub struct DrumOptions {
+#[serde(default, deny_unknown_fields)]
+pub struct DrumSettings {
     /// Fit the thermal transient `Z D e^(−t/τ)` (needs runs with different times since
     /// warm-up).
     pub transient: bool,
@@ -266,15 +266,11 @@ pub struct DrumOptions {
     /// Speed-noise standard deviation, m/s (only scales the weights; estimated from the
     /// residuals either way).
     pub speed_noise_m_s: Option<f64>,
-    /// A stored parasitic calibration of the rig.
-    pub parasitic_calibration: Option<ParasiticCalibration>,
-    /// Tyre class and load index for the ISO value and label class.
-    pub tyre: Option<TyreInfo>,
-    /// Ambient temperature during the test, °C (temperature correction to 25 °C).
-    pub ambient_c: Option<f64>,
+    /// Subtract the rig's parasitic calibration when one is given (default true).
+    pub subtract_rig_calibration: bool,
 }
 
-impl Default for DrumOptions {
+impl Default for DrumSettings {
     fn default() -> Self {
         Self {
             transient: false,
@@ -285,10 +281,40 @@ impl Default for DrumOptions {
             tau_max_s: 30_000.0,
             tau_grid_points: 25,
             speed_noise_m_s: None,
-            parasitic_calibration: None,
-            tyre: None,
-            ambient_c: None,
+            subtract_rig_calibration: true,
         }
+    }
+}
+
+/// Options of a drum fit: the [`DrumSettings`] chosen, and what the lab knows of the rig, the
+/// tyre and the run. Reads as its settings (`options.transient`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, ToSchema)]
+pub struct DrumOptions {
+    /// What was chosen.
+    #[serde(flatten)]
+    pub settings: DrumSettings,
+    /// A stored parasitic calibration of the rig.
+    pub parasitic_calibration: Option<ParasiticCalibration>,
+    /// Tyre class and load index for the ISO value and label class.
+    pub tyre: Option<TyreInfo>,
+    /// Ambient temperature during the test, °C (temperature correction to 25 °C).
+    pub ambient_c: Option<f64>,
+}
+
+impl std::ops::Deref for DrumOptions {
+    type Target = DrumSettings;
+
+    fn deref(&self) -> &DrumSettings {
+        &self.settings
+    }
+}
+
+impl DrumOptions {
+    /// The calibration to subtract: the one given, unless the settings say not to.
+    pub fn calibration(&self) -> Option<&ParasiticCalibration> {
+        self.parasitic_calibration
+            .as_ref()
+            .filter(|_| self.settings.subtract_rig_calibration)
     }
 }
 
@@ -634,7 +660,10 @@ pub fn calibrate_parasitic(
     speed_noise_m_s: Option<f64>,
 ) -> Result<(ParasiticCalibration, FitReport), CoastdownFitError> {
     let options = DrumOptions {
-        speed_noise_m_s,
+        settings: DrumSettings {
+            speed_noise_m_s,
+            ..DrumSettings::default()
+        },
         ..DrumOptions::default()
     };
     let loads: Vec<f64> = runs.iter().map(|r| r.load_n).collect();

@@ -247,7 +247,7 @@ fn apply_calibration(
     else {
         return outcome;
     };
-    let (true, Some(cal)) = (terms.contains(&Term::F0), &options.parasitic_calibration) else {
+    let (true, Some(cal)) = (terms.contains(&Term::F0), options.calibration()) else {
         return outcome;
     };
     let z_eff = mean_load_n - cal.skim_load_n;

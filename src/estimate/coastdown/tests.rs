@@ -59,8 +59,11 @@ fn value(r: &FitReport, name: &str) -> (f64, f64) {
 
 fn transient_options() -> DrumOptions {
     DrumOptions {
-        transient: true,
-        speed_noise_m_s: Some(0.01 * KMH),
+        settings: DrumSettings {
+            transient: true,
+            speed_noise_m_s: Some(0.01 * KMH),
+            ..DrumSettings::default()
+        },
         ..DrumOptions::default()
     }
 }
@@ -487,7 +490,10 @@ fn iso_value_applies_temperature_and_drum_corrections() {
             load_index: 156,
         }),
         ambient_c: Some(28.0),
-        parasitic: false,
+        settings: DrumSettings {
+            parasitic: false,
+            ..DrumSettings::default()
+        },
         ..DrumOptions::default()
     };
     let r = fit_drum(&runs(std::slice::from_ref(&s)), &small_drum, &opts).unwrap();
