@@ -15,9 +15,3 @@ pub const Z_975: f64 = 1.959_963_984_540_054;
 /// Newtons of rolling resistance per kilonewton of load for a dimensionless Cr of 1: labs
 /// and ISO 28580 report Cr in N/kN, `Cr_N/kN = 1000 · Cr`.
 pub const N_PER_KN_PER_CR: f64 = 1000.0;
-
-/// The 95 % two-sided Student-t quantile `t_{0.975, dof}` of interval half-widths
-/// `t · se`.
-pub fn student_t_95(dof: usize) -> f64 {
-    crate::estimate::lsq::student_t_quantile(CONFIDENCE_95, dof)
-}

@@ -688,6 +688,12 @@ pub fn student_t_quantile(confidence: f64, dof: usize) -> f64 {
     }
 }
 
+/// The 95 % two-sided Student-t quantile `t_{0.975, dof}` of interval half-widths
+/// `t · se`.
+pub fn student_t_95(dof: usize) -> f64 {
+    student_t_quantile(crate::estimate::constants::CONFIDENCE_95, dof)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

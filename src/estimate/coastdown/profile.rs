@@ -5,7 +5,7 @@
 
 use super::design::{Design, Term};
 use super::{CoastdownFitError, DrumOptions, TauProfile};
-use crate::estimate::constants::student_t_95;
+use crate::estimate::lsq::student_t_95;
 use crate::estimate::lsq::{LsqError, LsqFit, ProjectionBasis};
 use crate::estimate::report::{Warning, WarningCode};
 
