@@ -202,6 +202,24 @@ mod tests {
     }
 
     #[test]
+    fn every_model_refuses_an_unknown_option_and_lists_the_known_ones() {
+        for (model, known) in [
+            (Model::Pendulum, "viscous"),
+            (Model::DrumCoastdown, "transient"),
+            (Model::VehicleCoastdown, "fit_grade"),
+        ] {
+            let sent = serde_json::json!({"no_such_option": 1});
+            let issues = FitOptions::parse(model, Some(&sent)).unwrap_err();
+            assert_eq!(issues[0].field.as_deref(), Some("options.no_such_option"));
+            assert!(
+                issues[0].message.contains(known),
+                "{model:?}: {:?}",
+                issues[0]
+            );
+        }
+    }
+
+    #[test]
     fn absent_null_and_empty_options_are_the_defaults() {
         for model in Model::ALL {
             let defaults = FitOptions::defaults(model);

@@ -320,7 +320,7 @@ impl DrumOptions {
 
 /// Options of a vehicle fit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct VehicleOptions {
     /// Fit the linear term f1.
     pub fit_f1: bool,
