@@ -43,7 +43,7 @@ pub struct NewTyre {
     /// Size designation, e.g. `315/80R22.5 156/150L`.
     #[serde(default)]
     pub designation: Option<String>,
-    /// Tyre class: `C1`, `C2` or `C3`.
+    /// Tyre class: `C1`, `C2`, `C3`, or `other` (outside the regulation: no label class).
     pub class: String,
     /// Load index (1–279).
     #[serde(default)]
@@ -117,7 +117,7 @@ impl NewTyre {
         if class.is_none() {
             issues.push(Issue::field(
                 "class",
-                format!("'{}' is not a tyre class: use C1, C2 or C3", self.class),
+                format!("'{}' is not a tyre class: use C1, C2, C3, or other (bicycle, motorcycle, aircraft, …: no EU label class)", self.class),
             ));
         }
         let load_index = match self.load_index {

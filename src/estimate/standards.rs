@@ -30,15 +30,20 @@ pub enum TyreClass {
     C2,
     /// Truck and bus tyres.
     C3,
+    /// Any other tyre (bicycle, motorcycle, aircraft, …): outside the regulation, so no
+    /// label class, no temperature correction and no repeatability target apply.
+    #[serde(rename = "other")]
+    Other,
 }
 
 impl TyreClass {
-    /// The class as stored and shown ("C1", "C2", "C3").
+    /// The class as stored and shown ("C1", "C2", "C3", "other").
     pub fn as_str(self) -> &'static str {
         match self {
             Self::C1 => "C1",
             Self::C2 => "C2",
             Self::C3 => "C3",
+            Self::Other => "other",
         }
     }
 
@@ -48,6 +53,7 @@ impl TyreClass {
             "C1" => Some(Self::C1),
             "C2" => Some(Self::C2),
             "C3" => Some(Self::C3),
+            "other" => Some(Self::Other),
             _ => None,
         }
     }
@@ -66,6 +72,10 @@ pub enum LabelClass {
     D,
     /// Worst class.
     E,
+    /// No class applies: a tyre outside C1–C3, or a value that is not a rolling-resistance
+    /// coefficient at all (zero, negative, not finite).
+    #[serde(rename = "none")]
+    NotApplicable,
 }
 
 /// Why a standards conversion does not apply.
@@ -82,6 +92,11 @@ pub enum StandardsError {
     /// A radius or value is not a positive finite number.
     #[error("invalid input: {0}")]
     Invalid(String),
+    /// The tyre is outside the classes the standard's constants are given for.
+    #[error(
+        "no ISO 28580 temperature coefficient exists for tyres outside C1–C3: not corrected to 25 °C"
+    )]
+    NoConstantsForClass,
 }
 
 /// Cr (dimensionless) in N/kN, unrounded.
@@ -94,13 +109,15 @@ pub fn cr_n_per_kn_rounded(cr: f64) -> f64 {
     (cr_to_n_per_kn(cr) * 10.0).round() / 10.0
 }
 
-/// Temperature coefficient K (`docs/standards.md`) for a class and load index, 1/°C.
-pub fn temperature_coefficient(class: TyreClass, load_index: u32) -> f64 {
+/// Temperature coefficient K (`docs/standards.md`) for a class and load index, 1/°C;
+/// `None` for a tyre outside C1–C3.
+pub fn temperature_coefficient(class: TyreClass, load_index: u32) -> Option<f64> {
     match class {
-        TyreClass::C1 => 0.008,
-        TyreClass::C2 => 0.010,
-        TyreClass::C3 if load_index <= 121 => 0.010,
-        TyreClass::C3 => 0.006,
+        TyreClass::C1 => Some(0.008),
+        TyreClass::C2 => Some(0.010),
+        TyreClass::C3 if load_index <= 121 => Some(0.010),
+        TyreClass::C3 => Some(0.006),
+        TyreClass::Other => None,
     }
 }
 
@@ -115,7 +132,9 @@ pub fn correct_to_25c(
     if !ambient_c.is_finite() || !(20.0..=30.0).contains(&ambient_c) {
         return Err(StandardsError::AmbientOutOfRange { ambient_c });
     }
-    Ok(value * (1.0 + temperature_coefficient(class, load_index) * (ambient_c - 25.0)))
+    let k =
+        temperature_coefficient(class, load_index).ok_or(StandardsError::NoConstantsForClass)?;
+    Ok(value * (1.0 + k * (ambient_c - 25.0)))
 }
 
 fn positive(name: &str, v: f64) -> Result<f64, StandardsError> {
@@ -167,12 +186,18 @@ pub fn drum_to_flat(
 }
 
 /// Indicative EU label class for a Cr in N/kN (apply it to the reported, rounded value).
-/// Bounds are inclusive upper limits; a non-finite value is class E.
+/// Bounds are inclusive upper limits. A value that is not a positive finite number, or a tyre
+/// outside C1–C3, has no class ([`LabelClass::NotApplicable`]): a negative coefficient is a
+/// failed measurement, never "class A".
 pub fn label_class(class: TyreClass, cr_n_per_kn: f64) -> LabelClass {
+    if !(cr_n_per_kn.is_finite() && cr_n_per_kn > 0.0) {
+        return LabelClass::NotApplicable;
+    }
     let bounds = match class {
         TyreClass::C1 => [6.5, 7.7, 9.0, 10.5],
         TyreClass::C2 => [5.5, 6.7, 8.0, 9.2],
         TyreClass::C3 => [4.0, 5.0, 6.0, 7.0],
+        TyreClass::Other => return LabelClass::NotApplicable,
     };
     // A tolerance of a thousandth of N/kN keeps 6.5 (from rounding) in class A.
     let v = cr_n_per_kn - 1e-9;
@@ -242,6 +267,29 @@ mod tests {
     }
 
     #[test]
+    fn no_label_class_for_other_tyres_or_impossible_values() {
+        assert_eq!(
+            label_class(TyreClass::Other, 4.0),
+            LabelClass::NotApplicable
+        );
+        for bad in [0.0, -3.2, f64::NAN, f64::INFINITY] {
+            assert_eq!(
+                label_class(TyreClass::C1, bad),
+                LabelClass::NotApplicable,
+                "{bad}"
+            );
+        }
+        assert_eq!(
+            correct_to_25c(5.0, TyreClass::Other, 0, 22.0),
+            Err(StandardsError::NoConstantsForClass)
+        );
+        assert_eq!(TyreClass::parse("other"), Some(TyreClass::Other));
+        assert_eq!(TyreClass::Other.as_str(), "other");
+        let json = serde_json::to_value(TyreClass::Other).expect("serialises");
+        assert_eq!(json, serde_json::json!("other"));
+    }
+
+    #[test]
     fn label_classes_at_their_bounds() {
         assert_eq!(label_class(TyreClass::C1, 6.5), LabelClass::A);
         assert_eq!(label_class(TyreClass::C1, 6.6), LabelClass::B);
@@ -251,7 +299,10 @@ mod tests {
         assert_eq!(label_class(TyreClass::C3, 4.0), LabelClass::A);
         assert_eq!(label_class(TyreClass::C3, 5.4), LabelClass::C);
         assert_eq!(label_class(TyreClass::C3, 7.1), LabelClass::E);
-        assert_eq!(label_class(TyreClass::C3, f64::NAN), LabelClass::E);
+        assert_eq!(
+            label_class(TyreClass::C3, f64::NAN),
+            LabelClass::NotApplicable
+        );
     }
 
     #[test]

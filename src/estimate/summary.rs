@@ -53,18 +53,19 @@ pub struct RunSummary {
     /// 95 % interval of the mean, N/kN (Student's t with `std_error_dof`, else normal).
     pub ci95_n_per_kn: [f64; 2],
     /// ISO 28580 repeatability target for the tyre's class, N/kN (σ ≤ 0.075 for C1 and C2,
-    /// ≤ 0.06 for C3).
-    pub repeatability_target_n_per_kn: f64,
+    /// ≤ 0.06 for C3; absent for other tyres).
+    pub repeatability_target_n_per_kn: Option<f64>,
     /// Whether the between-run σ meets that target (absent with fewer than
     /// [`MIN_RUNS_FOR_REPEATABILITY`] runs: too few to judge a σ).
     pub meets_repeatability_target: Option<bool>,
 }
 
-/// ISO 28580's repeatability target σ for a tyre class, N/kN.
-pub fn repeatability_target_n_per_kn(class: TyreClass) -> f64 {
+/// ISO 28580's repeatability target σ for a tyre class, N/kN; `None` outside C1–C3.
+pub fn repeatability_target_n_per_kn(class: TyreClass) -> Option<f64> {
     match class {
-        TyreClass::C1 | TyreClass::C2 => 0.075,
-        TyreClass::C3 => 0.06,
+        TyreClass::C1 | TyreClass::C2 => Some(0.075),
+        TyreClass::C3 => Some(0.06),
+        TyreClass::Other => None,
     }
 }
 
@@ -140,7 +141,8 @@ pub fn summarise_totals(t: &RunTotals, class: TyreClass) -> Option<RunSummary> {
         repeatability_target_n_per_kn: target,
         meets_repeatability_target: between
             .filter(|_| n >= MIN_RUNS_FOR_REPEATABILITY)
-            .map(|sd| sd <= target),
+            .zip(target)
+            .map(|(sd, target)| sd <= target),
     })
 }
 

@@ -250,8 +250,14 @@ fn drum_rig(rig: &Rig, traces: &[FitTrace]) -> Result<DrumRig, FitRefusal> {
     };
     let mut issues = Vec::new();
     let first = traces.first().map(|t| &t.summary.meta);
-    let inertia = first.and_then(|m| m.tyre_inertia_kg_m2);
-    let radius = first.and_then(|m| m.tyre_rolling_radius_m);
+    let mut inertia = first.and_then(|m| m.tyre_inertia_kg_m2);
+    let mut radius = first.and_then(|m| m.tyre_rolling_radius_m);
+    if !traces.is_empty() && traces.iter().all(|t| t.summary.meta.load_n == Some(0.0)) {
+        // A lifted tyre does not turn with the drum: it adds no inertia, so its radius does
+        // not enter the equivalent mass I_D/R² + I_T/R_r² and any positive value will do.
+        inertia = inertia.or(Some(0.0));
+        radius = radius.or(Some(drum_radius_m));
+    }
     if inertia.is_none() {
         issues.push(Issue::field(
             "tyre_inertia_kg_m2",
@@ -276,6 +282,19 @@ fn drum_rig(rig: &Rig, traces: &[FitTrace]) -> Result<DrumRig, FitRefusal> {
 }
 
 fn run_drum(input: &FitInput<'_>, sent: &DrumSettings) -> Result<FitOutcome, FitRefusal> {
+    if input
+        .traces
+        .iter()
+        .all(|t| t.summary.meta.load_n == Some(0.0))
+    {
+        return Err(FitRefusal::Request(vec![Issue::field(
+            "trace_ids",
+            format!(
+                "every run has load_n 0 (tyre lifted): there is no tyre to measure; these runs calibrate the rig's parasitic losses: POST /api/v1/rigs/{}/parasitic-calibration",
+                input.rig.rig_id
+            ),
+        )]));
+    }
     let rig = drum_rig(input.rig, input.traces)?;
     let options = DrumOptions {
         settings: sent.clone(),

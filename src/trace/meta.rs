@@ -199,14 +199,24 @@ impl RawMeta {
             }
             value
         };
-        let load_n = within("load_n", self.load_n, 0.0, 1.0e6, true, "load in N");
+        // 0 N is a truthful load: a run with the tyre lifted off the drum (its parasitic
+        // losses alone).
+        let load_n = within(
+            "load_n",
+            self.load_n,
+            0.0,
+            1.0e6,
+            false,
+            "load in N (0 for a lifted tyre)",
+        );
+        // No tyre runs below 20 kPa (0.2 bar); 8.5 is a pressure in bar, not kPa.
         let pressure_kpa = within(
             "pressure_kpa",
             self.pressure_kpa,
-            0.0,
+            20.0,
             2000.0,
-            true,
-            "pressure in kPa",
+            false,
+            "pressure in kPa (1 bar = 100 kPa)",
         );
         let ambient_c = within(
             "ambient_c",
@@ -229,8 +239,8 @@ impl RawMeta {
             self.tyre_inertia_kg_m2,
             0.0,
             1.0e4,
-            true,
-            "tyre inertia in kg m²",
+            false,
+            "tyre inertia in kg m² (0 or absent for a lifted tyre)",
         );
         let tyre_rolling_radius_m = within(
             "tyre_rolling_radius_m",

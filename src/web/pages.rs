@@ -9,6 +9,7 @@ use crate::db::traces::TraceSummary;
 use crate::domain::fit::StandardsSummary;
 use crate::domain::{Rig, Tyre};
 use crate::estimate::report::{ModelDetails, Parameter, Warning};
+use crate::estimate::standards::LabelClass;
 use crate::estimate::units::Cr;
 use crate::issue::Issue;
 use crate::service::history::{Comparison, History, MethodSummary};
@@ -129,7 +130,7 @@ fn standards_block(s: &StandardsSummary) -> Markup {
             @if let Some(v) = s.drum_2m_n_per_kn { tr { th { "on a 2.0 m drum" } td { (format!("{v:.3}")) " N/kN" } } }
             @if let Some(v) = s.corrected_25c_n_per_kn { tr { th { "corrected to 25 °C" } td { (format!("{v:.3}")) " N/kN" } } }
             tr { th { "reported" } td { strong { (format!("{:.1}", s.reported_n_per_kn)) " N/kN" } } }
-            tr { th { "EU label class" } td { (format!("{:?}", s.label_class_indicative)) " (indicative, not a certification)" } }
+            tr { th { "EU label class" } td { @if s.label_class_indicative == LabelClass::NotApplicable { "none applies" } @else { (format!("{:?}", s.label_class_indicative)) " (indicative, not a certification)" } } }
         }
         @for note in &s.notes { p.muted { (note) } }
     }
@@ -314,6 +315,7 @@ pub fn tyre_form(csrf: &str, values: &[(String, String)], issues: &[Issue]) -> M
         ("C1", "C1 passenger car"),
         ("C2", "C2 light truck"),
         ("C3", "C3 truck and bus"),
+        ("other", "other (bicycle, motorcycle, …; no EU label class)"),
     ]
     .map(|(a, b)| (a.to_owned(), b.to_owned()));
     layout(
@@ -472,10 +474,11 @@ fn summaries_table(summaries: &[MethodSummary]) -> Markup {
                     td { (s.method) @if s.external { " (external)" } } td { (s.coefficient) } td.num { (s.summary.n_runs) }
                     td.num { (format!("{:.3}", s.summary.weighted_mean_n_per_kn)) } td.num { (number(s.summary.std_error_n_per_kn)) }
                     td.num { (s.summary.between_run_sd_n_per_kn.map(number).unwrap_or_else(|| "–".into())) }
-                    td { @match s.summary.meets_repeatability_target {
-                        Some(true) => { "meets σ ≤ " (s.summary.repeatability_target_n_per_kn) }
-                        Some(false) => { "misses σ ≤ " (s.summary.repeatability_target_n_per_kn) }
-                        None => { "needs two runs" }
+                    td { @match (s.summary.meets_repeatability_target, s.summary.repeatability_target_n_per_kn) {
+                        (Some(true), Some(target)) => { "meets σ ≤ " (target) }
+                        (Some(false), Some(target)) => { "misses σ ≤ " (target) }
+                        (_, None) => { "no target for this tyre class" }
+                        (None, Some(_)) => { "needs three runs" }
                     } }
                 }
             }

@@ -377,3 +377,49 @@ async fn vehicle_runs_both_ways_give_the_road_load() {
             < 1e-9
     );
 }
+
+/// A run with the tyre lifted off the drum is the truthful way to measure the rig alone:
+/// load 0, no tyre inertia. It is stored, refused as a tyre fit with the way to use it, and
+/// calibrates the rig's parasitic losses, which come back within their own uncertainty.
+#[tokio::test]
+async fn a_lifted_run_is_valid_and_calibrates_the_rig() {
+    let app = SERVER.app().await;
+    let drum = register_drum(&app, "lifted").await;
+    let mut config = DrumCoastdownSim::truck_reference(0.0, 0.0, 31);
+    // Lifted: the tyre neither loads nor turns with the drum.
+    config.tyre_inertia_kg_m2 = 0.0;
+    let trace = simulate_drum(&config).expect("simulation");
+    let body = rrlab::sim::coastdown_upload(&trace, &drum.tyre, &drum.rig, json!({"load_n": 0.0}));
+    let answer = upload(&app, &body).await;
+    assert_eq!(answer["trace"]["load_n"], 0.0);
+    assert!(
+        answer["fit"].is_null(),
+        "no tyre fit of a lifted run: {answer}"
+    );
+    let id = answer["trace"]["trace_id"].as_i64().expect("an id");
+
+    let (status, problem) = app
+        .post_json("/api/v1/fits", &json!({"trace_ids": [id]}))
+        .await;
+    assert_eq!(status, 422, "{problem}");
+    let message = problem["errors"][0]["message"].as_str().unwrap_or_default();
+    assert!(message.contains("parasitic-calibration"), "{message}");
+
+    let path = format!("/api/v1/rigs/{}/parasitic-calibration", drum.rig);
+    let (status, calibration) = app.post_json(&path, &json!({"trace_ids": [id]})).await;
+    assert_eq!(status, 201, "{calibration}");
+    let cal = &calibration["calibration"];
+    assert_eq!(cal["skim_load_n"], 0.0);
+    let p0 = cal["p0_n"].as_f64().expect("p0");
+    let report = &calibration["report"];
+    let se = report["parameters"]
+        .as_array()
+        .and_then(|ps| ps.iter().find(|p| p["name"] == "f0"))
+        .and_then(|p| p["std_error"].as_f64())
+        .expect("f0 with its standard error");
+    assert!(
+        (p0 - config.p0_n).abs() < 4.0 * se,
+        "p0 {p0} vs truth {} (se {se})",
+        config.p0_n
+    );
+}

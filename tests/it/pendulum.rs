@@ -277,3 +277,32 @@ async fn demo_start_seeds_fitted_runs_once() {
         "nine pendulum runs, four drum runs and their joint fit"
     );
 }
+
+/// A tyre outside C1–C3 (a bicycle's, say) is registered as class `other`: its fits are
+/// reported, but no EU label class and no 25 °C correction is claimed for it.
+#[tokio::test]
+async fn a_tyre_of_class_other_gets_no_label_class() {
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("other-").await;
+    let (status, tyre) = app
+        .post_json(
+            "/api/v1/tyres",
+            &json!({"tyre_id": "BIKE-1", "class": "other", "designation": "622-28"}),
+        )
+        .await;
+    assert_eq!(status, 201, "{tyre}");
+    assert_eq!(tyre["class"], "other");
+    let sim = simulate(&PendulumSimConfig::reference(11)).expect("simulation");
+    let csv = rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad);
+    let query = format!(
+        "kind=pendulum&tyre_id=BIKE-1&rig_id={}&contact_patch_m=0.22&ambient_c=24",
+        seed.pendulum
+    );
+    let (status, _, body) = app.upload_csv(&query, csv).await;
+    assert_eq!(status, 201, "{body}");
+    let standards = &body["fit"]["standards"];
+    assert_eq!(standards["label_class_indicative"], "none", "{standards}");
+    assert!(standards["corrected_25c_n_per_kn"].is_null(), "{standards}");
+    let notes = standards["notes"].to_string();
+    assert!(notes.contains("outside C1–C3"), "{notes}");
+}
