@@ -79,7 +79,7 @@ const ENTRY_COLUMNS: &str = "
     union all
     select 'external', result_id, method, measured_at, coalesce(cast(trace_id as text), ''),
            load_n, pressure_kpa, ambient_c, speed_kmh,
-           'cr', cr, cr_se, cr - 1.959963984540054 * cr_se, cr + 1.959963984540054 * cr_se,
+           'cr', cr, cr_se, cr - {z} * cr_se, cr + {z} * cr_se,
            null, null, null, null, null,
            '[]', source_system
       from result where tyre_id = ?1 and {filter} {result_order}";
@@ -97,6 +97,8 @@ fn entry_sql(filter: &str, newest: bool) -> String {
     };
     let sides = ENTRY_COLUMNS
         .replace("{filter}", filter)
+        // An external result's interval is normal: the one 95 % point, as a literal.
+        .replace("{z}", &crate::estimate::constants::Z_975.to_string())
         .replace("{fit_order}", fit_order)
         .replace("{result_order}", result_order);
     match (newest, sides.split_once("union all")) {
