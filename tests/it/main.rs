@@ -16,6 +16,7 @@ mod crash;
 mod history;
 mod layers;
 mod load;
+mod migrations;
 mod openapi;
 mod parsers;
 mod pendulum;
