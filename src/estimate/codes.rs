@@ -34,6 +34,17 @@ pub enum WarningCode {
     /// The scaled design is nearly singular: some parameters are almost confounded. Check
     /// their correlations; a wider speed range or more varied runs help.
     IllConditioned,
+    /// The scatter about the fit is far beyond the noise measured from the trace itself
+    /// (χ² lack-of-fit test): the model does not explain the data. The fit is still
+    /// reported; the message says whether the intervals already cover the extra scatter
+    /// or the value may be biased. Check the trace and the model's assumptions.
+    ModelMisfit,
+    /// The residuals in time order are structured (Durbin–Watson statistic far below 2):
+    /// the model's shape is wrong and the value may be biased beyond its interval.
+    StructuredResiduals,
+    /// Leaving one observation out moves the steady coefficient by more than its standard
+    /// error: the result hangs on it. The message names it; inspect it.
+    InfluentialObservation,
 
     // ----- Rolling pendulum.
     /// The contact-patch length is not a positive number. Refusal: give the measured L_cp.
@@ -135,13 +146,16 @@ pub enum WarningCode {
 
 impl WarningCode {
     /// Every code, in declaration order (for documentation and tests).
-    pub const ALL: [WarningCode; 39] = [
+    pub const ALL: [WarningCode; 42] = [
         Self::InvalidRig,
         Self::InvalidOptions,
         Self::InvalidInput,
         Self::FitFailed,
         Self::NonFiniteResult,
         Self::IllConditioned,
+        Self::ModelMisfit,
+        Self::StructuredResiduals,
+        Self::InfluentialObservation,
         Self::InvalidContactPatch,
         Self::NoMotion,
         Self::TraceTooShort,
@@ -186,6 +200,9 @@ impl WarningCode {
             Self::FitFailed => "fit_failed",
             Self::NonFiniteResult => "non_finite_result",
             Self::IllConditioned => "ill_conditioned",
+            Self::ModelMisfit => "model_misfit",
+            Self::StructuredResiduals => "structured_residuals",
+            Self::InfluentialObservation => "influential_observation",
             Self::InvalidContactPatch => "invalid_contact_patch",
             Self::NoMotion => "no_motion",
             Self::TraceTooShort => "trace_too_short",

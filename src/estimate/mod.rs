@@ -1,5 +1,7 @@
 //! Pure, synchronous estimation maths (`docs/architecture.md`): no HTTP, no SQL.
 //!
+//! - [`adequacy`]: lack-of-fit, residual-structure and influence checks of a fit
+//!   (`docs/statistics.md#adequacy`);
 //! - [`lsq`]: weighted linear least squares on faer's column-pivoted QR
 //!   (`docs/statistics.md`);
 //! - [`signal`]: Savitzky–Golay smoothing/derivatives and turning points
@@ -16,6 +18,7 @@
 //!
 //! Run these under `spawn_blocking`: a fit is CPU-bound.
 
+pub mod adequacy;
 pub mod coastdown;
 mod codes;
 pub mod constants;

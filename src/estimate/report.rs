@@ -11,6 +11,7 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use crate::estimate::adequacy::Adequacy;
 use crate::estimate::coastdown::CoastdownDetails;
 pub use crate::estimate::codes::{Termination, WarningCode};
 use crate::estimate::lsq::LsqFit;
@@ -89,6 +90,11 @@ pub struct Diagnostics {
     pub max_leverage: f64,
     /// Why the fit ended (e.g. `solved`, `offset_iteration_converged`).
     pub termination: Termination,
+    /// Adequacy checks: lack of fit against the noise measured from the trace, structure
+    /// of the residuals in time order, influence of single observations
+    /// (`docs/statistics.md#adequacy`). Absent only for reports stored before the checks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adequacy: Option<Adequacy>,
 }
 
 /// Model-specific details of a fit.
@@ -183,6 +189,7 @@ impl Diagnostics {
             rank: fit.rank,
             max_leverage: fit.leverage.iter().copied().fold(0.0, f64::max),
             termination,
+            adequacy: None,
         }
     }
 }

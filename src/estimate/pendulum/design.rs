@@ -120,6 +120,8 @@ pub(super) struct PassResult {
     pub(super) integrals: Vec<SwingIntegrals>,
     /// Potential energy at each (offset-corrected) turning point, J.
     pub(super) energies: Vec<f64>,
+    /// The weighted problem that was solved (design and weights, for the adequacy checks).
+    pub(super) problem: LsqProblem,
 }
 
 /// Builds and solves the cumulative-energy problem once for a given angle offset.
@@ -198,5 +200,6 @@ pub(super) fn solve_pass(
         layout,
         integrals,
         energies,
+        problem,
     })
 }

@@ -8,6 +8,7 @@ use super::{
     MODEL_NAME, MODEL_VERSION, PendulumDetails, PendulumFitError, PendulumOptions, SwingRow,
     TurningPointRow,
 };
+use crate::estimate::adequacy::{self, Adequacy, AdequacyInput, Thresholds};
 use crate::estimate::constants::GRAVITY_M_S2;
 use crate::estimate::lsq::LsqFit;
 use crate::estimate::report::{
@@ -63,6 +64,24 @@ pub(super) fn assemble(
             "the fit produced non-finite values: the trace does not constrain the model",
         ));
     }
+    let adequacy = pendulum_adequacy(ctx, &pass);
+    let steady = if pass.layout.separated {
+        "cr1"
+    } else {
+        "cr_combined"
+    };
+    let row = adequacy.most_influential_row;
+    let observation = ctx.tpa.turning_points.get(row).map_or_else(
+        || format!("turning point {row}"),
+        |tp| {
+            format!(
+                "turning point {row} (t = {:.2} s, {:?})",
+                tp.time_s, tp.kind
+            )
+            .to_lowercase()
+        },
+    );
+    warnings.extend(adequacy::warnings(&adequacy, steady, &observation));
     let termination = if converged {
         Termination::OffsetIterationConverged
     } else {
@@ -74,7 +93,10 @@ pub(super) fn assemble(
         parameters,
         covariance,
         correlation,
-        diagnostics: Diagnostics::from_fit(fit, "J", termination),
+        diagnostics: Diagnostics {
+            adequacy: Some(adequacy),
+            ..Diagnostics::from_fit(fit, "J", termination)
+        },
         warnings,
         details: ModelDetails::Pendulum(details(ctx, pass.layout.separated, passes, rows, swings)),
     })
@@ -336,4 +358,44 @@ fn max_mu_required(
         }
     }
     best
+}
+
+/// Adequacy thresholds of the pendulum fit (`docs/statistics.md#adequacy`), calibrated on
+/// the simulator `crate::sim::pendulum` (tests `adequacy_false_alarm_rate_*`).
+///
+/// - κ = CALIBRATE: the weights use the encoder noise measured from the Savitzky–Golay residual,
+///   so χ²/dof = s² ≈ 1 would be expected if only the turning-point angles were noisy; the
+///   cumulative load integrals carry their own (smaller) noise and the SG residual is a
+///   slight underestimate, so matching traces show s² up to ≈ CALIBRATE.
+pub(super) const ADEQUACY: Thresholds = Thresholds {
+    null_scale: 1.0,
+    misfit_p: 1e-3,
+    misfit_ratio: 2.0,
+    dw_min: 0.8,
+    influence_se: 1.0,
+    influence_residual: 2.5,
+};
+
+/// The adequacy checks of the final pass: the weights already use the noise measured from
+/// the trace, so the noise ratio is 1; the turning points are one time-ordered segment; the
+/// steady coefficient is Cr1 (or Cr1 + Cr2 when they are not separated).
+fn pendulum_adequacy(_ctx: &Context<'_>, pass: &super::design::PassResult) -> Adequacy {
+    let fit = &pass.fit;
+    let steady = fit
+        .index_of("cr1")
+        .or_else(|| fit.index_of("cr_combined"))
+        .unwrap_or(0);
+    let n = fit.residuals.len();
+    let weights = pass.problem.weights.clone().unwrap_or_else(|| vec![1.0; n]);
+    adequacy::assess(
+        &AdequacyInput {
+            design: pass.problem.design.as_ref(),
+            weights: &weights,
+            fit,
+            noise_variance_ratio: 1.0,
+            segments: &[0..n],
+            steady,
+        },
+        &ADEQUACY,
+    )
 }

@@ -366,3 +366,234 @@ fn viscous_option_adds_a_parameter() {
     let (cr1, se) = value(&r, "cr1");
     assert!((cr1 - 0.005).abs() <= 4.0 * se);
 }
+
+/// Matching traces: the reference rig at several noise levels (encoder-grade 2e-5 rad,
+/// 1e-4 rad, MEMS-grade 1e-3 rad) and seeds. Returns (noise, adequacy) per trace.
+fn matching_adequacy(
+    noises: &[f64],
+    seeds: std::ops::Range<u64>,
+) -> Vec<(f64, crate::estimate::adequacy::Adequacy, Vec<WarningCode>)> {
+    let mut out = Vec::new();
+    for &sigma in noises {
+        for seed in seeds.clone() {
+            let mut cfg = PendulumSimConfig::reference(10_000 + seed);
+            cfg.noise_sigma_rad = sigma;
+            if sigma >= 1e-3 {
+                cfg.encoder_bits = None;
+            }
+            let r = fit_sim(&cfg, &PendulumOptions::default());
+            let a = r.diagnostics.adequacy.expect("adequacy is reported");
+            let codes = r.warnings.iter().map(|w| w.code).collect();
+            out.push((sigma, a, codes));
+        }
+    }
+    out
+}
+
+fn false_alarms(noises: &[f64], seeds: std::ops::Range<u64>) -> (usize, usize) {
+    let runs = matching_adequacy(noises, seeds);
+    let alarms = runs
+        .iter()
+        .filter(|(_, a, codes)| {
+            a.misfit
+                || a.structured
+                || a.influential
+                || codes.iter().any(|c| {
+                    matches!(
+                        c,
+                        WarningCode::ModelMisfit
+                            | WarningCode::StructuredResiduals
+                            | WarningCode::InfluentialObservation
+                    )
+                })
+        })
+        .count();
+    (alarms, runs.len())
+}
+
+#[test]
+fn adequacy_false_alarm_rate_on_matching_traces_is_at_most_5_percent() {
+    // 3 noise levels × 8 seeds = 24 traces: at most one alarm (4 %).
+    let (alarms, n) = false_alarms(&[2e-5, 1e-4, 1e-3], 0..8);
+    assert!(alarms * 20 <= n, "{alarms} alarms in {n} matching traces");
+}
+
+#[test]
+#[ignore = "slow: cargo test --release -- --ignored adequacy_false_alarm_rate_large"]
+fn adequacy_false_alarm_rate_large() {
+    for noise in [2e-5, 1e-4, 1e-3] {
+        let (alarms, n) = false_alarms(&[noise], 100..300);
+        eprintln!("pendulum σ_θ {noise:e}: {alarms}/{n} false alarms");
+        assert!(alarms * 20 <= n, "σ_θ {noise}: {alarms} alarms in {n}");
+    }
+}
+
+/// An independently written rolling-pendulum generator (not `crate::sim::pendulum`):
+/// RK4 on the conservative Lagrangian `J(θ) θ̈ + ½ J'(θ) θ̇² + M g e sin θ = 0`,
+/// `J(θ) = J_cm + M (r² + e² − 2 r e cos θ)`, followed after every step by the rolling
+/// loss `c(s) N ds` taken out of the kinetic energy (operator splitting), with `s` the
+/// distance rolled since the last reversal and `c(s)` any resistance law. Sampled with
+/// white Gaussian angle noise (Box–Muller on a small LCG, seeded).
+fn independent_pendulum(
+    rig: &PendulumRig,
+    c_of_s: &dyn Fn(f64) -> f64,
+    theta0: f64,
+    fs: f64,
+    noise: f64,
+    seed: u64,
+) -> (Vec<f64>, Vec<f64>) {
+    let (m, e, r, g) = (
+        rig.mass_kg,
+        rig.cg_offset_m,
+        rig.rolling_radius_m,
+        GRAVITY_M_S2,
+    );
+    let jt = |th: f64| rig.inertia_cm_kg_m2 + m * (r * r + e * e - 2.0 * r * e * th.cos());
+    let acc = |th: f64, w: f64| -(m * r * e * th.sin() * w * w + m * g * e * th.sin()) / jt(th);
+    let sub = 8;
+    let h = 1.0 / (fs * sub as f64);
+    let mut state = seed
+        .wrapping_mul(6_364_136_223_846_793_005)
+        .wrapping_add(1_442_695_040_888_963_407);
+    let mut uniform = move || {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    };
+    let mut gauss =
+        move || (-2.0 * uniform().ln()).sqrt() * (2.0 * std::f64::consts::PI * uniform()).cos();
+    let (mut th, mut w) = (theta0, 0.0f64);
+    let mut s_since = 0.0;
+    let mut last_dir = 0.0f64;
+    let mut t_out = Vec::new();
+    let mut a_out = Vec::new();
+    let static_n = fs as usize;
+    for i in 0..static_n {
+        t_out.push(i as f64 / fs);
+        a_out.push(theta0 + noise * gauss());
+    }
+    let mut k = static_n;
+    let mut stuck_for = 0usize;
+    while k < (200.0 * fs) as usize {
+        for _ in 0..sub {
+            if stuck_for > 0 {
+                continue;
+            }
+            // RK4 of the conservative motion.
+            let (k1t, k1w) = (w, acc(th, w));
+            let (k2t, k2w) = (
+                w + 0.5 * h * k1w,
+                acc(th + 0.5 * h * k1t, w + 0.5 * h * k1w),
+            );
+            let (k3t, k3w) = (
+                w + 0.5 * h * k2w,
+                acc(th + 0.5 * h * k2t, w + 0.5 * h * k2w),
+            );
+            let (k4t, k4w) = (w + h * k3w, acc(th + h * k3t, w + h * k3w));
+            let th_new = th + h / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t);
+            let w_new = w + h / 6.0 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w);
+            let dir = w_new.signum();
+            if dir != last_dir && w_new != 0.0 {
+                s_since = 0.0;
+                last_dir = dir;
+            }
+            let ds = r * (th_new - th).abs();
+            let alpha = acc(th_new, w_new);
+            let n_load = m * (g + e * (w_new * w_new * th_new.cos() + alpha * th_new.sin()));
+            let loss = c_of_s(s_since + 0.5 * ds) * n_load * ds;
+            s_since += ds;
+            let ke = 0.5 * jt(th_new) * w_new * w_new - loss;
+            th = th_new;
+            w = if ke > 0.0 {
+                dir * (2.0 * ke / jt(th)).sqrt()
+            } else {
+                0.0
+            };
+            if w == 0.0 {
+                // At rest: it sticks when gravity cannot overcome the rolling resistance.
+                if m * g * e * th.sin().abs() <= r * c_of_s(0.0) * m * g {
+                    stuck_for = 1;
+                }
+            }
+        }
+        if stuck_for > 0 {
+            stuck_for += 1;
+            if stuck_for as f64 > 2.0 * fs {
+                break;
+            }
+        }
+        t_out.push(k as f64 / fs);
+        a_out.push(th + noise * gauss());
+        k += 1;
+    }
+    (t_out, a_out)
+}
+
+fn independent_rig() -> PendulumRig {
+    PendulumSimConfig::reference(0).rig
+}
+
+/// The steady coefficient's error in standard errors and the adequacy codes raised.
+fn judge(r: &FitReport, cr1: f64) -> (f64, Vec<WarningCode>) {
+    let (v, se) = value(r, "cr1");
+    let codes = r
+        .warnings
+        .iter()
+        .map(|w| w.code)
+        .filter(|c| {
+            matches!(
+                c,
+                WarningCode::ModelMisfit
+                    | WarningCode::StructuredResiduals
+                    | WarningCode::InfluentialObservation
+            )
+        })
+        .collect();
+    ((v - cr1) / se, codes)
+}
+
+#[test]
+fn independent_generator_with_the_window_transient_raises_no_adequacy_warning() {
+    // The generator itself is sound: with the model's own window law it gives Cr1 to
+    // 0.5 % (its first-order splitting biases Cr1 by ≈ 0.2 %, tens of the fit's tiny
+    // standard errors, but its residuals are white: no adequacy check may fire).
+    let rig = independent_rig();
+    let (cr1, cr2, l_cp) = (0.005, 0.004, 0.22);
+    let law = move |s: f64| cr1 + if s < l_cp { cr2 } else { 0.0 };
+    for seed in 1..4 {
+        let (t, a) = independent_pendulum(&rig, &law, 0.6, 500.0, 2e-5, seed);
+        let r = fit_pendulum(&rig, l_cp, &t, &a, &PendulumOptions::default()).unwrap();
+        let (v, _) = value(&r, "cr1");
+        let (_, codes) = judge(&r, cr1);
+        assert!((v / cr1 - 1.0).abs() < 5e-3, "seed {seed}: cr1 {v}");
+        assert!(
+            codes.is_empty(),
+            "seed {seed}: {codes:?} {:?}",
+            r.diagnostics.adequacy
+        );
+    }
+}
+
+#[test]
+fn exponential_relaxation_is_recovered_or_flagged() {
+    let rig = independent_rig();
+    let (cr1, cr2, sigma_s, l_cp) = (0.005, 0.004, 0.08, 0.22);
+    let law = move |s: f64| cr1 + cr2 * (-s / sigma_s).exp();
+    for (noise, seed) in [(2e-5, 11u64), (2e-5, 12), (1e-4, 13), (1e-3, 14)] {
+        let (t, a) = independent_pendulum(&rig, &law, 0.6, 500.0, noise, seed);
+        let r = fit_pendulum(&rig, l_cp, &t, &a, &PendulumOptions::default()).unwrap();
+        let (z, codes) = judge(&r, cr1);
+        assert!(
+            z.abs() < 3.0 || !codes.is_empty(),
+            "σ_θ {noise}: z = {z}, no adequacy warning"
+        );
+        // Measured: z ≈ −3.6 at every noise level, flagged by all three checks (χ²/dof 1.6e2
+        // to 3.8e5, Durbin–Watson ≈ 0.35). The residual structure must be named, since a
+        // widening cannot fix a wrong shape.
+        assert!(
+            codes.contains(&WarningCode::StructuredResiduals),
+            "{codes:?}"
+        );
+    }
+}
