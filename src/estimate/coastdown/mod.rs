@@ -102,6 +102,7 @@
 //! `design` builds and solves the linear problem, `profile` profiles τ, `report`
 //! assembles the [`FitReport`]; [`ForceModel`] evaluates F(v) and Cr(v) with bands.
 
+mod adequacy;
 mod design;
 mod force;
 mod identify;
@@ -740,11 +741,17 @@ fn fit_core(prepared: Prepared<'_>) -> Result<FitReport, CoastdownFitError> {
         _ => None,
     };
     identify::warn_if_ill_conditioned(&fit, &mut warnings);
+    let tau_d = transient
+        .as_ref()
+        .map_or((1.0, 0.0), |t| (t.tau_hat, t.d_hat));
+    let (adequacy, adequacy_warnings) = adequacy::assess(&design, &terms, &fit, tau_d, runs.noise);
+    warnings.extend(adequacy_warnings);
     let outcome = FitOutcome {
         terms,
         fit,
         transient,
         warnings,
+        adequacy,
     };
     Ok(report::assemble(&setup, &runs.data, runs.noise, outcome))
 }

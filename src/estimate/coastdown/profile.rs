@@ -136,6 +136,8 @@ fn golden_section_ln(mut a: f64, mut b: f64, f: &impl Fn(f64) -> f64) -> f64 {
 pub(super) struct FittedTransient {
     /// τ̂, s.
     pub(super) tau_hat: f64,
+    /// D̂ of the profile, scaling the Gauss–Newton τ column of the final design.
+    pub(super) d_hat: f64,
     /// The profile, with whether the standard errors are conditional on τ̂.
     pub(super) profile: TauProfile,
 }
@@ -203,6 +205,7 @@ pub(super) fn fit_transient(
         }
         fitted = Some(FittedTransient {
             tau_hat: out.tau_hat,
+            d_hat: out.d_hat,
             profile,
         });
     }

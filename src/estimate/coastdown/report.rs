@@ -10,6 +10,7 @@ use super::{
     CoastdownDetails, CoastdownRunResult, CrCurve, DrumOptions, DrumRig, ForceCurve, ForceModel,
     IsoValue, ParasiticCalibration, TyreInfo, WEIGHT_FLOOR_M_S,
 };
+use crate::estimate::adequacy::Adequacy;
 use crate::estimate::constants::GRAVITY_M_S2;
 use crate::estimate::lsq::{LsqFit, correlation_from_covariance};
 use crate::estimate::report::{
@@ -497,6 +498,8 @@ pub(super) struct FitOutcome {
     pub(super) transient: Option<FittedTransient>,
     /// Warnings so far, in the order raised.
     pub(super) warnings: Vec<Warning>,
+    /// The adequacy checks of the final fit.
+    pub(super) adequacy: Adequacy,
 }
 
 /// Assembles the report of a coast-down fit.
@@ -511,6 +514,7 @@ pub(super) fn assemble(
         fit,
         transient,
         mut warnings,
+        adequacy,
     } = outcome;
     let (tau_hat, tau_profile) = split_transient(transient);
     let mut est = estimates(&fit, tau_hat, tau_profile.as_ref());
@@ -559,7 +563,10 @@ pub(super) fn assemble(
             names: cov_names,
             matrix: correlation,
         },
-        diagnostics: Diagnostics::from_fit(&fit, "J", Termination::Solved),
+        diagnostics: Diagnostics {
+            adequacy: Some(adequacy),
+            ..Diagnostics::from_fit(&fit, "J", Termination::Solved)
+        },
         warnings,
         details: ModelDetails::Coastdown(Box::new(details)),
     }

@@ -693,3 +693,316 @@ fn coverage_of_the_four_run_design() {
     }
     cov.iter().for_each(Coverage::check);
 }
+
+// ----- Adequacy (docs/statistics.md#adequacy).
+
+fn adequacy_codes(r: &FitReport) -> Vec<WarningCode> {
+    r.warnings
+        .iter()
+        .map(|w| w.code)
+        .filter(|c| {
+            matches!(
+                c,
+                WarningCode::ModelMisfit
+                    | WarningCode::StructuredResiduals
+                    | WarningCode::InfluentialObservation
+            )
+        })
+        .collect()
+}
+
+/// A drum sim at noise σ (km/h) and sample rate.
+fn sim_noise(load_n: f64, t_warm: f64, seed: u64, noise_kmh: f64, fs: f64) -> Sim {
+    let mut cfg = DrumCoastdownSim::truck_reference(load_n, t_warm, seed);
+    cfg.sampling = CoastdownSampling::kmh(80.0, 20.0, fs, noise_kmh, seed);
+    let trace = simulate_drum(&cfg).unwrap();
+    Sim { cfg, trace }
+}
+
+/// Matching traces: (label, report) for drum four-run warm-up designs, single drum runs
+/// (default options, nominal σ) and vehicle pairs, over `seeds` and noise levels.
+fn matching_reports(seeds: std::ops::Range<u64>) -> Vec<(String, FitReport)> {
+    let z = full_load();
+    let mut out = Vec::new();
+    for seed in seeds {
+        for (k, (noise_kmh, fs)) in [(0.01, 10.0), (0.05, 10.0), (0.2, 20.0)]
+            .into_iter()
+            .enumerate()
+        {
+            let base = 1000 * seed + 100 * k as u64;
+            let sims = [
+                sim_noise(z, 0.0, base + 1, noise_kmh, fs),
+                sim_noise(0.6 * z, 600.0, base + 2, noise_kmh, fs),
+                sim_noise(z, 3000.0, base + 3, noise_kmh, fs),
+                sim_noise(1000.0, 3600.0, base + 4, noise_kmh, fs),
+            ];
+            let opts = DrumOptions {
+                settings: DrumSettings {
+                    transient: true,
+                    ..DrumSettings::default()
+                },
+                ..DrumOptions::default()
+            };
+            let r = fit_drum(&runs(&sims), &rig(), &opts).unwrap();
+            out.push((format!("drum4 σ {noise_kmh} km/h"), r));
+            let single = sim_noise(z, 3600.0, base + 5, noise_kmh, fs);
+            let r = fit_drum(
+                &runs(std::slice::from_ref(&single)),
+                &rig(),
+                &DrumOptions::default(),
+            )
+            .unwrap();
+            out.push((format!("drum1 σ {noise_kmh} km/h"), r));
+        }
+        for noise_mph in [0.05, 0.2] {
+            let traces: Vec<CoastdownSimTrace> = (0..4)
+                .map(|i| {
+                    let mut v = vehicle(1.5, 0.0, 5000 + 10 * seed + i + (noise_mph * 1e4) as u64);
+                    v.sampling.noise_sigma_m_s = noise_mph * MPH;
+                    simulate_vehicle(&v).unwrap()
+                })
+                .collect();
+            let r = fit_vehicle(
+                &vehicle_runs(&traces, &[0.0; 4], false),
+                &vehicle_rig(),
+                &VehicleOptions::default(),
+            )
+            .unwrap();
+            out.push((format!("vehicle σ {noise_mph} mph"), r));
+        }
+    }
+    out
+}
+
+fn coastdown_false_alarms(
+    seeds: std::ops::Range<u64>,
+) -> std::collections::BTreeMap<String, (usize, usize)> {
+    let mut tally = std::collections::BTreeMap::new();
+    for (label, r) in matching_reports(seeds) {
+        let a = r.diagnostics.adequacy.expect("adequacy is reported");
+        let alarm = a.misfit || a.structured || a.influential || !adequacy_codes(&r).is_empty();
+        let e = tally.entry(label).or_insert((0, 0));
+        e.0 += usize::from(alarm);
+        e.1 += 1;
+    }
+    tally
+}
+
+#[test]
+fn adequacy_false_alarm_rate_on_matching_coastdowns_is_at_most_5_percent() {
+    // 2 seeds × (3 noise levels × (four-run warm-up design + single run) + 2 vehicle noise
+    // levels) = 16 fits: no alarm allowed (one would be 6 %).
+    let tally = coastdown_false_alarms(0..2);
+    let (alarms, n) = tally.values().fold((0, 0), |(a, n), (x, y)| (a + x, n + y));
+    assert_eq!(n, 16);
+    assert!(alarms * 20 <= n, "{alarms} alarms in {n}: {tally:?}");
+}
+
+#[test]
+#[ignore = "slow: cargo test --release -- --ignored adequacy_false_alarm_rate_coastdown_large"]
+fn adequacy_false_alarm_rate_coastdown_large() {
+    for (label, (alarms, n)) in coastdown_false_alarms(10..50) {
+        eprintln!("{label}: {alarms}/{n} false alarms");
+        assert!(alarms * 20 <= n, "{label}: {alarms} alarms in {n}");
+    }
+}
+
+/// An independently written coast-down generator (not `crate::sim::coastdown`): the
+/// kinetic energy `½ m v²` loses `F(v, t) v h` per step of h = 2 ms, with F and v at the
+/// step's midpoint (a predictor–corrector energy step rather than RK4 on v), sampled at
+/// `fs` with white Gaussian speed noise (Box–Muller on a seeded LCG). `force(v, t)` is the
+/// net resisting force at speed v and time t within the run (negative: driven).
+fn independent_coastdown(
+    mass_kg: f64,
+    force: &dyn Fn(f64, f64) -> f64,
+    v0: f64,
+    v_end: f64,
+    fs: f64,
+    noise: f64,
+    seed: u64,
+) -> (Vec<f64>, Vec<f64>) {
+    let mut state = seed
+        .wrapping_mul(2_862_933_555_777_941_757)
+        .wrapping_add(3_037_000_493);
+    let mut uniform = move || {
+        state = state
+            .wrapping_mul(2_862_933_555_777_941_757)
+            .wrapping_add(3_037_000_493);
+        ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    };
+    let mut gauss =
+        move || (-2.0 * uniform().ln()).sqrt() * (2.0 * std::f64::consts::PI * uniform()).cos();
+    let sub = (1.0 / (fs * 2e-3)).round().max(1.0) as usize;
+    let h = 1.0 / (fs * sub as f64);
+    let (mut t, mut v) = (0.0f64, v0);
+    let (mut ts, mut vs) = (vec![0.0], vec![v0 + noise * gauss()]);
+    while v >= v_end && t < 3600.0 {
+        for _ in 0..sub {
+            let f0 = force(v, t);
+            let v_pred = (v * v - 2.0 * f0 * v * h / mass_kg).max(0.0).sqrt();
+            let vm = 0.5 * (v + v_pred);
+            let e = 0.5 * mass_kg * v * v - force(vm, t + 0.5 * h) * vm * h;
+            v = (2.0 * e.max(0.0) / mass_kg).sqrt();
+            t += h;
+        }
+        if v < v_end {
+            break;
+        }
+        ts.push(t);
+        vs.push(v + noise * gauss());
+    }
+    (ts, vs)
+}
+
+/// The equivalent mass of [`rig`] and the reference tyre.
+fn drum_mass() -> f64 {
+    1000.0 + 20.0 / (0.52f64 * 0.52)
+}
+
+#[test]
+fn independent_drum_generator_with_the_model_transient_is_quiet() {
+    // With the model's own single-exponential warm-up the generator's four-run design is
+    // fitted within 3 SE and raises no adequacy warning (the generator is sound).
+    let truth = DrumCoastdownSim::truck_reference(full_load(), 0.0, 0);
+    let z = full_load();
+    let design = [(z, 0.0), (0.6 * z, 600.0), (z, 3000.0), (1000.0, 3600.0)];
+    let traces: Vec<(Vec<f64>, Vec<f64>)> = design
+        .iter()
+        .enumerate()
+        .map(|(i, &(load, tw))| {
+            let f = move |v: f64, t: f64| {
+                load * (truth.a + truth.b * v + truth.c * v * v)
+                    + load * truth.d * (-(tw + t) / truth.tau_s).exp()
+                    + truth.p0_n
+                    + truth.p1_n_s_per_m * v
+                    + truth.p2_n_s2_per_m2 * v * v
+            };
+            independent_coastdown(
+                drum_mass(),
+                &f,
+                80.0 * KMH,
+                20.0 * KMH,
+                10.0,
+                0.01 * KMH,
+                70 + i as u64,
+            )
+        })
+        .collect();
+    let runs: Vec<CoastdownRun<'_>> = traces
+        .iter()
+        .zip(&design)
+        .map(|((t, v), &(load, tw))| CoastdownRun {
+            t_since_warmup_s: Some(tw),
+            ..CoastdownRun::new(t, v, load)
+        })
+        .collect();
+    let r = fit_drum(&runs, &rig(), &transient_options()).unwrap();
+    let (a, se) = value(&r, "a");
+    assert!(((a - truth.a) / se).abs() < 3.0, "A {a} ± {se}");
+    assert!(
+        adequacy_codes(&r).is_empty(),
+        "{:?} {:?}",
+        r.warnings,
+        r.diagnostics.adequacy
+    );
+}
+
+#[test]
+fn two_time_constant_warm_up_is_recovered_or_flagged() {
+    // The tyre warms up with two time constants (200 s and 2000 s) instead of one.
+    let truth = DrumCoastdownSim::truck_reference(full_load(), 0.0, 0);
+    let z = full_load();
+    let design = [(z, 0.0), (0.6 * z, 600.0), (z, 3000.0), (1000.0, 3600.0)];
+    for seed in [1u64, 2] {
+        let traces: Vec<(Vec<f64>, Vec<f64>)> = design
+            .iter()
+            .enumerate()
+            .map(|(i, &(load, tw))| {
+                let f = move |v: f64, t: f64| {
+                    load * (truth.a + truth.b * v + truth.c * v * v)
+                        + load * 1e-3 * ((-(tw + t) / 200.0).exp() + (-(tw + t) / 2000.0).exp())
+                        + truth.p0_n
+                        + truth.p1_n_s_per_m * v
+                        + truth.p2_n_s2_per_m2 * v * v
+                };
+                independent_coastdown(
+                    drum_mass(),
+                    &f,
+                    80.0 * KMH,
+                    20.0 * KMH,
+                    10.0,
+                    0.01 * KMH,
+                    10 * seed + i as u64,
+                )
+            })
+            .collect();
+        let runs: Vec<CoastdownRun<'_>> = traces
+            .iter()
+            .zip(&design)
+            .map(|((t, v), &(load, tw))| CoastdownRun {
+                t_since_warmup_s: Some(tw),
+                ..CoastdownRun::new(t, v, load)
+            })
+            .collect();
+        let r = fit_drum(&runs, &rig(), &transient_options()).unwrap();
+        let (a, se) = value(&r, "a");
+        let zscore = (a - truth.a) / se;
+        let codes = adequacy_codes(&r);
+        eprintln!(
+            "two-τ seed {seed}: A z {zscore:+.2}, {codes:?} {:?}",
+            r.diagnostics.adequacy
+        );
+        assert!(
+            zscore.abs() < 3.0 || !codes.is_empty(),
+            "A z = {zscore}, no adequacy warning"
+        );
+        assert!(codes.contains(&WarningCode::ModelMisfit), "{codes:?}");
+    }
+}
+
+#[test]
+fn powered_plateau_is_flagged() {
+    // A single drum run in which the drive holds the speed for 15 s (20–35 s), then lets
+    // it rise for 5 s, before the coast-down resumes.
+    let truth = DrumCoastdownSim::truck_reference(full_load(), 3600.0, 0);
+    let load = full_load();
+    let f = move |v: f64, t: f64| {
+        let coast = truth.tyre_steady_force_n(v) + truth.parasitic_force_n(v);
+        if (20.0..35.0).contains(&t) {
+            0.0
+        } else if (35.0..40.0).contains(&t) {
+            -0.5 * coast
+        } else {
+            coast
+        }
+    };
+    for seed in [5u64, 6] {
+        let (t, v) = independent_coastdown(
+            drum_mass(),
+            &f,
+            80.0 * KMH,
+            20.0 * KMH,
+            10.0,
+            0.01 * KMH,
+            seed,
+        );
+        let runs = [CoastdownRun::new(&t, &v, load)];
+        let r = fit_drum(&runs, &rig(), &DrumOptions::default()).unwrap();
+        let (f0, se) = value(&r, "f0");
+        let want = truth.parasitic_force_n(0.0) + truth.tyre_steady_force_n(0.0);
+        let zscore = (f0 - want) / se;
+        let codes = adequacy_codes(&r);
+        eprintln!(
+            "plateau seed {seed}: f0 z {zscore:+.2}, {codes:?} {:?}",
+            r.diagnostics.adequacy
+        );
+        assert!(
+            zscore.abs() < 3.0 || !codes.is_empty(),
+            "f0 z = {zscore}, no adequacy warning"
+        );
+        assert!(
+            codes.contains(&WarningCode::StructuredResiduals),
+            "{codes:?}"
+        );
+    }
+}
