@@ -155,13 +155,13 @@ pub fn assess(input: &AdequacyInput<'_>, th: &Thresholds) -> Adequacy {
         && input.design.ncols() == p
         && input.design.nrows() == n
     {
-        for i in 0..n {
+        for (i, &r_i) in rw.iter().enumerate() {
             let h = fit.leverage[i];
             // A row with leverage ~1 has no residual to judge: skip it.
-            if !(h < 1.0 - 1e-9) {
+            if h.is_nan() || h >= 1.0 - 1e-9 {
                 continue;
             }
-            let cooks = rw[i] * rw[i] * h / (p as f64 * s2 * (1.0 - h).powi(2));
+            let cooks = r_i * r_i * h / (p as f64 * s2 * (1.0 - h).powi(2));
             max_cooks_distance = max_cooks_distance.max(cooks);
             let gx: f64 = (0..p)
                 .map(|k| cov_row[k] * input.design[(i, k)])
@@ -170,7 +170,7 @@ pub fn assess(input: &AdequacyInput<'_>, th: &Thresholds) -> Adequacy {
             let w = input.weights.get(i).copied().unwrap_or(0.0);
             // β(without i) − β = −(XᵀWX)⁻¹ x_i w_i r_i / (1 − h_i).
             let shift = -gx * w * fit.residuals[i] / (1.0 - h) / se;
-            let standardised = rw[i] / (s2 * (1.0 - h)).sqrt();
+            let standardised = r_i / (s2 * (1.0 - h)).sqrt();
             let flag = shift.abs() > th.influence_se && standardised.abs() > th.influence_residual;
             // A flagged row takes precedence; otherwise the largest shift is reported.
             if (flag && !influential)
@@ -294,7 +294,7 @@ mod tests {
                 weights: &w,
                 fit: &fit,
                 noise_variance_ratio: 1.0,
-                segments: &[0..12],
+                segments: std::slice::from_ref(&(0..12)),
                 steady: 1,
             },
             &lenient(),
@@ -320,7 +320,7 @@ mod tests {
             weights: &w,
             fit: &fit,
             noise_variance_ratio: 1e-4,
-            segments: &[0..200],
+            segments: std::slice::from_ref(&(0..200)),
             steady: 1,
         };
         let a = assess(&input, &lenient());
@@ -335,7 +335,7 @@ mod tests {
             weights: &w,
             fit: &fit,
             noise_variance_ratio: 1.0,
-            segments: &[0..200],
+            segments: std::slice::from_ref(&(0..200)),
             steady: 1,
         };
         let a = assess(&input, &lenient());

@@ -361,12 +361,20 @@ fn max_mu_required(
 }
 
 /// Adequacy thresholds of the pendulum fit (`docs/statistics.md#adequacy`), calibrated on
-/// the simulator `crate::sim::pendulum` (tests `adequacy_false_alarm_rate_*`).
+/// the simulator `crate::sim::pendulum` (tests `adequacy_false_alarm_rate_*`: 2 false alarms
+/// in 200 traces at each of σ_θ 2e-5, 1e-4 and 1e-3 rad). Reasoning:
 ///
-/// - κ = CALIBRATE: the weights use the encoder noise measured from the Savitzky–Golay residual,
-///   so χ²/dof = s² ≈ 1 would be expected if only the turning-point angles were noisy; the
-///   cumulative load integrals carry their own (smaller) noise and the SG residual is a
-///   slight underestimate, so matching traces show s² up to ≈ CALIBRATE.
+/// - κ = 1: the weights use the encoder noise measured from the Savitzky–Golay residual, so
+///   χ²/dof = s²; matching traces gave 0.35–1.42 (dof ≈ 10), centred on 1: the cumulative
+///   load integrals' own noise is negligible against the turning-point angles'.
+/// - `misfit_p` 1e-3 with `misfit_ratio` 2: at dof ≈ 10 the p-value alone already needs
+///   χ²/dof ≈ 3; the ratio guards longer traces (more swings) against flagging a harmless
+///   excess. Mis-modelled traces give χ²/dof of 10² to 10⁵.
+/// - `dw_min` 0.8: with n ≈ 14 turning points DW has a null spread of about ±2/√n = ±0.5
+///   around 2 (smallest matching value 1.21); an exponential relaxation gives ≈ 0.35.
+/// - `influence_se` 1 SE, as specified, with `influence_residual` 2.5: the release and the
+///   first reversals anchor E₀ and move Cr1 by 0.6–1.06 SE on matching traces through their
+///   position alone; only a row that also lies far from the fit is a faulty observation.
 pub(super) const ADEQUACY: Thresholds = Thresholds {
     null_scale: 1.0,
     misfit_p: 1e-3,
@@ -393,7 +401,7 @@ fn pendulum_adequacy(_ctx: &Context<'_>, pass: &super::design::PassResult) -> Ad
             weights: &weights,
             fit,
             noise_variance_ratio: 1.0,
-            segments: &[0..n],
+            segments: std::slice::from_ref(&(0..n)),
             steady,
         },
         &ADEQUACY,

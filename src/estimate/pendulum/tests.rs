@@ -422,6 +422,11 @@ fn adequacy_false_alarm_rate_on_matching_traces_is_at_most_5_percent() {
 #[ignore = "slow: cargo test --release -- --ignored adequacy_false_alarm_rate_large"]
 fn adequacy_false_alarm_rate_large() {
     for noise in [2e-5, 1e-4, 1e-3] {
+        for (_, a, codes) in matching_adequacy(&[noise], 100..300) {
+            if a.misfit || a.structured || a.influential {
+                eprintln!("σ_θ {noise:e}: {codes:?} {a:?}");
+            }
+        }
         let (alarms, n) = false_alarms(&[noise], 100..300);
         eprintln!("pendulum σ_θ {noise:e}: {alarms}/{n} false alarms");
         assert!(alarms * 20 <= n, "σ_θ {noise}: {alarms} alarms in {n}");
@@ -465,7 +470,7 @@ fn independent_pendulum(
         move || (-2.0 * uniform().ln()).sqrt() * (2.0 * std::f64::consts::PI * uniform()).cos();
     let (mut th, mut w) = (theta0, 0.0f64);
     let mut s_since = 0.0;
-    let mut last_dir = 0.0f64;
+    let mut last_positive: Option<bool> = None;
     let mut t_out = Vec::new();
     let mut a_out = Vec::new();
     let static_n = fs as usize;
@@ -494,9 +499,10 @@ fn independent_pendulum(
             let th_new = th + h / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t);
             let w_new = w + h / 6.0 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w);
             let dir = w_new.signum();
-            if dir != last_dir && w_new != 0.0 {
+            let positive = w_new > 0.0;
+            if w_new != 0.0 && last_positive != Some(positive) {
                 s_since = 0.0;
-                last_dir = dir;
+                last_positive = Some(positive);
             }
             let ds = r * (th_new - th).abs();
             let alpha = acc(th_new, w_new);
