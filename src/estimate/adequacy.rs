@@ -182,14 +182,17 @@ pub fn assess(input: &AdequacyInput<'_>, th: &Thresholds) -> Adequacy {
             }
         }
     }
+    // Reports are stored as JSON, where a NaN would not read back: every statistic is
+    // finite (a degenerate fit gives the neutral values).
+    let finite = |x: f64, neutral: f64| if x.is_finite() { x } else { neutral };
     Adequacy {
-        chi2_per_dof,
-        chi2_p_value,
-        misfit_factor: chi2_per_dof.sqrt(),
-        durbin_watson,
-        max_cooks_distance,
+        chi2_per_dof: finite(chi2_per_dof, 1.0),
+        chi2_p_value: finite(chi2_p_value, 1.0),
+        misfit_factor: finite(chi2_per_dof.sqrt(), 1.0),
+        durbin_watson: finite(durbin_watson, 2.0),
+        max_cooks_distance: finite(max_cooks_distance, 0.0),
         most_influential_row,
-        steady_shift_std_errors,
+        steady_shift_std_errors: finite(steady_shift_std_errors, 0.0),
         misfit,
         structured,
         influential,

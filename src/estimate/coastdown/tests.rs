@@ -1006,3 +1006,47 @@ fn powered_plateau_is_flagged() {
         );
     }
 }
+
+#[test]
+fn vehicle_run_with_a_powered_section_is_flagged() {
+    // Two vehicle runs in opposite directions; in the second the driver holds the speed
+    // for 20 s (30–50 s) before coasting on.
+    let truth = vehicle(1.5, 0.0, 0);
+    let mass = truth.mass_kg + truth.rotating_mass_kg;
+    let traces: Vec<(Vec<f64>, Vec<f64>)> = (0..2u64)
+        .map(|i| {
+            let f = move |v: f64, t: f64| {
+                if i == 1 && (30.0..50.0).contains(&t) {
+                    0.0
+                } else {
+                    truth.road_load_n(v)
+                }
+            };
+            independent_coastdown(mass, &f, 80.0 * MPH, 15.0 * MPH, 10.0, 0.05 * MPH, 40 + i)
+        })
+        .collect();
+    let runs: Vec<CoastdownRun<'_>> = traces
+        .iter()
+        .zip(["east", "west"])
+        .map(|((t, v), dir)| CoastdownRun {
+            direction: Some(dir.to_string()),
+            ..CoastdownRun::new(t, v, 0.0)
+        })
+        .collect();
+    let r = fit_vehicle(&runs, &vehicle_rig(), &VehicleOptions::default()).unwrap();
+    let (f0, se) = value(&r, "f0");
+    let zscore = (f0 - truth.f0_n) / se;
+    let codes = adequacy_codes(&r);
+    eprintln!(
+        "vehicle plateau: f0 z {zscore:+.2}, {codes:?} {:?}",
+        r.diagnostics.adequacy
+    );
+    assert!(
+        zscore.abs() < 3.0 || !codes.is_empty(),
+        "f0 z = {zscore}, no adequacy warning"
+    );
+    assert!(
+        codes.contains(&WarningCode::StructuredResiduals),
+        "{codes:?}"
+    );
+}

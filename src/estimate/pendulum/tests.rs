@@ -603,3 +603,34 @@ fn exponential_relaxation_is_recovered_or_flagged() {
         );
     }
 }
+
+#[test]
+fn understated_noise_is_a_white_misfit_covered_by_the_intervals() {
+    // The trace matches the model but the given encoder noise is 10× too small: the χ²
+    // test flags the scatter, the residuals are white (no structure), and the message says
+    // that the s²-scaled intervals already cover it. Cr1 stays within 3 SE.
+    let mut cfg = PendulumSimConfig::reference(77);
+    cfg.noise_sigma_rad = 1e-4;
+    let opts = PendulumOptions {
+        noise_sigma_rad: Some(1e-5),
+        ..PendulumOptions::default()
+    };
+    let r = fit_sim(&cfg, &opts);
+    let (z, codes) = judge(&r, cfg.cr1);
+    assert!(z.abs() < 3.0, "z = {z}");
+    assert!(
+        codes.contains(&WarningCode::ModelMisfit),
+        "{codes:?} {:?}",
+        r.diagnostics.adequacy
+    );
+    assert!(
+        !codes.contains(&WarningCode::StructuredResiduals),
+        "{codes:?}"
+    );
+    let w = r
+        .warnings
+        .iter()
+        .find(|w| w.code == WarningCode::ModelMisfit)
+        .unwrap();
+    assert!(w.message.contains("already widened"), "{}", w.message);
+}
