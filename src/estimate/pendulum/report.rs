@@ -8,6 +8,7 @@ use super::{
     MODEL_NAME, MODEL_VERSION, PendulumDetails, PendulumFitError, PendulumOptions, SwingRow,
     TurningPointRow,
 };
+use crate::estimate::adequacy::{self, Adequacy, AdequacyInput, Thresholds};
 use crate::estimate::constants::GRAVITY_M_S2;
 use crate::estimate::lsq::LsqFit;
 use crate::estimate::report::{
@@ -63,6 +64,24 @@ pub(super) fn assemble(
             "the fit produced non-finite values: the trace does not constrain the model",
         ));
     }
+    let adequacy = pendulum_adequacy(ctx, &pass);
+    let steady = if pass.layout.separated {
+        "cr1"
+    } else {
+        "cr_combined"
+    };
+    let row = adequacy.most_influential_row;
+    let observation = ctx.tpa.turning_points.get(row).map_or_else(
+        || format!("turning point {row}"),
+        |tp| {
+            format!(
+                "turning point {row} (t = {:.2} s, {:?})",
+                tp.time_s, tp.kind
+            )
+            .to_lowercase()
+        },
+    );
+    warnings.extend(adequacy::warnings(&adequacy, steady, &observation));
     let termination = if converged {
         Termination::OffsetIterationConverged
     } else {
@@ -74,7 +93,10 @@ pub(super) fn assemble(
         parameters,
         covariance,
         correlation,
-        diagnostics: Diagnostics::from_fit(fit, "J", termination),
+        diagnostics: Diagnostics {
+            adequacy: Some(adequacy),
+            ..Diagnostics::from_fit(fit, "J", termination)
+        },
         warnings,
         details: ModelDetails::Pendulum(details(ctx, pass.layout.separated, passes, rows, swings)),
     })
@@ -336,4 +358,52 @@ fn max_mu_required(
         }
     }
     best
+}
+
+/// Adequacy thresholds of the pendulum fit (`docs/statistics.md#adequacy`), calibrated on
+/// the simulator `crate::sim::pendulum` (tests `adequacy_false_alarm_rate_*`: 2 false alarms
+/// in 200 traces at each of σ_θ 2e-5, 1e-4 and 1e-3 rad). Reasoning:
+///
+/// - κ = 1: the weights use the encoder noise measured from the Savitzky–Golay residual, so
+///   χ²/dof = s²; matching traces gave 0.35–1.42 (dof ≈ 10), centred on 1: the cumulative
+///   load integrals' own noise is negligible against the turning-point angles'.
+/// - `misfit_p` 1e-3 with `misfit_ratio` 2: at dof ≈ 10 the p-value alone already needs
+///   χ²/dof ≈ 3; the ratio guards longer traces (more swings) against flagging a harmless
+///   excess. Mis-modelled traces give χ²/dof of 10² to 10⁵.
+/// - `dw_min` 0.8: with n ≈ 14 turning points DW has a null spread of about ±2/√n = ±0.5
+///   around 2 (smallest matching value 1.21); an exponential relaxation gives ≈ 0.35.
+/// - `influence_se` 1 SE, as specified, with `influence_residual` 2.5: the release and the
+///   first reversals anchor E₀ and move Cr1 by 0.6–1.06 SE on matching traces through their
+///   position alone; only a row that also lies far from the fit is a faulty observation.
+pub(super) const ADEQUACY: Thresholds = Thresholds {
+    null_scale: 1.0,
+    misfit_p: 1e-3,
+    misfit_ratio: 2.0,
+    dw_min: 0.8,
+    influence_se: 1.0,
+    influence_residual: 2.5,
+};
+
+/// The adequacy checks of the final pass: the weights already use the noise measured from
+/// the trace, so the noise ratio is 1; the turning points are one time-ordered segment; the
+/// steady coefficient is Cr1 (or Cr1 + Cr2 when they are not separated).
+fn pendulum_adequacy(_ctx: &Context<'_>, pass: &super::design::PassResult) -> Adequacy {
+    let fit = &pass.fit;
+    let steady = fit
+        .index_of("cr1")
+        .or_else(|| fit.index_of("cr_combined"))
+        .unwrap_or(0);
+    let n = fit.residuals.len();
+    let weights = pass.problem.weights.clone().unwrap_or_else(|| vec![1.0; n]);
+    adequacy::assess(
+        &AdequacyInput {
+            design: pass.problem.design.as_ref(),
+            weights: &weights,
+            fit,
+            noise_variance_ratio: 1.0,
+            segments: std::slice::from_ref(&(0..n)),
+            steady,
+        },
+        &ADEQUACY,
+    )
 }
