@@ -146,41 +146,6 @@ fn coverage(n: usize, seed0: u64) -> (usize, usize) {
     (hits, n)
 }
 
-/// Timing note (not a benchmark harness): `cargo test -- --ignored --nocapture
-/// fit_timing` (the test profile is opt-level 2).
-#[test]
-#[ignore = "timing: run with `cargo test -- --ignored --nocapture fit_timing`"]
-fn fit_timing() {
-    let cases = [
-        ("15k samples (30 s at 500 Hz)", 500.0, 30.0),
-        ("1M samples (30 s at 33.3 kHz)", 1e6 / 30.0, 30.0),
-        ("1M samples (1000 s at 1 kHz)", 1000.0, 1000.0),
-    ];
-    for (label, fs, dur) in cases {
-        let mut cfg = PendulumSimConfig::reference(77);
-        cfg.sample_rate_hz = fs;
-        cfg.max_duration_s = dur;
-        cfg.rest_after_s = dur;
-        let t0 = std::time::Instant::now();
-        let tr = simulate(&cfg).unwrap();
-        let sim = t0.elapsed();
-        let opts = PendulumOptions::default();
-        let reps = if tr.t_s.len() < 100_000 { 50 } else { 5 };
-        let t1 = std::time::Instant::now();
-        let mut cr1 = 0.0;
-        for _ in 0..reps {
-            let r =
-                fit_pendulum(&cfg.rig, cfg.contact_patch_m, &tr.t_s, &tr.angle_rad, &opts).unwrap();
-            cr1 = r.parameter("cr1").unwrap().value;
-        }
-        let fit = t1.elapsed() / reps;
-        eprintln!(
-            "{label}: n = {}, simulate {sim:?}, fit {fit:?} (mean of {reps}), cr1 {cr1:.6}",
-            tr.t_s.len()
-        );
-    }
-}
-
 #[test]
 fn odd_inputs_never_panic() {
     use rand::{Rng, SeedableRng, rngs::StdRng};
