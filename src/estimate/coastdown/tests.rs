@@ -696,6 +696,25 @@ fn coverage_of_the_four_run_design() {
 
 // ----- Adequacy (docs/statistics.md#adequacy).
 
+/// The rule for a model mismatch: the steady value is right within 3 SE, or the fit says
+/// that something is wrong; `must` is the code the case has to raise either way.
+fn assert_right_or_flagged(
+    case: &str,
+    r: &FitReport,
+    (value, se): (f64, f64),
+    truth: f64,
+    must: WarningCode,
+) {
+    let z = (value - truth) / se;
+    let codes = adequacy_codes(r);
+    assert!(
+        z.abs() < 3.0 || !codes.is_empty(),
+        "{case}: z = {z}, no adequacy warning ({:?})",
+        r.diagnostics.adequacy
+    );
+    assert!(codes.contains(&must), "{case}: {codes:?}");
+}
+
 fn adequacy_codes(r: &FitReport) -> Vec<WarningCode> {
     r.warnings
         .iter()
@@ -946,17 +965,13 @@ fn two_time_constant_warm_up_is_recovered_or_flagged() {
             .collect();
         let r = fit_drum(&runs, &rig(), &transient_options()).unwrap();
         let (a, se) = value(&r, "a");
-        let zscore = (a - truth.a) / se;
-        let codes = adequacy_codes(&r);
-        eprintln!(
-            "two-τ seed {seed}: A z {zscore:+.2}, {codes:?} {:?}",
-            r.diagnostics.adequacy
+        assert_right_or_flagged(
+            &format!("two-τ seed {seed}"),
+            &r,
+            (a, se),
+            truth.a,
+            WarningCode::ModelMisfit,
         );
-        assert!(
-            zscore.abs() < 3.0 || !codes.is_empty(),
-            "A z = {zscore}, no adequacy warning"
-        );
-        assert!(codes.contains(&WarningCode::ModelMisfit), "{codes:?}");
     }
 }
 
@@ -990,19 +1005,12 @@ fn powered_plateau_is_flagged() {
         let r = fit_drum(&runs, &rig(), &DrumOptions::default()).unwrap();
         let (f0, se) = value(&r, "f0");
         let want = truth.parasitic_force_n(0.0) + truth.tyre_steady_force_n(0.0);
-        let zscore = (f0 - want) / se;
-        let codes = adequacy_codes(&r);
-        eprintln!(
-            "plateau seed {seed}: f0 z {zscore:+.2}, {codes:?} {:?}",
-            r.diagnostics.adequacy
-        );
-        assert!(
-            zscore.abs() < 3.0 || !codes.is_empty(),
-            "f0 z = {zscore}, no adequacy warning"
-        );
-        assert!(
-            codes.contains(&WarningCode::StructuredResiduals),
-            "{codes:?}"
+        assert_right_or_flagged(
+            &format!("plateau seed {seed}"),
+            &r,
+            (f0, se),
+            want,
+            WarningCode::StructuredResiduals,
         );
     }
 }
@@ -1035,18 +1043,11 @@ fn vehicle_run_with_a_powered_section_is_flagged() {
         .collect();
     let r = fit_vehicle(&runs, &vehicle_rig(), &VehicleOptions::default()).unwrap();
     let (f0, se) = value(&r, "f0");
-    let zscore = (f0 - truth.f0_n) / se;
-    let codes = adequacy_codes(&r);
-    eprintln!(
-        "vehicle plateau: f0 z {zscore:+.2}, {codes:?} {:?}",
-        r.diagnostics.adequacy
-    );
-    assert!(
-        zscore.abs() < 3.0 || !codes.is_empty(),
-        "f0 z = {zscore}, no adequacy warning"
-    );
-    assert!(
-        codes.contains(&WarningCode::StructuredResiduals),
-        "{codes:?}"
+    assert_right_or_flagged(
+        "vehicle plateau",
+        &r,
+        (f0, se),
+        truth.f0_n,
+        WarningCode::StructuredResiduals,
     );
 }
