@@ -118,6 +118,11 @@ pub enum WarningCode {
     /// The calibration run does not identify all of p0, p1, p2. Refusal: cover a wider
     /// speed range.
     CalibrationIncomplete,
+    /// The rig's losses come out negative somewhere in the speed range, beyond their
+    /// uncertainty: a free drum cannot be pushed by its bearings. Refusal (nothing stored):
+    /// check that the runs are coast-downs of the free drum (no drive, no tyre contact) and
+    /// the drum's inertia.
+    NegativeParasiticLoss,
     /// The thermal transient D e^(−t/τ) cannot be separated with these runs and was not
     /// fitted. Add a run at a different time since warm-up start.
     TransientUnidentifiable,
@@ -146,7 +151,7 @@ pub enum WarningCode {
 
 impl WarningCode {
     /// Every code, in declaration order (for documentation and tests).
-    pub const ALL: [WarningCode; 42] = [
+    pub const ALL: [WarningCode; 43] = [
         Self::InvalidRig,
         Self::InvalidOptions,
         Self::InvalidInput,
@@ -181,6 +186,7 @@ impl WarningCode {
         Self::CalibrationExtrapolated,
         Self::CalibrationNeedsOneLoad,
         Self::CalibrationIncomplete,
+        Self::NegativeParasiticLoss,
         Self::TransientUnidentifiable,
         Self::TauIntervalOpen,
         Self::SpeedTermUnidentifiable,
@@ -228,6 +234,7 @@ impl WarningCode {
             Self::CalibrationExtrapolated => "calibration_extrapolated",
             Self::CalibrationNeedsOneLoad => "calibration_needs_one_load",
             Self::CalibrationIncomplete => "calibration_incomplete",
+            Self::NegativeParasiticLoss => "negative_parasitic_loss",
             Self::TransientUnidentifiable => "transient_unidentifiable",
             Self::TauIntervalOpen => "tau_interval_open",
             Self::SpeedTermUnidentifiable => "speed_term_unidentifiable",

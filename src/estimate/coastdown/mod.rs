@@ -319,6 +319,35 @@ impl DrumOptions {
     }
 }
 
+/// Refuses a calibration whose loss `F(v) = p0 + p1 v + p2 v²` is negative beyond two of
+/// its standard errors at the ends or the middle of the calibrated speed range: a stored
+/// negative loss would be *added* to every later tyre's force.
+fn negative_loss_check(
+    p: &[f64; 3],
+    cov: &[[f64; 3]; 3],
+    [lo, hi]: [f64; 2],
+) -> Result<(), CoastdownFitError> {
+    for v in [lo, 0.5 * (lo + hi), hi] {
+        let g = [1.0, v, v * v];
+        let force: f64 = (0..3).map(|i| g[i] * p[i]).sum();
+        let var: f64 = (0..3)
+            .flat_map(|i| (0..3).map(move |j| (i, j)))
+            .map(|(i, j)| g[i] * cov[i][j] * g[j])
+            .sum();
+        if force + 2.0 * var.max(0.0).sqrt() < 0.0 {
+            return Err(CoastdownFitError::one(
+                WarningCode::NegativeParasiticLoss,
+                format!(
+                    "the rig's loss comes out at {force:.1} N at {:.1} km/h (±{:.1} N): a free drum's losses cannot be negative; check that the runs are coast-downs of the free drum (no drive, no tyre contact) and the drum inertia. Nothing was stored",
+                    v * 3.6,
+                    var.max(0.0).sqrt()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Options of a vehicle fit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(default, deny_unknown_fields)]
@@ -701,6 +730,7 @@ pub fn calibrate_parasitic(
         let mx = r.speed_m_s.iter().copied().fold(0.0, f64::max);
         (lo.min(mn), hi.max(mx))
     });
+    negative_loss_check(&values, &cov, [lo, hi])?;
     Ok((
         ParasiticCalibration {
             p0_n: values[0],

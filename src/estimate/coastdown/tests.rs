@@ -1051,3 +1051,16 @@ fn vehicle_run_with_a_powered_section_is_flagged() {
         WarningCode::StructuredResiduals,
     );
 }
+
+#[test]
+fn a_negative_rig_loss_is_refused_unless_within_its_uncertainty() {
+    let tight = [[1.0, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, 1e-8]];
+    let range = [5.0, 25.0];
+    let refused = negative_loss_check(&[-50.0, 0.5, 0.01], &tight, range).unwrap_err();
+    assert_eq!(refused.reasons[0].code, WarningCode::NegativeParasiticLoss);
+    assert!(refused.reasons[0].message.contains("Nothing was stored"));
+    assert!(negative_loss_check(&[50.0, 0.5, 0.01], &tight, range).is_ok());
+    // −1 N with a 10 N standard error is no evidence of a negative loss.
+    let loose = [[100.0, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, 1e-8]];
+    assert!(negative_loss_check(&[-1.0, 0.0, 0.0], &loose, range).is_ok());
+}
