@@ -39,14 +39,40 @@ pub fn coastdown_speed(runs: &[SpeedRun]) -> Result<String, PlotError> {
     }
     guarded(|| {
         let mut skipped = 0usize;
-        let data: Vec<SpeedData<'_>> = runs.iter().map(|r| speed_data(r, &mut skipped)).collect();
+        let mut data: Vec<SpeedData<'_>> =
+            runs.iter().map(|r| speed_data(r, &mut skipped)).collect();
         let mut xr = Extent::default();
         let mut yr = Extent::default();
         yr.add(0.0);
-        for &(x, y) in data.iter().flat_map(|d| d.measured.iter().chain(&d.fitted)) {
+        // The speed axis follows what was measured: a fitted curve that runs away (a model
+        // that does not describe the run) must not squash the data into a line at zero.
+        let measured_any = data.iter().any(|d| !d.measured.is_empty());
+        for &(x, y) in data.iter().flat_map(|d| d.measured.iter()) {
             xr.add(x);
             yr.add(y);
         }
+        for &(x, y) in data.iter().flat_map(|d| d.fitted.iter()) {
+            xr.add(x);
+            if !measured_any {
+                yr.add(y);
+            }
+        }
+        let (y_lo, y_hi) = yr.padded_hi(0.05, 10.0);
+        let mut cut = 0usize;
+        for run in &mut data {
+            let before = run.fitted.len();
+            run.fitted.retain(|&(_, y)| (y_lo..=y_hi).contains(&y));
+            cut += before - run.fitted.len();
+        }
+        let notes = match (skipped_note(skipped, "values"), cut) {
+            (note, 0) => note,
+            (note, n) => Some(
+                note.map_or_else(String::new, |note| format!("{note}; "))
+                    + &format!(
+                        "{n} fitted values lie outside the measured speeds and are not drawn: the model does not follow this run"
+                    ),
+            ),
+        };
         let empty = data
             .iter()
             .all(|d| d.measured.is_empty() && d.fitted.is_empty());
@@ -58,8 +84,8 @@ pub fn coastdown_speed(runs: &[SpeedRun]) -> Result<String, PlotError> {
             x_desc: "time since start of run t (s)",
             y_desc: "speed v (km/h)",
             x: Axis::linear(xr.padded_hi(0.03, 1.0), false),
-            y: Axis::linear(yr.padded_hi(0.05, 10.0), false),
-            notes: skipped_note(skipped, "values"),
+            y: Axis::linear((y_lo, y_hi), false),
+            notes,
             empty,
             legend: Some(SeriesLabelPosition::UpperRight),
         };

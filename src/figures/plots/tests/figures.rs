@@ -133,6 +133,42 @@ fn coastdown_speed_renders_runs() {
     assert!(svg.len() < 300_000);
 }
 
+/// A fitted curve that runs away (here to 10²⁰ km/h) neither sets the axis nor is drawn
+/// off the chart: the axis follows the measured speeds and a note says what was left out.
+#[test]
+fn a_runaway_fitted_speed_does_not_set_the_axis() {
+    let mut runs = speed_runs();
+    runs.truncate(1);
+    let fitted = runs[0].fitted_speed_m_s.as_mut().expect("a fit");
+    let n = fitted.len();
+    for v in &mut fitted[n - 10..] {
+        *v = 1e20;
+    }
+    let svg = coastdown_speed(&runs).unwrap();
+    let labels = texts(&svg);
+    assert!(
+        !labels
+            .iter()
+            .any(|t| t.contains("e20") || t.contains("e+20")),
+        "{labels:?}"
+    );
+    // Measured speeds go to 120 km/h; the axis stays within a padded 0–150 km/h.
+    let top = labels
+        .iter()
+        .filter_map(|t| t.parse::<f64>().ok())
+        .fold(0.0, f64::max);
+    assert!(
+        top >= 100.0 && top <= 150.0,
+        "highest tick label {top}: {labels:?}"
+    );
+    assert!(
+        labels
+            .iter()
+            .any(|t| t.contains("10 fitted values lie outside")),
+        "{labels:?}"
+    );
+}
+
 #[test]
 fn coastdown_force_renders_bands() {
     let curves = force_curves();
