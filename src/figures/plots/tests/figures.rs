@@ -158,7 +158,7 @@ fn a_runaway_fitted_speed_does_not_set_the_axis() {
         .filter_map(|t| t.parse::<f64>().ok())
         .fold(0.0, f64::max);
     assert!(
-        top >= 100.0 && top <= 150.0,
+        (100.0..=150.0).contains(&top),
         "highest tick label {top}: {labels:?}"
     );
     assert!(
