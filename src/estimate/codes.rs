@@ -49,6 +49,9 @@ pub enum WarningCode {
     // ----- Rolling pendulum.
     /// The contact-patch length is not a positive number. Refusal: give the measured L_cp.
     InvalidContactPatch,
+    /// The angle goes beyond a quarter turn, which a rolling pendulum cannot do: the column
+    /// is most likely in degrees. Refusal: name the column `angle_deg` (or convert it).
+    AngleUnitImplausible,
     /// The angle never moves beyond the detector's threshold. Refusal: check that the rig
     /// was released and that the column is the swing angle.
     NoMotion,
@@ -151,7 +154,7 @@ pub enum WarningCode {
 
 impl WarningCode {
     /// Every code, in declaration order (for documentation and tests).
-    pub const ALL: [WarningCode; 43] = [
+    pub const ALL: [WarningCode; 44] = [
         Self::InvalidRig,
         Self::InvalidOptions,
         Self::InvalidInput,
@@ -162,6 +165,7 @@ impl WarningCode {
         Self::StructuredResiduals,
         Self::InfluentialObservation,
         Self::InvalidContactPatch,
+        Self::AngleUnitImplausible,
         Self::NoMotion,
         Self::TraceTooShort,
         Self::TooFewSwings,
@@ -210,6 +214,7 @@ impl WarningCode {
             Self::StructuredResiduals => "structured_residuals",
             Self::InfluentialObservation => "influential_observation",
             Self::InvalidContactPatch => "invalid_contact_patch",
+            Self::AngleUnitImplausible => "angle_unit_implausible",
             Self::NoMotion => "no_motion",
             Self::TraceTooShort => "trace_too_short",
             Self::TooFewSwings => "too_few_swings",

@@ -46,6 +46,7 @@ pub(super) fn turning_points(
     angle_rad: &[f64],
     options: &PendulumOptions,
 ) -> Result<TurningPointAnalysis, PendulumFitError> {
+    check_angle_unit(angle_rad)?;
     find_turning_points(
         t_s,
         angle_rad,
@@ -54,6 +55,27 @@ pub(super) fn turning_points(
         &options.turning_points,
     )
     .map_err(signal_error)
+}
+
+/// A rolling pendulum rocks on its tyres well inside a quarter turn: an angle beyond π/2 rad is
+/// a unit mistake (degrees in a radian column), never a swing, and is refused before it turns
+/// into a confident nonsense coefficient.
+fn check_angle_unit(angle_rad: &[f64]) -> Result<(), PendulumFitError> {
+    let widest = angle_rad
+        .iter()
+        .copied()
+        .filter(|a| a.is_finite())
+        .fold(0.0_f64, |m, a| m.max(a.abs()));
+    if widest > std::f64::consts::FRAC_PI_2 {
+        return Err(PendulumFitError::one(
+            WarningCode::AngleUnitImplausible,
+            format!(
+                "the angle reaches {widest:.3} rad ({:.0}°), beyond a quarter turn, which a rolling pendulum cannot do: the column is most likely in degrees; name it angle_deg",
+                widest.to_degrees()
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Warnings about the recording itself: cut before rest, clipped, period mismatch, no

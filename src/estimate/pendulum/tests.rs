@@ -599,3 +599,35 @@ fn understated_noise_is_a_white_misfit_covered_by_the_intervals() {
         .unwrap();
     assert!(w.message.contains("already widened"), "{}", w.message);
 }
+
+#[test]
+fn degrees_in_a_radian_column_are_refused_with_the_likely_cause() {
+    let cfg = PendulumSimConfig::reference(3);
+    let sim = simulate(&cfg).unwrap();
+    let degrees: Vec<f64> = sim.angle_rad.iter().map(|a| a.to_degrees()).collect();
+    let err = fit_pendulum(
+        &cfg.rig,
+        0.22,
+        &sim.t_s,
+        &degrees,
+        &PendulumOptions::default(),
+    )
+    .unwrap_err();
+    assert_eq!(err.reasons[0].code, WarningCode::AngleUnitImplausible);
+    assert!(
+        err.reasons[0].message.contains("angle_deg"),
+        "{}",
+        err.reasons[0].message
+    );
+    // The same trace in radians fits.
+    assert!(
+        fit_pendulum(
+            &cfg.rig,
+            0.22,
+            &sim.t_s,
+            &sim.angle_rad,
+            &PendulumOptions::default()
+        )
+        .is_ok()
+    );
+}
