@@ -840,17 +840,9 @@ fn independent_coastdown(
     noise: f64,
     seed: u64,
 ) -> (Vec<f64>, Vec<f64>) {
-    let mut state = seed
-        .wrapping_mul(2_862_933_555_777_941_757)
-        .wrapping_add(3_037_000_493);
-    let mut uniform = move || {
-        state = state
-            .wrapping_mul(2_862_933_555_777_941_757)
-            .wrapping_add(3_037_000_493);
-        ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    };
-    let mut gauss =
-        move || (-2.0 * uniform().ln()).sqrt() * (2.0 * std::f64::consts::PI * uniform()).cos();
+    // Seeded standard-normal noise from the crates the simulators use.
+    let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(seed);
+    let mut gauss = move || rand::Rng::sample::<f64, _>(&mut rng, rand_distr::StandardNormal);
     let sub = (1.0 / (fs * 2e-3)).round().max(1.0) as usize;
     let h = 1.0 / (fs * sub as f64);
     let (mut t, mut v) = (0.0f64, v0);
@@ -878,20 +870,23 @@ fn drum_mass() -> f64 {
     1000.0 + 20.0 / (0.52f64 * 0.52)
 }
 
-#[test]
-fn independent_drum_generator_with_the_model_transient_is_quiet() {
-    // With the model's own single-exponential warm-up the generator's four-run design is
-    // fitted within 3 SE and raises no adequacy warning (the generator is sound).
-    let truth = DrumCoastdownSim::truck_reference(full_load(), 0.0, 0);
+/// The four-run warm-up design drawn by the independent generator, the tyre's warm-up extra
+/// force per newton of load given by `transient(time since warm-up start)`, fitted with the
+/// model's transient. Run `i` uses noise seed `seed0 + i`.
+fn independent_four_run_fit(
+    truth: &DrumCoastdownSim,
+    transient: &dyn Fn(f64) -> f64,
+    seed0: u64,
+) -> FitReport {
     let z = full_load();
     let design = [(z, 0.0), (0.6 * z, 600.0), (z, 3000.0), (1000.0, 3600.0)];
     let traces: Vec<(Vec<f64>, Vec<f64>)> = design
         .iter()
         .enumerate()
         .map(|(i, &(load, tw))| {
-            let f = move |v: f64, t: f64| {
+            let f = |v: f64, t: f64| {
                 load * (truth.a + truth.b * v + truth.c * v * v)
-                    + load * truth.d * (-(tw + t) / truth.tau_s).exp()
+                    + load * transient(tw + t)
                     + truth.p0_n
                     + truth.p1_n_s_per_m * v
                     + truth.p2_n_s2_per_m2 * v * v
@@ -903,7 +898,7 @@ fn independent_drum_generator_with_the_model_transient_is_quiet() {
                 20.0 * KMH,
                 10.0,
                 0.01 * KMH,
-                70 + i as u64,
+                seed0 + i as u64,
             )
         })
         .collect();
@@ -915,7 +910,15 @@ fn independent_drum_generator_with_the_model_transient_is_quiet() {
             ..CoastdownRun::new(t, v, load)
         })
         .collect();
-    let r = fit_drum(&runs, &rig(), &transient_options()).unwrap();
+    fit_drum(&runs, &rig(), &transient_options()).unwrap()
+}
+
+#[test]
+fn independent_drum_generator_with_the_model_transient_is_quiet() {
+    // With the model's own single-exponential warm-up the generator's four-run design is
+    // fitted within 3 SE and raises no adequacy warning (the generator is sound).
+    let truth = DrumCoastdownSim::truck_reference(full_load(), 0.0, 0);
+    let r = independent_four_run_fit(&truth, &|s| truth.d * (-s / truth.tau_s).exp(), 70);
     let (a, se) = value(&r, "a");
     assert!(((a - truth.a) / se).abs() < 3.0, "A {a} ± {se}");
     assert!(
@@ -930,40 +933,9 @@ fn independent_drum_generator_with_the_model_transient_is_quiet() {
 fn two_time_constant_warm_up_is_recovered_or_flagged() {
     // The tyre warms up with two time constants (200 s and 2000 s) instead of one.
     let truth = DrumCoastdownSim::truck_reference(full_load(), 0.0, 0);
-    let z = full_load();
-    let design = [(z, 0.0), (0.6 * z, 600.0), (z, 3000.0), (1000.0, 3600.0)];
+    let two_tau = |s: f64| 1e-3 * ((-s / 200.0).exp() + (-s / 2000.0).exp());
     for seed in [1u64, 2] {
-        let traces: Vec<(Vec<f64>, Vec<f64>)> = design
-            .iter()
-            .enumerate()
-            .map(|(i, &(load, tw))| {
-                let f = move |v: f64, t: f64| {
-                    load * (truth.a + truth.b * v + truth.c * v * v)
-                        + load * 1e-3 * ((-(tw + t) / 200.0).exp() + (-(tw + t) / 2000.0).exp())
-                        + truth.p0_n
-                        + truth.p1_n_s_per_m * v
-                        + truth.p2_n_s2_per_m2 * v * v
-                };
-                independent_coastdown(
-                    drum_mass(),
-                    &f,
-                    80.0 * KMH,
-                    20.0 * KMH,
-                    10.0,
-                    0.01 * KMH,
-                    10 * seed + i as u64,
-                )
-            })
-            .collect();
-        let runs: Vec<CoastdownRun<'_>> = traces
-            .iter()
-            .zip(&design)
-            .map(|((t, v), &(load, tw))| CoastdownRun {
-                t_since_warmup_s: Some(tw),
-                ..CoastdownRun::new(t, v, load)
-            })
-            .collect();
-        let r = fit_drum(&runs, &rig(), &transient_options()).unwrap();
+        let r = independent_four_run_fit(&truth, &two_tau, 10 * seed);
         let (a, se) = value(&r, "a");
         assert_right_or_flagged(
             &format!("two-τ seed {seed}"),

@@ -422,17 +422,9 @@ fn independent_pendulum(
     let acc = |th: f64, w: f64| -(m * r * e * th.sin() * w * w + m * g * e * th.sin()) / jt(th);
     let sub = 8;
     let h = 1.0 / (fs * sub as f64);
-    let mut state = seed
-        .wrapping_mul(6_364_136_223_846_793_005)
-        .wrapping_add(1_442_695_040_888_963_407);
-    let mut uniform = move || {
-        state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    };
-    let mut gauss =
-        move || (-2.0 * uniform().ln()).sqrt() * (2.0 * std::f64::consts::PI * uniform()).cos();
+    // Seeded standard-normal noise from the crates the simulators use.
+    let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(seed);
+    let mut gauss = move || rand::Rng::sample::<f64, _>(&mut rng, rand_distr::StandardNormal);
     let (mut th, mut w) = (theta0, 0.0f64);
     let mut s_since = 0.0;
     let mut last_positive: Option<bool> = None;
