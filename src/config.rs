@@ -127,6 +127,28 @@ pub struct Config {
         global = true
     )]
     pub idempotency_ttl_hours: u32,
+    /// Most connections open at once; a client over the limit waits in the kernel's accept
+    /// queue until one closes, so health checks keep answering.
+    #[arg(
+        long,
+        env = "RRLAB_MAX_CONNECTIONS",
+        default_value_t = 256,
+        global = true
+    )]
+    pub max_connections: usize,
+    /// Longest a client may take to send a request's line and headers, in seconds; a
+    /// connection that sends nothing for this long after opening or after an answer is closed.
+    #[arg(
+        long,
+        env = "RRLAB_HEADER_TIMEOUT_S",
+        default_value_t = 10,
+        global = true
+    )]
+    pub header_timeout_s: u64,
+    /// Largest the database file may grow, in MiB; a write past it is answered 507 and stores
+    /// nothing. Unlimited when absent (the disk is then the limit, also answered 507).
+    #[arg(long, env = "RRLAB_MAX_DATABASE_MB", global = true)]
+    pub max_database_mb: Option<u64>,
     /// Fill an empty database with simulated tyres, rigs and runs at start.
     #[arg(long, env = "RRLAB_DEMO", global = true)]
     pub demo: bool,
@@ -147,6 +169,9 @@ impl Config {
             busy_timeout_ms: 10_000,
             request_timeout_s: 300,
             idempotency_ttl_hours: 24,
+            max_connections: 256,
+            header_timeout_s: 10,
+            max_database_mb: None,
             demo: false,
             secure_cookies: false,
         }

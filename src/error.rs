@@ -92,6 +92,13 @@ pub enum ApiError {
     /// The request took longer than the server's limit (seconds) and was abandoned.
     #[error("request timeout")]
     Timeout(u64),
+    /// Another request with the same `Idempotency-Key` holds the key (it still runs), or took
+    /// it over from this one.
+    #[error("idempotency key in use: {0}")]
+    KeyInUse(String),
+    /// The database has reached its configured size or its disk is full.
+    #[error("storage full")]
+    StorageFull,
     /// Anything that is the server's fault; logged, never shown.
     #[error(transparent)]
     Internal(#[from] anyhow::Error),
@@ -130,6 +137,8 @@ impl ApiError {
             Self::Busy(_) => StatusCode::SERVICE_UNAVAILABLE,
             Self::Timeout(_) => StatusCode::REQUEST_TIMEOUT,
             Self::TooManyRequests(_) => StatusCode::TOO_MANY_REQUESTS,
+            Self::KeyInUse(_) => StatusCode::CONFLICT,
+            Self::StorageFull => StatusCode::INSUFFICIENT_STORAGE,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -213,6 +222,24 @@ impl ApiError {
                 ),
                 vec![],
             ),
+            Self::KeyInUse(detail) => (
+                "key-in-use",
+                "Idempotency-Key in use",
+                detail,
+                vec![],
+            ),
+            Self::StorageFull => {
+                tracing::error!("storage full: a write was refused");
+                (
+                    "storage-full",
+                    "Storage full",
+                    "The server's storage is full (its disk, or the database size limit set by \
+                     --max-database-mb); nothing was stored by this request. Send it again once \
+                     an operator has freed space or raised the limit."
+                        .to_owned(),
+                    vec![],
+                )
+            }
             Self::Internal(err) => {
                 tracing::error!(error = ?err, "internal error");
                 (
@@ -265,6 +292,8 @@ impl From<DbError> for ApiError {
     fn from(err: DbError) -> Self {
         match err {
             DbError::Duplicate(detail) => Self::Conflict(detail),
+            DbError::LeaseLost => Self::KeyInUse(DbError::LeaseLost.to_string()),
+            DbError::Full => Self::StorageFull,
             DbError::Other(err) => Self::Internal(err.into()),
         }
     }

@@ -1,9 +1,10 @@
 //! Queries on `fit` and `fit_trace`.
 
 use serde::Serialize;
-use sqlx::{Row, SqlitePool, sqlite::SqliteRow};
+use sqlx::{Row, SqliteConnection, SqlitePool, sqlite::SqliteRow};
 use utoipa::ToSchema;
 
+use super::idempotency::AnswerWith;
 use super::{DbResult, json_column, to_json};
 use crate::domain::RigCalibration;
 use crate::domain::fit::{FitOutcome, Model, StandardsSummary};
@@ -95,8 +96,13 @@ pub fn trace_key(trace_ids: &[i64]) -> String {
     ids.iter().map(i64::to_string).collect::<Vec<_>>().join(",")
 }
 
-/// Stores a fit and the traces it used, in one transaction.
-pub async fn insert(db: &SqlitePool, new: NewFit<'_>) -> DbResult<Fit> {
+/// Stores a fit and the traces it used, in one transaction; with `answer`, the request's
+/// idempotent answer is written in that same transaction.
+pub async fn insert(
+    db: &SqlitePool,
+    new: NewFit<'_>,
+    answer: Option<AnswerWith<'_, Fit>>,
+) -> DbResult<Fit> {
     let report = to_json(&new.outcome.report)?;
     let standards = new.outcome.standards.as_ref().map(to_json).transpose()?;
     let options = to_json(&new.outcome.options)?;
@@ -160,19 +166,28 @@ pub async fn insert(db: &SqlitePool, new: NewFit<'_>) -> DbResult<Fit> {
     .bind(fit_id)
     .execute(&mut *tx)
     .await?;
-    tx.commit().await?;
-    get(db, fit_id)
+    let fit = get_on(&mut tx, fit_id)
         .await?
-        .ok_or_else(|| super::DbError::Other(sqlx::Error::RowNotFound))
+        .ok_or_else(|| super::DbError::Other(sqlx::Error::RowNotFound))?;
+    if let Some(answer) = answer {
+        answer.write(&mut tx, &fit).await?;
+    }
+    tx.commit().await?;
+    Ok(fit)
 }
 
 /// One fit by id.
 pub async fn get(db: &SqlitePool, fit_id: i64) -> DbResult<Option<Fit>> {
+    get_on(&mut *db.acquire().await?, fit_id).await
+}
+
+/// [`get`] on one connection (inside a transaction, the fit it is storing).
+async fn get_on(conn: &mut SqliteConnection, fit_id: i64) -> DbResult<Option<Fit>> {
     let Some(row) = sqlx::query(
         "select * from fit join fit_detail using (fit_id) where fit_id = ? and deleted_at is null",
     )
     .bind(fit_id)
-    .fetch_optional(db)
+    .fetch_optional(&mut *conn)
     .await?
     else {
         return Ok(None);
@@ -182,7 +197,7 @@ pub async fn get(db: &SqlitePool, fit_id: i64) -> DbResult<Option<Fit>> {
           where fit_id = ? order by position",
     )
     .bind(fit_id)
-    .fetch_all(db)
+    .fetch_all(&mut *conn)
     .await?;
     let deleted = traces.iter().filter(|t| t.1).map(|t| t.0).collect();
     let trace_ids = traces.into_iter().map(|t| t.0).collect();

@@ -1,17 +1,39 @@
 //! The `idempotency` table: one row per claimed `Idempotency-Key` (scoped to token and route),
-//! holding the request's hash and, once answered, the answer to replay.
+//! holding the request's hash, the lease of the request that holds it and, once answered, the
+//! answer to replay.
+//!
+//! A claim is a lease: its holder renews `lease_until` while the request runs, and a claim
+//! with no answer whose lease has run out may be taken over by a retry of the same request.
+//! Work is committed together with its answer ([`answer_in`], in the work's own transaction)
+//! only while its request still holds the claim, so a kill between the two cannot lose the
+//! answer, and a takeover cannot store the work twice.
 
-use sqlx::{Row, SqlitePool};
+use sqlx::{Row, SqliteConnection, SqlitePool};
 
-use super::DbResult;
+use super::{DbError, DbResult};
+
+/// A claim held by one request: the key's scope and the holder's random name.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Lease {
+    /// Token id, route and the client's key.
+    pub scope: String,
+    /// Names the request that holds the claim; a takeover writes a new one.
+    pub holder: String,
+    /// How long one renewal lasts, in seconds.
+    pub seconds: u32,
+}
 
 /// A claimed key as stored.
 #[derive(Debug, Clone)]
 pub struct Claimed {
     /// SHA-256 of the request that claimed the key (URI, media type, body).
     pub request_hash: String,
-    /// The answer, once the first request has finished; `None` while it runs.
+    /// The answer, once there is one; `None` while the first request runs.
     pub answer: Option<Answer>,
+    /// False for an answer stored with part of the work while the rest still runs.
+    pub answer_final: bool,
+    /// True while the holder's lease runs.
+    pub lease_live: bool,
 }
 
 /// A remembered answer.
@@ -27,6 +49,36 @@ pub struct Answer {
     pub body: Vec<u8>,
 }
 
+impl Answer {
+    /// A `201 Created` answer with a JSON body, as the API's create routes send it.
+    pub fn created(location: String, body: &impl serde::Serialize) -> DbResult<Self> {
+        Ok(Self {
+            status: 201,
+            content_type: Some("application/json".to_owned()),
+            location: Some(location),
+            body: super::to_json(body)?.into_bytes(),
+        })
+    }
+}
+
+/// An answer to store with the work it answers, in the work's own transaction: built from
+/// the stored record (`answer`) and written only while `lease` still holds the key.
+pub struct AnswerWith<'a, T> {
+    /// The request's claim.
+    pub lease: &'a Lease,
+    /// The answer for the stored record.
+    pub answer: &'a (dyn Fn(&T) -> DbResult<Answer> + Send + Sync),
+    /// False when more work follows before the request answers (see `answer_final`).
+    pub is_final: bool,
+}
+
+impl<T> AnswerWith<'_, T> {
+    /// Writes the answer for `record` in `conn`'s transaction.
+    pub async fn write(&self, conn: &mut SqliteConnection, record: &T) -> DbResult<()> {
+        answer_in(conn, self.lease, &(self.answer)(record)?, self.is_final).await
+    }
+}
+
 /// Forgets keys older than `ttl_hours`.
 pub async fn purge_expired(db: &SqlitePool, ttl_hours: u32) -> DbResult<()> {
     sqlx::query(
@@ -38,22 +90,52 @@ pub async fn purge_expired(db: &SqlitePool, ttl_hours: u32) -> DbResult<()> {
     Ok(())
 }
 
-/// Claims a key for a request; false when someone holds it already.
-pub async fn try_claim(db: &SqlitePool, scope: &str, request_hash: &str) -> DbResult<bool> {
-    let inserted = sqlx::query(
-        "insert into idempotency (scope, request_hash) values (?, ?) on conflict do nothing",
+fn lease_end(lease: &Lease) -> String {
+    format!("+{} seconds", lease.seconds)
+}
+
+/// Claims a key for a request: a new row, or the takeover of a claim by the same request
+/// (same hash) that has no answer and whose lease has run out. False when someone else holds
+/// it or it is answered.
+pub async fn try_claim(db: &SqlitePool, lease: &Lease, request_hash: &str) -> DbResult<bool> {
+    let claimed = sqlx::query(
+        "insert into idempotency (scope, request_hash, holder, lease_until)
+             values (?1, ?2, ?3, strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?4))
+         on conflict (scope) do update
+            set holder = excluded.holder, lease_until = excluded.lease_until
+          where idempotency.status is null
+            and idempotency.request_hash = excluded.request_hash
+            and (idempotency.lease_until is null or idempotency.lease_until < strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))",
     )
-    .bind(scope)
+    .bind(&lease.scope)
     .bind(request_hash)
+    .bind(&lease.holder)
+    .bind(lease_end(lease))
     .execute(db)
     .await?;
-    Ok(inserted.rows_affected() == 1)
+    Ok(claimed.rows_affected() == 1)
+}
+
+/// Extends the holder's lease; false when the claim is no longer its own.
+pub async fn renew(db: &SqlitePool, lease: &Lease) -> DbResult<bool> {
+    let renewed = sqlx::query(
+        "update idempotency set lease_until = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?)
+          where scope = ? and holder = ?",
+    )
+    .bind(lease_end(lease))
+    .bind(&lease.scope)
+    .bind(&lease.holder)
+    .execute(db)
+    .await?;
+    Ok(renewed.rows_affected() == 1)
 }
 
 /// The claim on a key, if there is one.
 pub async fn claimed(db: &SqlitePool, scope: &str) -> DbResult<Option<Claimed>> {
     let row = sqlx::query(
-        "select request_hash, status, content_type, location, body from idempotency where scope = ?",
+        "select request_hash, status, content_type, location, body, answer_final,
+                coalesce(lease_until >= strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), 0) as lease_live
+           from idempotency where scope = ?",
     )
     .bind(scope)
     .fetch_optional(db)
@@ -74,28 +156,57 @@ pub async fn claimed(db: &SqlitePool, scope: &str) -> DbResult<Option<Claimed>> 
     Ok(Some(Claimed {
         request_hash: row.try_get("request_hash")?,
         answer,
+        answer_final: row.try_get::<i64, _>("answer_final")? != 0,
+        lease_live: row.try_get::<i64, _>("lease_live")? != 0,
     }))
 }
 
-/// Records the answer to a claimed key.
-pub async fn remember(db: &SqlitePool, scope: &str, answer: &Answer) -> DbResult<()> {
-    sqlx::query(
-        "update idempotency set status = ?, content_type = ?, location = ?, body = ? where scope = ?",
+/// Writes an answer in the transaction of the work it answers. Fails with
+/// [`DbError::LeaseLost`] (so the work rolls back) when the request no longer holds the claim.
+pub async fn answer_in(
+    conn: &mut SqliteConnection,
+    lease: &Lease,
+    answer: &Answer,
+    answer_final: bool,
+) -> DbResult<()> {
+    let written = sqlx::query(
+        "update idempotency set status = ?, content_type = ?, location = ?, body = ?, answer_final = ?
+          where scope = ? and holder = ?",
     )
     .bind(i64::from(answer.status))
     .bind(&answer.content_type)
     .bind(&answer.location)
     .bind(&answer.body)
-    .bind(scope)
-    .execute(db)
+    .bind(answer_final)
+    .bind(&lease.scope)
+    .bind(&lease.holder)
+    .execute(&mut *conn)
     .await?;
-    Ok(())
+    if written.rows_affected() == 1 {
+        Ok(())
+    } else {
+        Err(DbError::LeaseLost)
+    }
 }
 
-/// Releases a claim, so that a retry runs the request again.
-pub async fn release(db: &SqlitePool, scope: &str) -> DbResult<()> {
-    sqlx::query("delete from idempotency where scope = ?")
-        .bind(scope)
+/// Records the final answer of a request that holds its claim (a request whose work stored
+/// nothing, or whose answer changed after the work was stored).
+pub async fn remember(db: &SqlitePool, lease: &Lease, answer: &Answer) -> DbResult<()> {
+    let mut conn = db.acquire().await?;
+    answer_in(&mut conn, lease, answer, true).await
+}
+
+/// Ends a request's claim without a final answer: a claim with no answer is deleted (a retry
+/// runs afresh); a partial answer stays, with its lease ended so that retries replay it at once.
+pub async fn release(db: &SqlitePool, lease: &Lease) -> DbResult<()> {
+    sqlx::query("delete from idempotency where scope = ? and holder = ? and status is null")
+        .bind(&lease.scope)
+        .bind(&lease.holder)
+        .execute(db)
+        .await?;
+    sqlx::query("update idempotency set lease_until = null where scope = ? and holder = ?")
+        .bind(&lease.scope)
+        .bind(&lease.holder)
         .execute(db)
         .await?;
     Ok(())

@@ -24,9 +24,39 @@ pub enum DbError {
     /// A row with the same key exists; the text says which.
     #[error("{0}")]
     Duplicate(String),
+    /// The request no longer holds its `Idempotency-Key` claim (its lease ran out and a retry
+    /// took it over): its work is rolled back so that it is not stored twice.
+    #[error(
+        "this request's Idempotency-Key claim was taken over by a retry after its lease ran out; nothing was stored by this request"
+    )]
+    LeaseLost,
+    /// The database has reached its size limit or the disk is full.
+    #[error("the database or its disk is full")]
+    Full,
     /// Anything else: the server's problem, not the client's.
     #[error(transparent)]
-    Other(#[from] sqlx::Error),
+    Other(sqlx::Error),
+}
+
+/// SQLite's default page size, which rrlab keeps.
+const PAGE_SIZE: u64 = 4096;
+
+/// SQLite's primary result code for "database or disk is full" (`SQLITE_FULL`).
+const SQLITE_FULL: i64 = 13;
+
+impl From<sqlx::Error> for DbError {
+    fn from(err: sqlx::Error) -> Self {
+        // A full disk (or the `max_page_count` limit) is the operator's to fix and the client's
+        // to retry: it is told apart so that it can be answered 507, not 500.
+        let full = match &err {
+            sqlx::Error::Database(db) => db
+                .code()
+                .and_then(|code| code.parse::<i64>().ok())
+                .is_some_and(|code| code & 0xff == SQLITE_FULL),
+            _ => false,
+        };
+        if full { Self::Full } else { Self::Other(err) }
+    }
 }
 
 impl DbError {
@@ -36,7 +66,7 @@ impl DbError {
     pub fn unique(err: sqlx::Error, message: impl FnOnce() -> String) -> Self {
         match &err {
             sqlx::Error::Database(db) if db.is_unique_violation() => Self::Duplicate(message()),
-            _ => Self::Other(err),
+            _ => Self::from(err),
         }
     }
 }
@@ -56,6 +86,17 @@ pub async fn open(config: &Config) -> anyhow::Result<SqlitePool> {
         .synchronous(SqliteSynchronous::Full)
         .foreign_keys(true)
         .busy_timeout(Duration::from_millis(config.busy_timeout_ms));
+    // A size limit is SQLite's own page cap, set on every connection: a write past it fails
+    // with SQLITE_FULL and rolls back whole, exactly as on a full disk.
+    let options = match config.max_database_mb {
+        Some(mb) => options.pragma(
+            "max_page_count",
+            (mb.saturating_mul(1024 * 1024) / PAGE_SIZE)
+                .max(1)
+                .to_string(),
+        ),
+        None => options,
+    };
     let pool = SqlitePoolOptions::new()
         .max_connections(8)
         .connect_with(options)

@@ -4,6 +4,7 @@ use serde::Serialize;
 use sqlx::{Row, SqlitePool, sqlite::SqliteRow};
 use utoipa::ToSchema;
 
+use super::idempotency::AnswerWith;
 use super::{DbResult, Page, json_column, to_json};
 use crate::trace::meta::TraceMeta;
 use crate::trace::{SourceColumns, Trace, TraceKind};
@@ -131,8 +132,13 @@ fn from_row(row: &SqliteRow) -> Result<TraceSummary, sqlx::Error> {
 }
 
 /// Stores an upload — summary, raw bytes and samples — in one transaction: either all of it
-/// is there afterwards or none of it.
-pub async fn insert(db: &SqlitePool, new: NewTrace<'_>) -> DbResult<TraceSummary> {
+/// is there afterwards or none of it. With `answer`, the request's idempotent answer is
+/// written in that same transaction.
+pub async fn insert(
+    db: &SqlitePool,
+    new: NewTrace<'_>,
+    answer: Option<AnswerWith<'_, TraceSummary>>,
+) -> DbResult<TraceSummary> {
     let raw_len = new.raw.len() as i64;
     let source = to_json(new.trace.source())?;
     let meta = new.meta;
@@ -199,6 +205,9 @@ pub async fn insert(db: &SqlitePool, new: NewTrace<'_>) -> DbResult<TraceSummary
         encoded,
     )
     .await?;
+    if let Some(answer) = answer {
+        answer.write(&mut tx, &summary).await?;
+    }
     tx.commit().await?;
     Ok(summary)
 }

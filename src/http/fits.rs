@@ -10,6 +10,7 @@ use utoipa::ToSchema;
 use super::{ApiJson, created};
 use crate::auth::Principal;
 use crate::db::fits::Fit;
+use crate::db::idempotency::Lease;
 use crate::domain::fit::{FitOptions, Model};
 use crate::error::{ApiResult, Problem};
 use crate::ids::FitId;
@@ -44,10 +45,13 @@ pub struct FitRequest {
         (status = 415, description = "Body is not JSON", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid request, or the data cannot support the fit (reasons with codes)", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "Every fit worker is busy; retry after the Retry-After seconds", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "Another request with this Idempotency-Key is still running (retry later), or took the key over from this one", body = Problem, content_type = "application/problem+json"),
+        (status = 507, description = "The server's storage is full; nothing was stored", body = Problem, content_type = "application/problem+json"),
     ))]
 pub async fn create(
     State(state): State<AppState>,
     Extension(principal): Extension<Principal>,
+    lease: Option<Extension<Lease>>,
     ApiJson(request): ApiJson<FitRequest>,
 ) -> ApiResult<Response> {
     let request = service::FitRequest {
@@ -55,7 +59,8 @@ pub async fn create(
         model: request.model,
         options: request.options,
     };
-    let fit = service::create(&state, request, &principal.name).await?;
+    let lease = lease.map(|Extension(lease)| lease);
+    let fit = service::create(&state, request, &principal.name, lease.as_ref()).await?;
     Ok(created(format!("/api/v1/fits/{}", fit.fit_id), fit))
 }
 

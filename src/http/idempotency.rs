@@ -3,16 +3,21 @@
 //! the same key with a different body is refused. Keys are scoped to the token and the route,
 //! and expire after the configured time.
 //!
-//! The first request claims its key (a row with no answer yet) before it runs, so concurrent
-//! retries wait for it instead of running twice. A 5xx answer releases the claim, so a retry
-//! can try again. What this cannot cover: a server killed after storing a trace but before
-//! recording the answer releases nothing and remembers nothing — a retry then stores a second
-//! copy (the pair is visible by its identical `raw_sha256`).
+//! The first request claims its key before it runs, so concurrent retries wait for it instead
+//! of running twice. The claim is a lease of [`LEASE_S`] seconds, renewed while the request
+//! runs; the handler stores its answer in the same transaction as its work
+//! ([`crate::db::idempotency::answer_in`]), and only while it still holds the claim. So:
+//! - a client that disconnects, or a request that fails (5xx) before storing anything,
+//!   releases the claim at once, and a retry runs afresh;
+//! - a server killed mid-request leaves a claim whose lease runs out within [`LEASE_S`]
+//!   seconds: a retry then gets the answer stored with the work, or runs afresh if nothing
+//!   was stored — never a second copy of the work, and never a 409 past the lease.
 
 use std::time::Duration;
 
 use crate::auth::Principal;
 use crate::db;
+use crate::db::idempotency::Lease;
 use crate::error::ApiError;
 use crate::issue::Issue;
 use crate::state::AppState;
@@ -28,6 +33,10 @@ pub const HEADER: &str = "idempotency-key";
 
 /// How long a retry waits for the first request with its key to finish.
 const WAIT_FOR_FIRST: Duration = Duration::from_secs(120);
+
+/// How long a claim lasts without renewal, in seconds; the holder renews it every third of
+/// that, so only a request that has stopped running (or a server that has) lets it run out.
+pub const LEASE_S: u32 = 10;
 
 fn bad_key(message: &str) -> Response {
     ApiError::invalid(
@@ -80,7 +89,12 @@ pub async fn idempotent(
     digest.update(&bytes);
     let request_hash = hex::encode(digest.finalize());
 
-    match claim(&state, &scope, &request_hash).await {
+    let lease = Lease {
+        scope,
+        holder: random_holder(),
+        seconds: LEASE_S,
+    };
+    match claim(&state, &lease, &request_hash).await {
         Ok(Claim::Mine) => {}
         Ok(Claim::Replay(response)) => return response,
         Ok(Claim::Conflict) => {
@@ -95,26 +109,89 @@ pub async fn idempotent(
         }
         Err(err) => return err.into_response(),
     }
-    let response = next
-        .run(Request::from_parts(parts, Body::from(bytes)))
-        .await;
+    // From here the claim is ours: the guard renews it while the request runs and releases it
+    // if the request ends without a final answer — dropped by a disconnect or a timeout
+    // included, which a plain `release` after `next.run` would miss.
+    let mut guard = Held::new(&state, lease.clone());
+    let mut req = Request::from_parts(parts, Body::from(bytes));
+    req.extensions_mut().insert(lease.clone());
+    let response = next.run(req).await;
     let (parts, body) = response.into_parts();
     let body = match to_bytes(body, usize::MAX).await {
         Ok(body) => body,
         Err(err) => {
-            release(&state, &scope).await;
             return ApiError::Internal(anyhow::anyhow!(
                 "reading the response to remember it: {err}"
             ))
             .into_response();
         }
     };
-    if parts.status.is_server_error() {
-        release(&state, &scope).await;
-    } else if let Err(err) = remember(&state, &scope, &parts, &body).await {
-        tracing::error!(error = ?err, "could not record an idempotent answer");
+    if !parts.status.is_server_error() {
+        match remember(&state, &lease, &parts, &body).await {
+            Ok(()) => guard.answered(),
+            Err(err) => tracing::error!(error = ?err, "could not record an idempotent answer"),
+        }
     }
+    drop(guard);
     Response::from_parts(parts, Body::from(body))
+}
+
+/// A random holder name: 128 bits, so two requests never share one.
+fn random_holder() -> String {
+    hex::encode(rand::random::<[u8; 16]>())
+}
+
+/// A claim held by the running request: renewed every third of its lease; released on drop
+/// unless the request recorded its final answer.
+struct Held {
+    state: AppState,
+    lease: Lease,
+    renewing: tokio::task::JoinHandle<()>,
+    answered: bool,
+}
+
+impl Held {
+    fn new(state: &AppState, lease: Lease) -> Self {
+        let (db, renewed) = (state.db.clone(), lease.clone());
+        let renewing = tokio::spawn(async move {
+            let every = Duration::from_secs(u64::from(renewed.seconds)) / 3;
+            loop {
+                tokio::time::sleep(every).await;
+                match db::idempotency::renew(&db, &renewed).await {
+                    Ok(true) => {}
+                    Ok(false) => return,
+                    Err(err) => tracing::warn!(%err, "could not renew an idempotency lease"),
+                }
+            }
+        });
+        Self {
+            state: state.clone(),
+            lease,
+            renewing,
+            answered: false,
+        }
+    }
+
+    fn answered(&mut self) {
+        self.answered = true;
+    }
+}
+
+impl Drop for Held {
+    fn drop(&mut self) {
+        self.renewing.abort();
+        if self.answered {
+            return;
+        }
+        let (state, lease) = (self.state.clone(), self.lease.clone());
+        if let Ok(runtime) = tokio::runtime::Handle::try_current() {
+            runtime.spawn(async move {
+                if let Err(err) = db::idempotency::release(&state.db, &lease).await {
+                    tracing::error!(%err, "could not release an idempotency claim");
+                }
+            });
+        }
+    }
 }
 
 enum Claim {
@@ -140,25 +217,32 @@ fn replay(answer: db::idempotency::Answer) -> Response {
     response
 }
 
-async fn claim(state: &AppState, scope: &str, request_hash: &str) -> Result<Claim, ApiError> {
+async fn claim(state: &AppState, lease: &Lease, request_hash: &str) -> Result<Claim, ApiError> {
     db::idempotency::purge_expired(&state.db, state.config.idempotency_ttl_hours).await?;
     let started = tokio::time::Instant::now();
     loop {
-        if db::idempotency::try_claim(&state.db, scope, request_hash).await? {
+        if db::idempotency::try_claim(&state.db, lease, request_hash).await? {
             return Ok(Claim::Mine);
         }
         // Released between the two statements: claim again.
-        let Some(claimed) = db::idempotency::claimed(&state.db, scope).await? else {
+        let Some(claimed) = db::idempotency::claimed(&state.db, &lease.scope).await? else {
             continue;
         };
         if claimed.request_hash != request_hash {
             return Ok(Claim::Conflict);
         }
-        if let Some(answer) = claimed.answer {
-            return Ok(Claim::Replay(replay(answer)));
+        match claimed.answer {
+            // A partial answer (the work stored, its request gone) is the answer once its
+            // lease has run out; while it runs, the final one is worth the wait.
+            Some(answer) if claimed.answer_final || !claimed.lease_live => {
+                return Ok(Claim::Replay(replay(answer)));
+            }
+            // No answer and no live holder: the next `try_claim` takes it over.
+            None if !claimed.lease_live => continue,
+            _ => {}
         }
         if started.elapsed() > WAIT_FOR_FIRST {
-            return Err(ApiError::Conflict(
+            return Err(ApiError::KeyInUse(
                 "The first request with this Idempotency-Key is still running; retry later.".into(),
             ));
         }
@@ -168,7 +252,7 @@ async fn claim(state: &AppState, scope: &str, request_hash: &str) -> Result<Clai
 
 async fn remember(
     state: &AppState,
-    scope: &str,
+    lease: &Lease,
     parts: &axum::http::response::Parts,
     body: &[u8],
 ) -> Result<(), db::DbError> {
@@ -185,11 +269,5 @@ async fn remember(
         location: text(header::LOCATION),
         body: body.to_vec(),
     };
-    db::idempotency::remember(&state.db, scope, &answer).await
-}
-
-async fn release(state: &AppState, scope: &str) {
-    if let Err(err) = db::idempotency::release(&state.db, scope).await {
-        tracing::error!(%err, "could not release an idempotency claim");
-    }
+    db::idempotency::remember(&state.db, lease, &answer).await
 }

@@ -10,6 +10,7 @@ use utoipa::{IntoParams, ToSchema};
 use super::{ApiQuery, has_media_type, read_body};
 use crate::auth::Principal;
 use crate::db::Page;
+use crate::db::idempotency::Lease;
 use crate::db::traces::{TraceFilter, TraceSummary, UploadFormat};
 use crate::error::{ApiError, ApiResult, Problem};
 use crate::extract::read_multipart;
@@ -119,17 +120,21 @@ async fn read_upload(state: &AppState, req: Request, issues: &mut Issues) -> Api
         (status = 413, description = "Body over the size limit", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not CSV, JSON or a multipart form", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid metadata or samples; each error names its line/column or field", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "Another request with this Idempotency-Key is still running (retry later), or took the key over from this one", body = Problem, content_type = "application/problem+json"),
+        (status = 507, description = "The server's storage is full; nothing was stored", body = Problem, content_type = "application/problem+json"),
     ))]
 pub async fn upload(
     State(state): State<AppState>,
     Extension(principal): Extension<Principal>,
+    lease: Option<Extension<Lease>>,
     req: Request,
 ) -> ApiResult<Response> {
     let mut issues = Issues::new();
     let upload = read_upload(&state, req, &mut issues).await?;
-    let stored = service::ingest(&state, upload, issues, &principal).await?;
+    let lease = lease.map(|Extension(lease)| lease);
+    let stored = service::ingest(&state, upload, issues, &principal, lease.as_ref()).await?;
     Ok(super::created(
-        format!("/api/v1/traces/{}", stored.trace.trace_id),
+        service::trace_location(&stored.trace),
         stored,
     ))
 }

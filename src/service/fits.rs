@@ -1,6 +1,7 @@
 //! Fits: run a model over stored traces and store what it found.
 
 use crate::db::fits::{Fit, NewFit};
+use crate::db::idempotency::{Answer, AnswerWith, Lease};
 use crate::db::traces::TraceSummary;
 use crate::db::{self};
 use crate::domain::fit::{FitOptions, FitRefusal, Model};
@@ -55,9 +56,15 @@ pub struct FitJob {
 }
 
 /// Runs a fit on a fit worker and stores it.
-pub async fn fit_and_store(state: &AppState, job: FitJob, created_by: &str) -> ApiResult<Fit> {
+/// With `answer`, the request's idempotent answer is stored in the fit's transaction.
+pub async fn fit_and_store(
+    state: &AppState,
+    job: FitJob,
+    created_by: &str,
+    answer: Option<AnswerWith<'_, Fit>>,
+) -> ApiResult<Fit> {
     let worker = state.fit_worker().await?;
-    fit_and_store_on(state, worker, job, created_by).await
+    fit_and_store_on(state, worker, job, created_by, answer).await
 }
 
 /// [`fit_and_store`] on a worker already held.
@@ -66,6 +73,7 @@ async fn fit_and_store_on(
     worker: crate::state::FitWorker,
     job: FitJob,
     created_by: &str,
+    answer: Option<AnswerWith<'_, Fit>>,
 ) -> ApiResult<Fit> {
     let FitJob {
         traces,
@@ -117,6 +125,7 @@ async fn fit_and_store_on(
             measured_at: &measured_at,
             created_by,
         },
+        answer,
     )
     .await?;
     tracing::info!(fit_id = fit.fit_id, model = model.as_str(), "fit stored");
@@ -236,8 +245,13 @@ pub struct FitRequest {
 }
 
 /// Fits the traces of a request with the model asked for (or the default one) and stores the
-/// fit.
-pub async fn create(state: &AppState, request: FitRequest, created_by: &str) -> ApiResult<Fit> {
+/// fit; under an `Idempotency-Key` (`lease`), together with the request's answer.
+pub async fn create(
+    state: &AppState,
+    request: FitRequest,
+    created_by: &str,
+    lease: Option<&Lease>,
+) -> ApiResult<Fit> {
     let (summaries, rig, tyre) = check_traces(state, &request.trace_ids).await?;
     let kind = summaries[0].meta.kind;
     let model = match request.model {
@@ -267,7 +281,13 @@ pub async fn create(state: &AppState, request: FitRequest, created_by: &str) -> 
         tyre,
         options,
     };
-    fit_and_store_on(state, worker, job, created_by).await
+    let answer_for = |fit: &Fit| Answer::created(format!("/api/v1/fits/{}", fit.fit_id), fit);
+    let answer = lease.map(|lease| AnswerWith {
+        lease,
+        answer: &answer_for,
+        is_final: true,
+    });
+    fit_and_store_on(state, worker, job, created_by, answer).await
 }
 
 /// A stored fit.

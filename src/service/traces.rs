@@ -8,6 +8,7 @@ use utoipa::ToSchema;
 
 use crate::auth::Principal;
 use crate::db::fits::Fit;
+use crate::db::idempotency::{Answer, AnswerWith, Lease};
 use crate::db::traces::{NewTrace, TraceFilter, TraceSummary, UploadFormat};
 use crate::db::{self, Page};
 use crate::domain::fit::{FitOptions, Model};
@@ -114,9 +115,8 @@ async fn lookup(
 }
 
 /// The model a freshly uploaded trace is fitted with on its own, if one trace suffices.
-fn default_model(summary: &TraceSummary, rig: Option<Rig>) -> Option<(Model, Rig)> {
+fn default_model(meta: &TraceMeta, rig: Option<Rig>) -> Option<(Model, Rig)> {
     let rig = rig?;
-    let meta = &summary.meta;
     let model = match fits::default_model(meta.kind, &rig.calibration)? {
         // Without L_cp a pendulum fit cannot separate Cr1 from Cr2; the client asks for it
         // explicitly then (POST /fits with options.contact_patch_m).
@@ -155,11 +155,17 @@ fn parse_samples(
 /// Validates, parses and stores an upload, then runs its default fit. `issues` may already
 /// hold problems found while reading the request; nothing is stored unless there are none.
 /// The web form uses this too, so both refuse and accept exactly the same uploads.
+///
+/// Under an `Idempotency-Key` (`lease`), the answer is stored with the work: the trace's
+/// transaction stores an answer that names the trace (partial, when a default fit follows: a
+/// retry after a kill learns the trace's id and that its fit did not finish), and the default
+/// fit's transaction stores the whole answer.
 pub async fn ingest(
     state: &AppState,
     upload: Upload,
     mut issues: Issues,
     principal: &Principal,
+    lease: Option<&Lease>,
 ) -> ApiResult<UploadResponse> {
     let meta = upload.meta.validate(&mut issues);
     let (rig, tyre) = match &meta {
@@ -185,6 +191,30 @@ pub async fn ingest(
         return Err(refused(issues.into_vec()));
     };
     let content_type = body.content_type();
+    let plan = match (default_model(&meta, rig_for_fit), tyre) {
+        (Some((model, rig)), Some(tyre)) => Some((model, rig, tyre)),
+        _ => None,
+    };
+    let fit_follows = plan.is_some();
+    let trace_answer = |summary: &TraceSummary| {
+        let fit_problems = if fit_follows {
+            vec![Issue::coded(
+                "fit_interrupted",
+                "the default fit did not finish before this request ended (the server stopped or the \
+                 connection closed); the trace is stored: run its fit with POST /api/v1/fits",
+            )]
+        } else {
+            vec![]
+        };
+        Answer::created(
+            trace_location(summary),
+            &UploadResponse {
+                trace: summary.clone(),
+                fit: None,
+                fit_problems,
+            },
+        )
+    };
     let summary = db::traces::insert(
         &state.db,
         NewTrace {
@@ -197,6 +227,11 @@ pub async fn ingest(
             file_name: upload.file_name.as_deref(),
             created_by: &principal.name,
         },
+        lease.map(|lease| AnswerWith {
+            lease,
+            answer: &trace_answer,
+            is_final: !fit_follows,
+        }),
     )
     .await?;
     tracing::info!(
@@ -204,8 +239,8 @@ pub async fn ingest(
         samples = summary.sample_count,
         "trace stored"
     );
-    let (fit, fit_problems) = match (default_model(&summary, rig_for_fit), tyre) {
-        (Some((model, rig)), Some(tyre)) => {
+    let (fit, fit_problems) = match plan {
+        Some((model, rig, tyre)) => {
             let traces = vec![FitTrace {
                 summary: summary.clone(),
                 trace,
@@ -216,9 +251,24 @@ pub async fn ingest(
                 tyre,
                 options: FitOptions::defaults(model),
             };
-            default_fit(state, job, &principal.name).await
+            let fit_answer = |fit: &Fit| {
+                Answer::created(
+                    trace_location(&summary),
+                    &UploadResponse {
+                        trace: summary.clone(),
+                        fit: Some(fit.clone()),
+                        fit_problems: vec![],
+                    },
+                )
+            };
+            let answer = lease.map(|lease| AnswerWith {
+                lease,
+                answer: &fit_answer,
+                is_final: true,
+            });
+            default_fit(state, job, &principal.name, answer).await
         }
-        _ => (None, vec![]),
+        None => (None, vec![]),
     };
     Ok(UploadResponse {
         trace: summary,
@@ -227,10 +277,20 @@ pub async fn ingest(
     })
 }
 
+/// Where a stored trace is read.
+pub fn trace_location(summary: &TraceSummary) -> String {
+    format!("/api/v1/traces/{}", summary.trace_id)
+}
+
 /// The default fit of a stored upload. The trace is stored whatever happens here, so a fit
 /// that cannot be made is reported beside it, never as a failed upload.
-async fn default_fit(state: &AppState, job: FitJob, created_by: &str) -> (Option<Fit>, Vec<Issue>) {
-    match fits::fit_and_store(state, job, created_by).await {
+async fn default_fit(
+    state: &AppState,
+    job: FitJob,
+    created_by: &str,
+    answer: Option<AnswerWith<'_, Fit>>,
+) -> (Option<Fit>, Vec<Issue>) {
+    match fits::fit_and_store(state, job, created_by, answer).await {
         Ok(fit) => (Some(fit), vec![]),
         Err(ApiError::FitRefused(issues) | ApiError::Validation { issues, .. }) => (None, issues),
         Err(ApiError::Busy(_)) => (

@@ -185,7 +185,7 @@ async fn upload_submit(
                 format: UploadFormat::Multipart,
                 file_name: file_name.filter(|n| !n.is_empty()),
             };
-            service::traces::ingest(&state, upload, issues, &session.principal).await
+            service::traces::ingest(&state, upload, issues, &session.principal, None).await
         }
     };
     match outcome {

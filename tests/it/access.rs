@@ -118,6 +118,59 @@ async fn retries_with_one_idempotency_key_store_one_trace() {
     );
 }
 
+/// A client that gives up mid-request (its timeout) leaves no stuck key: a retry without a
+/// timeout is answered within about one lease (it was 409 after 120 s), and one trace is stored.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_request_its_client_abandons_leaves_no_stuck_key() {
+    let app = TestApp::spawn().await;
+    app.seed_register().await;
+    let token = app.token("technician", "impatient-daq").await;
+    let impatient = reqwest::Client::builder()
+        .default_headers(
+            [(
+                reqwest::header::AUTHORIZATION,
+                format!("Bearer {token}").parse().expect("header"),
+            )]
+            .into_iter()
+            .collect(),
+        )
+        .timeout(std::time::Duration::from_millis(150))
+        .build()
+        .expect("client");
+    let patient = crate::harness::client_with_token(&token);
+    let csv = pendulum_csv(120_000);
+    let url = app.url("/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1&contact_patch_m=0.22");
+    let gave_up = impatient
+        .post(&url)
+        .header("content-type", "text/csv")
+        .header("idempotency-key", "abandoned-1")
+        .body(csv.clone())
+        .send()
+        .await;
+    assert!(
+        gave_up.is_err(),
+        "the first request must be abandoned for this test to mean anything"
+    );
+    let started = std::time::Instant::now();
+    let retry = patient
+        .post(&url)
+        .header("content-type", "text/csv")
+        .header("idempotency-key", "abandoned-1")
+        .body(csv)
+        .send()
+        .await
+        .expect("retry");
+    let waited = started.elapsed();
+    assert_eq!(retry.status(), 201);
+    assert!(
+        waited < std::time::Duration::from_secs(3 * u64::from(rrlab::http::idempotency::LEASE_S)),
+        "the retry waited {waited:?}"
+    );
+    let answer: Value = retry.json().await.expect("json");
+    assert!(answer["trace"]["trace_id"].is_i64(), "{answer}");
+    assert_eq!(app.stored_rows().await, [1, 1, 1], "one trace for the key");
+}
+
 #[tokio::test]
 async fn first_start_writes_an_owner_only_token_and_refuses_open_binds_without_one() {
     let app = TestApp::spawn().await;

@@ -254,3 +254,138 @@ async fn sigkill_during_multi_run_fits_leaves_whole_fits_only() {
         .expect("check");
     assert_eq!(check, "ok");
 }
+
+/// A long pendulum run (a default fit that takes a while in a debug build).
+fn long_pendulum_csv() -> String {
+    let sim = rrlab::sim::pendulum::simulate(&rrlab::sim::pendulum::PendulumSimConfig {
+        sample_rate_hz: 2000.0,
+        ..rrlab::sim::pendulum::PendulumSimConfig::reference(21)
+    })
+    .expect("sim");
+    rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad)
+}
+
+async fn count(pool: &sqlx::SqlitePool, sql: &'static str) -> i64 {
+    sqlx::query_scalar(sql)
+        .fetch_one(pool)
+        .await
+        .expect("count")
+}
+
+/// SIGKILL between storing the work and answering, then a retry with the same key after a
+/// restart: the retry gets the stored trace (once), within about one lease, never a 409 and
+/// never a second copy; the same for a fit killed mid-run.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigkill_before_the_answer_then_retry_gets_the_stored_work_once() {
+    let dir = tempfile::tempdir().expect("dir");
+    let database = dir.path().join("lease.sqlite");
+    let mut server = start_server(&database).await;
+    let client = server.client.clone();
+    server.register(&pendulum_register()).await;
+    let csv = long_pendulum_csv();
+    let upload = |base: &str| {
+        client
+            .post(format!(
+                "{base}/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1&contact_patch_m=0.22"
+            ))
+            .header("content-type", "text/csv")
+            .header("idempotency-key", "daq-run-7")
+            .body(csv.clone())
+            .send()
+    };
+    let first = tokio::spawn(upload(&server.base));
+    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}?mode=ro", database.display()))
+        .await
+        .expect("open");
+    // Killed the moment the trace is committed: its default fit is still to run.
+    wait_until("the trace to be committed", ANSWER_TIMEOUT, || async {
+        (count(&pool, "select count(*) from trace").await > 0).then_some(())
+    })
+    .await;
+    server.child.start_kill().expect("SIGKILL");
+    let _ = server.child.wait().await;
+    let _ = first.await;
+    assert_eq!(count(&pool, "select count(*) from trace").await, 1);
+
+    let server = start_server(&database).await;
+    let started = std::time::Instant::now();
+    let retry = upload(&server.base).await.expect("retry");
+    let waited = started.elapsed();
+    assert_eq!(
+        retry.status(),
+        201,
+        "the retry gets the stored upload's answer"
+    );
+    assert!(
+        waited < Duration::from_secs(3 * u64::from(rrlab::http::idempotency::LEASE_S)),
+        "the retry waited {waited:?}: no longer than the lease, not the old 120 s"
+    );
+    let answer: Value = retry.json().await.expect("json");
+    let stored: i64 = count(&pool, "select max(trace_id) from trace").await;
+    assert_eq!(
+        answer["trace"]["trace_id"], stored,
+        "the stored trace, by id"
+    );
+    assert_eq!(
+        count(&pool, "select count(*) from trace").await,
+        1,
+        "no second copy"
+    );
+    // Either the fit finished before the kill (the whole answer) or it did not (the trace
+    // with the reason); never neither.
+    let interrupted = answer["fit_problems"]
+        .as_array()
+        .is_some_and(|p| p.iter().any(|i| i["code"] == "fit_interrupted"));
+    assert!(
+        answer["fit"].is_object() || interrupted,
+        "the answer has the fit or says it was interrupted: {answer}"
+    );
+    let again = upload(&server.base).await.expect("again");
+    assert_eq!(again.status(), 201);
+    assert_eq!(
+        again
+            .headers()
+            .get("idempotent-replayed")
+            .and_then(|v| v.to_str().ok()),
+        Some("true")
+    );
+
+    // A fit killed mid-run, then retried: one fit, whichever side of the commit the kill fell.
+    let fits_before = count(&pool, "select count(*) from fit").await;
+    let trace_id = stored;
+    let fit = |base: &str| {
+        client
+            .post(format!("{base}/api/v1/fits"))
+            .header("idempotency-key", "daq-fit-7")
+            .json(&json!({"trace_ids": [trace_id], "options": {"contact_patch_m": 0.22}}))
+            .send()
+    };
+    let mut server = server;
+    let first = tokio::spawn(fit(&server.base));
+    wait_until("the fit to claim its key", ANSWER_TIMEOUT, || async {
+        (count(
+            &pool,
+            "select count(*) from idempotency where scope like '% daq-fit-7'",
+        )
+        .await
+            > 0)
+        .then_some(())
+    })
+    .await;
+    server.child.start_kill().expect("SIGKILL");
+    let _ = server.child.wait().await;
+    let _ = first.await;
+    let server = start_server(&database).await;
+    let retry = fit(&server.base).await.expect("retry fit");
+    assert_eq!(retry.status(), 201);
+    let answer: Value = retry.json().await.expect("json");
+    assert_eq!(
+        count(&pool, "select count(*) from fit").await,
+        fits_before + 1,
+        "exactly one fit for the key"
+    );
+    assert_eq!(
+        answer["fit_id"],
+        count(&pool, "select max(fit_id) from fit").await
+    );
+}

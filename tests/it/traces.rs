@@ -396,3 +396,64 @@ async fn pathological_bodies_get_clear_answers() {
     assert!(body.to_string().contains("not a finite number"), "{body}");
     assert_eq!(app.stored_rows().await, [1, 1, 1]);
 }
+
+/// A full database (here its configured size limit, which SQLite enforces exactly as a full
+/// disk) answers 507 problem+json, stores nothing partial and keeps serving reads.
+#[tokio::test]
+async fn a_full_database_answers_507_and_keeps_every_trace_whole() {
+    let app = TestApp::spawn_with(|config| config.max_database_mb = Some(2)).await;
+    app.seed_register().await;
+    let mut stored = 0;
+    let mut full = None;
+    for run in 0..40 {
+        let response = app
+            .client
+            .post(app.url(&format!(
+                "/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1&notes=run{run}"
+            )))
+            .header("content-type", "text/csv")
+            .body(pendulum_csv(8000 + run))
+            .send()
+            .await
+            .expect("upload");
+        match response.status().as_u16() {
+            201 => stored += 1,
+            507 => {
+                full = Some(response);
+                break;
+            }
+            other => panic!(
+                "upload {run}: {other} {}",
+                response.text().await.unwrap_or_default()
+            ),
+        }
+    }
+    let full = full.expect("the 2 MiB limit is reached within 40 uploads of ~200 kB");
+    assert!(stored > 0, "some uploads fit before the limit");
+    assert_eq!(
+        full.headers()
+            .get("content-type")
+            .and_then(|v| v.to_str().ok()),
+        Some("application/problem+json")
+    );
+    let problem: Value = full.json().await.expect("json");
+    assert_eq!(
+        problem["type"], "urn:rrlab:problem:storage-full",
+        "{problem}"
+    );
+    assert!(
+        problem["detail"]
+            .as_str()
+            .is_some_and(|d| d.contains("nothing was stored")),
+        "{problem}"
+    );
+    assert_eq!(
+        app.stored_rows().await,
+        [stored; 3],
+        "the refused upload left no row in any trace table"
+    );
+    let (status, listed) = app.get_json("/api/v1/traces?limit=100").await;
+    assert_eq!(status, 200, "reads still work: {listed}");
+    let (status, _) = app.get_json("/api/v1/health").await;
+    assert_eq!(status, 200);
+}
