@@ -1,6 +1,9 @@
 //! The router (declared once with its OpenAPI operations), first-start preparation, and
 //! serving with graceful shutdown.
 
+use std::sync::Arc;
+use std::time::Duration;
+
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
 use axum::http::Uri;
@@ -271,14 +274,149 @@ pub async fn run(
         })
         .await?;
     }
-    axum::serve(
-        listener,
-        router(state).into_make_service_with_connect_info::<std::net::SocketAddr>(),
-    )
-    .with_graceful_shutdown(shutdown)
-    .await?;
+    let limits = ConnectionLimits::from_config(&state.config);
+    serve_connections(listener, router(state), limits, shutdown).await?;
     db.close().await;
     Ok(())
+}
+
+/// What bounds the connections: how many at once, and how long a client may take to send a
+/// request's headers (which is also how long an idle keep-alive connection stays open).
+#[derive(Debug, Clone, Copy)]
+struct ConnectionLimits {
+    max_connections: usize,
+    header_timeout: Duration,
+}
+
+impl ConnectionLimits {
+    fn from_config(config: &Config) -> Self {
+        let (max_connections, header_timeout_s) = (config.max_connections, config.header_timeout_s);
+        let usable = usable_descriptors();
+        let max_connections = match usable {
+            Some(usable) if usable < max_connections => {
+                tracing::warn!(
+                    max_connections,
+                    usable,
+                    "fewer file descriptors than --max-connections: serving at most {usable} connections"
+                );
+                usable.max(1)
+            }
+            _ => max_connections.max(1),
+        };
+        Self {
+            max_connections,
+            header_timeout: Duration::from_secs(header_timeout_s.max(1)),
+        }
+    }
+}
+
+/// File descriptors left for connections: the soft limit, raised to the hard one first (the
+/// usual 1024 is low for a server), less a reserve for the database, the log and the
+/// blocking pool.
+fn usable_descriptors() -> Option<usize> {
+    const RESERVE: u64 = 64;
+    #[cfg(unix)]
+    {
+        let mut limit = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        // SAFETY: `limit` is a valid, writable rlimit for the duration of each call.
+        if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut limit) } != 0 {
+            return None;
+        }
+        if limit.rlim_cur < limit.rlim_max {
+            let raised = libc::rlimit {
+                rlim_cur: limit.rlim_max,
+                rlim_max: limit.rlim_max,
+            };
+            // SAFETY: as above; a refusal leaves the limit as it was, which is read again.
+            if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &raised) } == 0 {
+                limit = raised;
+            }
+        }
+        usize::try_from(limit.rlim_cur.saturating_sub(RESERVE)).ok()
+    }
+    #[cfg(not(unix))]
+    {
+        None
+    }
+}
+
+/// Serves `app` over HTTP/1.1 on `listener` until `shutdown` resolves, then lets every request
+/// in flight finish. Written out (rather than `axum::serve`) for the limits axum's server does
+/// not set:
+/// - at most `max_connections` connections: the next client waits in the kernel's accept
+///   queue until one closes, so a flood of idle sockets cannot exhaust file descriptors;
+/// - a header-read timeout from hyper, which closes a connection whose request line and
+///   headers do not arrive in time, and an idle keep-alive connection after the same time.
+///
+/// A slow body is bounded by the request timeout layer instead.
+async fn serve_connections(
+    listener: TcpListener,
+    app: Router,
+    limits: ConnectionLimits,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    use hyper_util::rt::{TokioIo, TokioTimer};
+    use tower::ServiceExt;
+
+    let permits = Arc::new(tokio::sync::Semaphore::new(limits.max_connections));
+    let graceful = hyper_util::server::graceful::GracefulShutdown::new();
+    let mut http = hyper::server::conn::http1::Builder::new();
+    http.timer(TokioTimer::new())
+        .header_read_timeout(limits.header_timeout);
+    tokio::pin!(shutdown);
+    loop {
+        let permit = tokio::select! {
+            permit = permits.clone().acquire_owned() => permit?,
+            () = &mut shutdown => break,
+        };
+        let (stream, remote) = tokio::select! {
+            accepted = listener.accept() => match accepted {
+                Ok(accepted) => accepted,
+                Err(err) => {
+                    accept_failed(&err).await;
+                    continue;
+                }
+            },
+            () = &mut shutdown => break,
+        };
+        if let Err(err) = stream.set_nodelay(true) {
+            tracing::debug!(%err, "TCP_NODELAY not set");
+        }
+        let app = app.clone();
+        let service = hyper::service::service_fn(move |mut req: hyper::Request<_>| {
+            req.extensions_mut()
+                .insert(axum::extract::ConnectInfo(remote));
+            app.clone().oneshot(req.map(axum::body::Body::new))
+        });
+        let connection = graceful.watch(http.serve_connection(TokioIo::new(stream), service));
+        tokio::spawn(async move {
+            if let Err(err) = connection.await {
+                tracing::debug!(%err, %remote, "connection closed with an error");
+            }
+            drop(permit);
+        });
+    }
+    drop(listener);
+    graceful.shutdown().await;
+    Ok(())
+}
+
+/// An accept error: one connection's (it reset before it was accepted) goes unremarked;
+/// anything else, out of descriptors above all, is logged and waited out for a second, so
+/// that the loop does not spin.
+async fn accept_failed(err: &std::io::Error) {
+    use std::io::ErrorKind;
+    if matches!(
+        err.kind(),
+        ErrorKind::ConnectionRefused | ErrorKind::ConnectionAborted | ErrorKind::ConnectionReset
+    ) {
+        return;
+    }
+    tracing::error!(%err, "accepting a connection failed; retrying in 1 s");
+    tokio::time::sleep(Duration::from_secs(1)).await;
 }
 
 /// [`prepare`] then [`run`]: what tests and embedders call. A first-start token goes to its

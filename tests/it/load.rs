@@ -1,6 +1,8 @@
-//! Concurrency and shutdown against the real binary: many clients mixing uploads, fits and
-//! history reads on one database get no 5xx and no "database is locked"; SIGTERM lets an
-//! in-flight upload finish before the server exits.
+//! Concurrency, limits and shutdown against the real binary: many clients mixing uploads, fits
+//! and history reads on one database get no 5xx and no "database is locked"; half-sent
+//! requests and idle sockets are closed and cannot starve a health check; parallel huge
+//! sign-in posts do not grow the server's memory; SIGTERM lets an in-flight upload finish
+//! before the server exits.
 //!
 //! The soak runs 5 s in `cargo test`; `RRLAB_SOAK_SECONDS=30 cargo test --release --test it
 //! load::` is the full 30 s variant.
@@ -150,4 +152,185 @@ async fn sigterm_finishes_the_upload_in_flight_before_exit() {
         .expect("exits")
         .expect("wait");
     assert!(exit.success(), "clean exit after SIGTERM: {exit:?}");
+}
+
+/// The server's peak resident memory so far, in KiB (`VmHWM` of `/proc/<pid>/status`).
+fn peak_rss_kib(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .unwrap_or_else(|e| panic!("/proc/{pid}/status: {e}"));
+    status
+        .lines()
+        .find_map(|line| line.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or_else(|| panic!("no VmHWM in /proc/{pid}/status"))
+}
+
+/// Reads from `stream` until the server closes it; `None` if it is still open after `limit`.
+async fn closed_within(stream: &mut tokio::net::TcpStream, limit: Duration) -> Option<Duration> {
+    use tokio::io::AsyncReadExt;
+    let started = Instant::now();
+    let mut buf = [0u8; 4096];
+    loop {
+        match tokio::time::timeout_at((started + limit).into(), stream.read(&mut buf)).await {
+            Err(_) => return None,
+            Ok(Ok(0) | Err(_)) => return Some(started.elapsed()),
+            Ok(Ok(_)) => {}
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn half_sent_requests_and_idle_sockets_are_closed_and_cannot_starve_health_checks() {
+    use tokio::io::AsyncWriteExt;
+    let dir = tempfile::tempdir().expect("dir");
+    let server = process::start_with_args(
+        env!("CARGO_BIN_EXE_rrlab"),
+        &dir.path().join("slow.sqlite"),
+        &["--header-timeout-s", "1", "--max-connections", "16"],
+    )
+    .await;
+    let addr = server.base.trim_start_matches("http://").to_owned();
+
+    // A request line and half its headers, then silence: closed after the header timeout.
+    let mut half = tokio::net::TcpStream::connect(&addr)
+        .await
+        .expect("connect");
+    half.write_all(b"POST /api/v1/traces HTTP/1.1\r\nHost: x\r\nContent-Type: text/csv\r\n")
+        .await
+        .expect("write");
+    let closed = closed_within(&mut half, Duration::from_secs(20)).await;
+    assert!(
+        closed.is_some_and(|t| t < Duration::from_secs(10)),
+        "a half-sent request stays open: {closed:?}"
+    );
+
+    // An idle keep-alive connection (one answered request, then nothing) is closed too.
+    let mut idle = tokio::net::TcpStream::connect(&addr)
+        .await
+        .expect("connect");
+    idle.write_all(b"GET /api/v1/health HTTP/1.1\r\nHost: x\r\n\r\n")
+        .await
+        .expect("write");
+    let closed = closed_within(&mut idle, Duration::from_secs(20)).await;
+    assert!(
+        closed.is_some_and(|t| t < Duration::from_secs(10)),
+        "an idle keep-alive connection stays open: {closed:?}"
+    );
+
+    // Forty silent sockets against a cap of 16: a health check still answers, once the
+    // header timeout has closed the silent ones ahead of it.
+    let mut silent = Vec::new();
+    for _ in 0..40 {
+        silent.push(
+            tokio::net::TcpStream::connect(&addr)
+                .await
+                .expect("connect"),
+        );
+    }
+    let started = Instant::now();
+    let health = reqwest::Client::new()
+        .get(format!("{}/api/v1/health", server.base))
+        .timeout(Duration::from_secs(30))
+        .send()
+        .await
+        .expect("a health check behind 40 silent sockets");
+    assert_eq!(health.status(), 200);
+    assert!(
+        started.elapsed() < Duration::from_secs(15),
+        "the health check waited {:?}",
+        started.elapsed()
+    );
+    drop(silent);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_hundred_idle_sockets_leave_the_server_answering() {
+    let dir = tempfile::tempdir().expect("dir");
+    let server = process::start(env!("CARGO_BIN_EXE_rrlab"), &dir.path().join("idle.sqlite")).await;
+    let addr = server.base.trim_start_matches("http://").to_owned();
+    let mut idle = Vec::new();
+    for _ in 0..200 {
+        idle.push(
+            tokio::net::TcpStream::connect(&addr)
+                .await
+                .expect("connect"),
+        );
+    }
+    for _ in 0..5 {
+        let started = Instant::now();
+        let health = reqwest::Client::new()
+            .get(format!("{}/api/v1/health", server.base))
+            .timeout(Duration::from_secs(30))
+            .send()
+            .await
+            .expect("health beside 200 idle sockets");
+        assert_eq!(health.status(), 200);
+        assert!(
+            started.elapsed() < Duration::from_secs(5),
+            "{:?}",
+            started.elapsed()
+        );
+    }
+    drop(idle);
+}
+
+/// Four sign-in posts of 200 MB each, sent at once as chunked bodies (so no Content-Length
+/// refuses them up front): each is refused after its first 16 KiB, and the server's peak
+/// memory grows by a few MB, not by the 800 MB sent (it grew by 1.6 GB before the limit).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn parallel_huge_sign_in_posts_do_not_grow_memory() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let dir = tempfile::tempdir().expect("dir");
+    let server = process::start(env!("CARGO_BIN_EXE_rrlab"), &dir.path().join("rss.sqlite")).await;
+    let pid = server.child.id().expect("pid");
+    let addr = server.base.trim_start_matches("http://").to_owned();
+    let before = peak_rss_kib(pid);
+    let mut posts = Vec::new();
+    for _ in 0..4 {
+        let addr = addr.clone();
+        posts.push(tokio::spawn(async move {
+            let mut stream = tokio::net::TcpStream::connect(&addr).await.expect("connect");
+            stream
+                .write_all(
+                    b"POST /signin HTTP/1.1\r\nHost: x\r\nContent-Type: application/x-www-form-urlencoded\r\nTransfer-Encoding: chunked\r\n\r\n",
+                )
+                .await
+                .expect("headers");
+            let chunk = vec![b'a'; 1 << 20];
+            let mut sent = 0usize;
+            // Until the server answers and closes, or 200 MB are sent.
+            while sent < 200 << 20 {
+                let head = format!("{:x}\r\n", chunk.len());
+                let wrote = async {
+                    stream.write_all(head.as_bytes()).await?;
+                    stream.write_all(&chunk).await?;
+                    stream.write_all(b"\r\n").await
+                };
+                if wrote.await.is_err() {
+                    break;
+                }
+                sent += chunk.len();
+            }
+            let mut answer = Vec::new();
+            let _ = tokio::time::timeout(Duration::from_secs(10), stream.read_to_end(&mut answer)).await;
+            (sent, String::from_utf8_lossy(&answer).into_owned())
+        }));
+    }
+    for post in posts {
+        let (sent, answer) = post.await.expect("post");
+        assert!(
+            answer.is_empty() || answer.starts_with("HTTP/1.1 413"),
+            "after {sent} bytes: {answer}"
+        );
+    }
+    let grown_kib = peak_rss_kib(pid).saturating_sub(before);
+    assert!(
+        grown_kib < 64 * 1024,
+        "peak RSS grew by {} MB for four refused 200 MB sign-ins",
+        grown_kib / 1024
+    );
+    let health = reqwest::get(format!("{}/api/v1/health", server.base))
+        .await
+        .expect("health");
+    assert_eq!(health.status(), 200);
 }

@@ -22,6 +22,15 @@ pub struct ServerProcess {
 /// and returns once it answers its health route. Its stderr goes to `<database>.server.log`,
 /// which the panic messages show.
 pub async fn start(binary: &str, database: &std::path::Path) -> ServerProcess {
+    start_with_args(binary, database, &[]).await
+}
+
+/// [`start`] with extra command-line arguments (limits, timeouts).
+pub async fn start_with_args(
+    binary: &str,
+    database: &std::path::Path,
+    args: &[&str],
+) -> ServerProcess {
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .map(|a| a.port())
@@ -37,6 +46,7 @@ pub async fn start(binary: &str, database: &std::path::Path) -> ServerProcess {
         .arg(database)
         .arg("--bind")
         .arg(format!("127.0.0.1:{port}"))
+        .args(args)
         .env("RUST_LOG", "warn")
         .stdout(Stdio::null())
         .stderr(log)
