@@ -58,6 +58,38 @@ impl AppState {
     }
 }
 
+/// Caps glibc's malloc arenas at the number of cores (glibc's default is eight per core).
+/// Call first thing in `main`, before any thread starts.
+///
+/// A fit of a long trace allocates several times its samples on whichever blocking thread
+/// runs it, and its sample blob is read on a database thread. glibc serves each thread from
+/// an arena of its own and keeps what is freed there, so with the default cap the server's
+/// memory grew with the number of threads that had ever run a fit, not with the fits running:
+/// 24 queued fits of a 1M-sample trace on two workers peaked 373–408 MiB above idle and kept
+/// 269 MiB afterwards; with the cap, 131 MiB and 19 MiB (`benches/limits_rss.sh`).
+pub fn bound_allocator_arenas() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        let cores = std::thread::available_parallelism().map_or(2, std::num::NonZero::get);
+        let arenas = libc::c_int::try_from(cores.max(2)).unwrap_or(libc::c_int::MAX);
+        // SAFETY: mallopt only sets an allocator parameter; called before threads exist.
+        unsafe {
+            libc::mallopt(libc::M_ARENA_MAX, arenas);
+        }
+    }
+}
+
+/// Gives the memory a finished fit freed back to the operating system: `malloc_trim`
+/// releases the free pages of every arena, so a fit's working memory does not stay resident
+/// once it is done.
+fn return_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only returns free pages to the kernel; it touches no live allocation.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}
+
 /// One of the bounded fit workers, held until its job is done.
 pub struct FitWorker {
     permit: tokio::sync::OwnedSemaphorePermit,
@@ -72,7 +104,9 @@ impl FitWorker {
         let permit = self.permit;
         tokio::task::spawn_blocking(move || {
             let _permit = permit;
-            job()
+            let answer = job();
+            return_freed_memory();
+            answer
         })
         .await
         .map_err(|err| ApiError::Internal(anyhow::anyhow!("fit task failed: {err}")))

@@ -306,3 +306,24 @@ async fn a_tyre_of_class_other_gets_no_label_class() {
     let notes = standards["notes"].to_string();
     assert!(notes.contains("outside C1–C3"), "{notes}");
 }
+
+/// A fit request naming 100 000 traces is refused whole, before any lookup, naming the limit
+/// (it used to look each id up, for 10–14 s).
+#[tokio::test]
+async fn a_fit_of_a_hundred_thousand_traces_is_refused_before_any_lookup() {
+    let app = SERVER.app().await;
+    let ids: Vec<i64> = (1..=100_000).collect();
+    let (status, problem) = app
+        .post_json("/api/v1/fits", &json!({"trace_ids": ids}))
+        .await;
+    assert_eq!(status, 422, "{problem}");
+    let errors = problem["errors"].as_array().cloned().unwrap_or_default();
+    assert_eq!(errors.len(), 1, "one problem, not one per id: {problem}");
+    assert_eq!(errors[0]["field"], "trace_ids");
+    assert!(
+        errors[0]["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("50")),
+        "{problem}"
+    );
+}
