@@ -194,3 +194,18 @@ mod failed_token_tests {
         assert_eq!(failed.blocked(ip), None);
     }
 }
+
+/// The cookie that carries a browser session id.
+pub const SESSION_COOKIE: &str = "rrlab_session";
+
+/// The browser session id a request's cookies carry, if any.
+pub fn session_id(headers: &axum::http::HeaderMap) -> Option<String> {
+    headers
+        .get_all(axum::http::header::COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .filter_map(|pair| pair.trim().split_once('='))
+        .find(|(name, _)| *name == SESSION_COOKIE)
+        .map(|(_, value)| value.to_owned())
+}

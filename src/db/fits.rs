@@ -5,7 +5,7 @@ use sqlx::{Row, SqliteConnection, SqlitePool, sqlite::SqliteRow};
 use utoipa::ToSchema;
 
 use super::idempotency::AnswerWith;
-use super::{DbResult, json_column, to_json};
+use super::{DbResult, Page, json_column, to_json};
 use crate::domain::RigCalibration;
 use crate::domain::fit::{FitOutcome, Model, StandardsSummary};
 use crate::estimate::report::FitReport;
@@ -202,6 +202,104 @@ async fn get_on(conn: &mut SqliteConnection, fit_id: i64) -> DbResult<Option<Fit
     let deleted = traces.iter().filter(|t| t.1).map(|t| t.0).collect();
     let trace_ids = traces.into_iter().map(|t| t.0).collect();
     Ok(Some(from_row(&row, trace_ids, deleted)?))
+}
+
+/// A fit as listed: its headline values, not its report.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct FitListItem {
+    /// Identifier.
+    pub fit_id: i64,
+    /// Model used.
+    pub model: Model,
+    /// Version of the model implementation.
+    pub model_version: String,
+    /// The tyre.
+    pub tyre_id: String,
+    /// The rig.
+    pub rig_id: String,
+    /// The traces fitted, sorted.
+    pub trace_ids: Vec<i64>,
+    /// Name of the steady-state parameter (`cr1`, `cr_steady`, …), when one was identified.
+    pub steady_name: Option<String>,
+    /// Its value (dimensionless).
+    pub cr_steady: Option<f64>,
+    /// Its standard error.
+    pub cr_steady_se: Option<f64>,
+    /// Codes of the fit's warnings.
+    pub warning_codes: Vec<String>,
+    /// When the runs were made (the newest trace's upload).
+    pub measured_at: crate::timestamp::Timestamp,
+    /// When the fit ran.
+    pub created_at: crate::timestamp::Timestamp,
+    /// The token name that ran it.
+    pub created_by: Option<String>,
+}
+
+/// Filters of the fit list.
+#[derive(Debug, Clone, Default)]
+pub struct FitFilter {
+    /// Only this tyre's fits.
+    pub tyre_id: Option<String>,
+    /// Only this rig's.
+    pub rig_id: Option<String>,
+    /// Only this model's.
+    pub model: Option<Model>,
+    /// Only the fits that used this trace.
+    pub trace_id: Option<i64>,
+}
+
+/// Fits that are not deleted, newest first, one page (`after` is the smallest id of the
+/// previous page).
+pub async fn list(
+    db: &SqlitePool,
+    filter: &FitFilter,
+    page: &Page<i64>,
+) -> DbResult<Vec<FitListItem>> {
+    let rows = sqlx::query(
+        "select fit_id, model, model_version, tyre_id, rig_id, trace_key, steady_name, cr_steady,
+                cr_steady_se, warnings, measured_at, created_at, created_by
+           from fit
+          where deleted_at is null
+            and (?1 is null or tyre_id = ?1) and (?2 is null or rig_id = ?2)
+            and (?3 is null or model = ?3)
+            and (?4 is null or fit_id in (select fit_id from fit_trace where trace_id = ?4))
+            and fit_id < ?5
+          order by fit_id desc limit ?6",
+    )
+    .bind(&filter.tyre_id)
+    .bind(&filter.rig_id)
+    .bind(filter.model.map(Model::as_str))
+    .bind(filter.trace_id)
+    .bind(page.after.unwrap_or(i64::MAX))
+    .bind(i64::from(page.limit))
+    .fetch_all(db)
+    .await?;
+    rows.iter()
+        .map(|row| {
+            let model: String = row.try_get("model")?;
+            let key: String = row.try_get("trace_key")?;
+            let warnings: Vec<crate::estimate::report::Warning> = json_column(row, "warnings")?;
+            Ok(FitListItem {
+                fit_id: row.try_get("fit_id")?,
+                model: Model::parse(&model).ok_or_else(|| sqlx::Error::ColumnDecode {
+                    index: "model".into(),
+                    source: format!("unknown model '{model}'").into(),
+                })?,
+                model_version: row.try_get("model_version")?,
+                tyre_id: row.try_get("tyre_id")?,
+                rig_id: row.try_get("rig_id")?,
+                trace_ids: key.split(',').filter_map(|id| id.parse().ok()).collect(),
+                steady_name: row.try_get("steady_name")?,
+                cr_steady: row.try_get("cr_steady")?,
+                cr_steady_se: row.try_get("cr_steady_se")?,
+                warning_codes: warnings.into_iter().map(|w| w.code.to_string()).collect(),
+                measured_at: row.try_get("measured_at")?,
+                created_at: row.try_get("created_at")?,
+                created_by: row.try_get("created_by")?,
+            })
+        })
+        .collect::<Result<_, sqlx::Error>>()
+        .map_err(Into::into)
 }
 
 /// The fits that used a trace, newest first.

@@ -1,5 +1,7 @@
 //! Authentication and the role matrix: `Authorization: Bearer <token>` on every API route but
-//! the health check and the API description.
+//! the health check and the API description. A signed-in browser's session cookie counts as
+//! its token for reading (GET and HEAD), so that the pages' download links work; a write needs
+//! the bearer token (the pages' own forms carry a CSRF value instead).
 
 use axum::extract::{MatchedPath, Request, State};
 use axum::http::{Method, header};
@@ -38,7 +40,7 @@ pub fn bearer(headers: &axum::http::HeaderMap) -> Option<&str> {
 pub async fn authorize(
     State(state): State<AppState>,
     matched: Option<MatchedPath>,
-    mut req: Request,
+    req: Request,
     next: Next,
 ) -> Response {
     // In-process callers (the demo seeding) arrive with a principal already; the network
@@ -53,10 +55,18 @@ pub async fn authorize(
         return next.run(req).await;
     };
     let Some(token) = bearer(req.headers()) else {
-        return ApiError::Unauthorized(
-            "Send a token: Authorization: Bearer <token>. An admin creates tokens with `rrlab token create`.".into(),
-        )
-        .into_response();
+        let read = matches!(*req.method(), Method::GET | Method::HEAD);
+        let session = crate::auth::session_id(req.headers()).filter(|_| read);
+        return match browser_session(&state, session).await {
+            Ok(Some(principal)) => admit(principal, required, req, next).await,
+            Ok(None) => ApiError::Unauthorized(
+                "Send a token: Authorization: Bearer <token> (a browser signed in at /signin may \
+                 read with its session). An admin creates tokens with `rrlab token create`."
+                    .into(),
+            )
+            .into_response(),
+            Err(err) => err.into_response(),
+        };
     };
     let address = req
         .extensions()
@@ -81,6 +91,26 @@ pub async fn authorize(
         }
         Err(err) => return err.into_response(),
     };
+    admit(principal, required, req, next).await
+}
+
+/// The principal of a signed-in browser's session, for a read (GET or HEAD) only: a
+/// SameSite=Strict cookie is not sent by other sites, and a read changes nothing, so no CSRF
+/// value is needed; every write still needs a bearer token.
+async fn browser_session(
+    state: &AppState,
+    session_id: Option<String>,
+) -> Result<Option<Principal>, ApiError> {
+    let Some(id) = session_id else {
+        return Ok(None);
+    };
+    Ok(crate::service::tokens::session(state, &id)
+        .await?
+        .map(|(principal, _csrf)| principal))
+}
+
+/// Lets the request through when `principal` has the role, with the principal attached.
+async fn admit(principal: Principal, required: Role, mut req: Request, next: Next) -> Response {
     if principal.role < required {
         return ApiError::Forbidden(format!(
             "This needs the {} role; token '{}' is a {}.",

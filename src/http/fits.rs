@@ -4,16 +4,18 @@ use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::{Extension, Json};
-use serde::Deserialize;
-use utoipa::ToSchema;
+use serde::{Deserialize, Serialize};
+use utoipa::{IntoParams, ToSchema};
 
-use super::{ApiJson, created};
+use super::{ApiJson, ApiQuery, created};
 use crate::auth::Principal;
-use crate::db::fits::Fit;
+use crate::db::Page;
+use crate::db::fits::{Fit, FitFilter, FitListItem};
 use crate::db::idempotency::Lease;
 use crate::domain::fit::{FitOptions, Model};
-use crate::error::{ApiResult, Problem};
+use crate::error::{ApiError, ApiResult, Problem};
 use crate::ids::FitId;
+use crate::issue::Issue;
 use crate::service::fits as service;
 use crate::state::AppState;
 
@@ -62,6 +64,83 @@ pub async fn create(
     let lease = lease.map(|Extension(lease)| lease);
     let fit = service::create(&state, request, &principal.name, lease.as_ref()).await?;
     Ok(created(format!("/api/v1/fits/{}", fit.fit_id), fit))
+}
+
+/// Filters and page of the fit list.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct FitListParams {
+    /// Only this tyre's fits.
+    pub tyre_id: Option<String>,
+    /// Only this rig's fits.
+    pub rig_id: Option<String>,
+    /// Only this model's fits (`pendulum`, `drum_coastdown`, `vehicle_coastdown`).
+    pub model: Option<String>,
+    /// Only the fits that used this trace.
+    pub trace_id: Option<i64>,
+    /// Rows per page, 1–500 (default 50).
+    pub limit: Option<u32>,
+    /// The `next_after` value of the previous page.
+    pub after: Option<i64>,
+}
+
+/// One page of fits, newest first.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct FitList {
+    /// The fits' headline values, newest first.
+    pub items: Vec<FitListItem>,
+    /// Pass as `after` to get the next page; absent on the last page.
+    pub next_after: Option<i64>,
+}
+
+/// Stored fits (not deleted), newest first, filtered by tyre, rig, model or trace.
+#[utoipa::path(get, path = "/api/v1/fits", tag = "fits", params(FitListParams),
+    responses(
+        (status = 200, description = "One page of fits", body = FitList),
+        (status = 422, description = "Bad filter or page parameters", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn list(
+    State(state): State<AppState>,
+    ApiQuery(params): ApiQuery<FitListParams>,
+) -> ApiResult<Json<FitList>> {
+    let limit = super::PageParams {
+        limit: params.limit,
+        after: None,
+    }
+    .limit()?;
+    let model = match params.model.as_deref() {
+        None => None,
+        Some(text) => Some(Model::parse(text).ok_or_else(|| {
+            ApiError::invalid(
+                "Unknown model.",
+                Issue::field(
+                    "model",
+                    format!(
+                        "'{text}' is not a model: use pendulum, drum_coastdown or vehicle_coastdown"
+                    ),
+                ),
+            )
+        })?),
+    };
+    let filter = FitFilter {
+        tyre_id: params.tyre_id,
+        rig_id: params.rig_id,
+        model,
+        trace_id: params.trace_id,
+    };
+    let items = service::list(
+        &state,
+        &filter,
+        &Page {
+            after: params.after,
+            limit,
+        },
+    )
+    .await?;
+    let next_after = (items.len() == limit as usize)
+        .then(|| items.last().map(|f| f.fit_id))
+        .flatten();
+    Ok(Json(FitList { items, next_after }))
 }
 
 /// A stored fit.

@@ -98,6 +98,6 @@ pub fn routes() -> (OpenApiRouter<AppState>, OpenApiRouter<AppState>) {
         .routes(routes!(figures::history_plot));
     let idempotent = OpenApiRouter::new()
         .routes(routes!(traces::list, traces::upload))
-        .routes(routes!(fits::create));
+        .routes(routes!(fits::list, fits::create));
     (plain, idempotent)
 }

@@ -290,6 +290,15 @@ pub async fn create(
     fit_and_store_on(state, worker, job, created_by, answer).await
 }
 
+/// Stored fits, newest first, one page.
+pub async fn list(
+    state: &AppState,
+    filter: &db::fits::FitFilter,
+    page: &db::Page<i64>,
+) -> ApiResult<Vec<db::fits::FitListItem>> {
+    Ok(db::fits::list(&state.db, filter, page).await?)
+}
+
 /// A stored fit.
 pub async fn get(state: &AppState, fit_id: FitId) -> ApiResult<Fit> {
     db::fits::get(&state.db, fit_id.get())

@@ -408,8 +408,8 @@ async fn compare_page(
     }
 }
 
-/// The cookie that carries a browser session id.
-pub const SESSION_COOKIE: &str = "rrlab_session";
+pub use crate::auth::SESSION_COOKIE;
+use crate::auth::session_id;
 
 /// A signed-in browser: who, and the CSRF value its forms must echo.
 #[derive(Debug, Clone)]
@@ -418,17 +418,6 @@ pub struct Session {
     pub principal: Principal,
     /// The per-session value every form post carries in its `csrf` field.
     pub csrf: String,
-}
-
-fn session_id(headers: &axum::http::HeaderMap) -> Option<String> {
-    headers
-        .get_all(header::COOKIE)
-        .iter()
-        .filter_map(|v| v.to_str().ok())
-        .flat_map(|v| v.split(';'))
-        .filter_map(|pair| pair.trim().split_once('='))
-        .find(|(name, _)| *name == SESSION_COOKIE)
-        .map(|(_, value)| value.to_owned())
 }
 
 /// Attaches the [`Session`] of a signed-in browser to page requests.

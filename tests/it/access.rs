@@ -545,3 +545,88 @@ async fn run_once(database: &std::path::Path, log_level: &str, path: &str) -> St
     child.kill().await.expect("stop");
     std::fs::read_to_string(&out).expect("stdout") + &std::fs::read_to_string(&err).expect("stderr")
 }
+
+/// Signs in at `/signin` with `token` and returns the session cookie (`name=value`).
+async fn session_cookie(app: &TestApp, token: &str) -> String {
+    let client = reqwest::Client::builder()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .expect("client");
+    let response = client
+        .post(app.url("/signin"))
+        .form(&[("token", token), ("next", "/")])
+        .send()
+        .await
+        .expect("sign in");
+    assert_eq!(response.status(), 303);
+    response
+        .headers()
+        .get("set-cookie")
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.split(';').next())
+        .expect("a session cookie")
+        .to_owned()
+}
+
+/// A signed-in browser reads the API with its session (the pages' download links), with its
+/// token's role; it cannot write with the cookie alone, and a stale cookie is a 401.
+#[tokio::test]
+async fn a_browser_session_reads_the_api_with_its_role_but_cannot_write() {
+    let app = TestApp::spawn().await;
+    let seed = app.seed_register().await;
+    let (status, _, _) = app
+        .upload_csv(&seed.pendulum_query(), pendulum_csv(300))
+        .await;
+    assert_eq!(status, 201);
+    let reader = app.token("reader", "designer").await;
+    let cookie = session_cookie(&app, &reader).await;
+    let plain = reqwest::Client::new();
+    let get = |path: &str| {
+        plain
+            .get(app.url(path))
+            .header("cookie", cookie.clone())
+            .send()
+    };
+    for path in [
+        "/api/v1/traces",
+        "/api/v1/fits",
+        "/api/v1/tyres/T1/history?format=csv",
+    ] {
+        let response = get(path).await.expect("get");
+        assert_eq!(response.status(), 200, "{path} with a reader's session");
+    }
+    let trace_id = get("/api/v1/traces")
+        .await
+        .expect("list")
+        .json::<Value>()
+        .await
+        .expect("json")["items"][0]["trace_id"]
+        .as_i64()
+        .expect("a trace");
+    let raw = get(&format!("/api/v1/traces/{trace_id}/raw"))
+        .await
+        .expect("raw");
+    assert_eq!(raw.status(), 200);
+    assert_eq!(
+        raw.text().await.expect("text"),
+        pendulum_csv(300),
+        "the raw bytes"
+    );
+    let tokens = get("/api/v1/tokens").await.expect("tokens");
+    assert_eq!(tokens.status(), 403, "a reader's session is a reader");
+    let write = plain
+        .post(app.url("/api/v1/tyres"))
+        .header("cookie", cookie.clone())
+        .json(&json!({"tyre_id": "VIA-COOKIE", "class": "C1"}))
+        .send()
+        .await
+        .expect("post");
+    assert_eq!(write.status(), 401, "writes need a bearer token");
+    let stale = plain
+        .get(app.url("/api/v1/traces"))
+        .header("cookie", "rrlab_session=not-a-session")
+        .send()
+        .await
+        .expect("get");
+    assert_eq!(stale.status(), 401);
+}

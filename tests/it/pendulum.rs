@@ -327,3 +327,53 @@ async fn a_fit_of_a_hundred_thousand_traces_is_refused_before_any_lookup() {
         "{problem}"
     );
 }
+
+/// `GET /fits` lists fits newest first with their headline values, filtered by tyre, trace and
+/// model, in pages; an unknown model is a 422 naming the field.
+#[tokio::test]
+async fn the_fit_list_filters_and_pages() {
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("FL").await;
+    let mut trace_ids = Vec::new();
+    for run in 0..3 {
+        let csv = rrlab::sim::reference_pendulum_csv(40 + run).expect("sim");
+        let (status, _, body) = app
+            .upload_csv(
+                &format!("{}&contact_patch_m=0.22", seed.pendulum_query()),
+                csv,
+            )
+            .await;
+        assert_eq!(status, 201, "{body}");
+        assert!(body["fit"].is_object(), "a default fit: {body}");
+        trace_ids.push(body["trace"]["trace_id"].as_i64().expect("id"));
+    }
+    let tyre = &seed.tyre;
+    let (status, list) = app.get_json(&format!("/api/v1/fits?tyre_id={tyre}")).await;
+    assert_eq!(status, 200, "{list}");
+    let items = list["items"].as_array().cloned().unwrap_or_default();
+    assert_eq!(items.len(), 3, "{list}");
+    let ids: Vec<i64> = items.iter().filter_map(|f| f["fit_id"].as_i64()).collect();
+    assert!(ids.windows(2).all(|w| w[0] > w[1]), "newest first: {ids:?}");
+    assert!(items.iter().all(|f| f["tyre_id"] == tyre.as_str()
+        && f["model"] == "pendulum"
+        && f["cr_steady"].as_f64().is_some_and(|v| v > 0.0 && v < 0.05)));
+    let (_, one) = app
+        .get_json(&format!("/api/v1/fits?trace_id={}", trace_ids[1]))
+        .await;
+    assert_eq!(one["items"].as_array().map(Vec::len), Some(1), "{one}");
+    assert_eq!(one["items"][0]["trace_ids"], json!([trace_ids[1]]));
+    let (_, first) = app
+        .get_json(&format!("/api/v1/fits?tyre_id={tyre}&limit=2"))
+        .await;
+    let after = first["next_after"].as_i64().expect("a next page");
+    let (_, rest) = app
+        .get_json(&format!(
+            "/api/v1/fits?tyre_id={tyre}&limit=2&after={after}"
+        ))
+        .await;
+    assert_eq!(rest["items"].as_array().map(Vec::len), Some(1), "{rest}");
+    assert!(rest["next_after"].is_null());
+    let (status, problem) = app.get_json("/api/v1/fits?model=pendulumm").await;
+    assert_eq!(status, 422);
+    assert_eq!(problem["errors"][0]["field"], "model");
+}

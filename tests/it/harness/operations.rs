@@ -193,6 +193,12 @@ pub fn expected(f: &Fixture) -> Vec<Case> {
             Need::Admin,
             p("/api/v1/traces/{fresh_trace}"),
         ),
+        case(
+            "GET",
+            "/api/v1/fits",
+            Need::Reader,
+            p("/api/v1/fits?tyre_id=T1"),
+        ),
         with_json(
             "POST",
             "/api/v1/fits",
