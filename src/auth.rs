@@ -171,6 +171,21 @@ impl FailedTokens {
     }
 }
 
+/// The cookie that carries a browser session id.
+pub const SESSION_COOKIE: &str = "rrlab_session";
+
+/// The browser session id a request's cookies carry, if any.
+pub fn session_id(headers: &axum::http::HeaderMap) -> Option<String> {
+    headers
+        .get_all(axum::http::header::COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .filter_map(|pair| pair.trim().split_once('='))
+        .find(|(name, _)| *name == SESSION_COOKIE)
+        .map(|(_, value)| value.to_owned())
+}
+
 #[cfg(test)]
 mod failed_token_tests {
     use super::FailedTokens;
@@ -193,19 +208,4 @@ mod failed_token_tests {
         failed.succeeded(ip);
         assert_eq!(failed.blocked(ip), None);
     }
-}
-
-/// The cookie that carries a browser session id.
-pub const SESSION_COOKIE: &str = "rrlab_session";
-
-/// The browser session id a request's cookies carry, if any.
-pub fn session_id(headers: &axum::http::HeaderMap) -> Option<String> {
-    headers
-        .get_all(axum::http::header::COOKIE)
-        .iter()
-        .filter_map(|v| v.to_str().ok())
-        .flat_map(|v| v.split(';'))
-        .filter_map(|pair| pair.trim().split_once('='))
-        .find(|(name, _)| *name == SESSION_COOKIE)
-        .map(|(_, value)| value.to_owned())
 }
