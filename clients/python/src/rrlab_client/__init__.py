@@ -7,5 +7,5 @@ from .client import Client, TraceSource, parameter
 from .errors import Issue, RrlabError
 from .history import COLUMNS as HISTORY_COLUMNS
 
-__all__ = ["Client", "HISTORY_COLUMNS", "Issue", "RrlabError", "TraceSource", "parameter"]
+__all__ = ["HISTORY_COLUMNS", "Client", "Issue", "RrlabError", "TraceSource", "parameter"]
 __version__ = "0.1.0"

@@ -8,8 +8,9 @@ import os
 import random
 import time
 import uuid
+from collections.abc import Mapping, Sequence
 from types import TracebackType
-from typing import IO, Any, Mapping, Sequence, Union
+from typing import IO, Any, Union
 from urllib.parse import quote
 
 import httpx
@@ -49,11 +50,11 @@ def _query_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, dt.datetime):
-        if value.tzinfo is None:
-            value = value.replace(tzinfo=dt.timezone.utc)
-        return value.astimezone(dt.timezone.utc).isoformat().replace("+00:00", "Z")
+        moment: dt.datetime = value if value.tzinfo else value.replace(tzinfo=dt.timezone.utc)
+        return moment.astimezone(dt.timezone.utc).isoformat().replace("+00:00", "Z")
     if isinstance(value, dt.date):
-        return value.isoformat()
+        day: dt.date = value
+        return day.isoformat()
     return str(value)
 
 
@@ -173,7 +174,7 @@ class Client:
 
     def _delay(self, attempt: int) -> float:
         """Back-off before retry ``attempt`` (0-based): exponential, bounded, with jitter."""
-        ceiling = min(self.max_backoff, self.backoff * (2**attempt))
+        ceiling = min(self.max_backoff, self.backoff * (2.0**attempt))
         return ceiling * (0.5 + random.random() / 2)
 
     def _retryable(self, response: httpx.Response) -> bool:
@@ -254,6 +255,11 @@ class Client:
         """
         body = {"tyre_id": tyre_id, "class": tyre_class, **fields}
         result: dict[str, Any] = self._create("tyres", idempotency_key=idempotency_key, json=body)
+        return result
+
+    def get_tyre(self, tyre_id: str) -> dict[str, Any]:
+        """A registered tyre by id (``RrlabError`` 404 when there is none)."""
+        result: dict[str, Any] = self._get(f"tyres/{quote(tyre_id, safe='')}")
         return result
 
     def register_rig(

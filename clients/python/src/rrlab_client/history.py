@@ -15,11 +15,12 @@ source_system, trace_ids, external, rig_id, duplicate_of_fit_id``
 from __future__ import annotations
 
 import io
-from typing import Any, Iterable, Mapping
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 import pandas as pd
 
-__all__ = ["COLUMNS", "entries_frame", "csv_frame"]
+__all__ = ["COLUMNS", "csv_frame", "entries_frame"]
 
 #: The server's CSV header → the DataFrame's column name.
 CSV_COLUMNS: dict[str, str] = {
