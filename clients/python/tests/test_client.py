@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
+import socket
 import time
 import uuid
 from collections.abc import Callable
 from typing import Any
 
+import httpx
 import pandas as pd
 import pytest
 from conftest import PENDULUM_CSV, PENDULUM_RIG, RIG_ID, Server
@@ -168,6 +170,17 @@ def test_retries_are_bounded_and_only_for_transient_problems(
     assert missing.value.status == 404
 
 
+def test_connection_errors_are_retried_then_raised(server: Server) -> None:
+    with socket.socket() as probe:  # a port where nothing listens
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    started = time.monotonic()
+    with server.client(url=f"http://127.0.0.1:{port}", retries=2, backoff=0.2) as lab:
+        with pytest.raises(httpx.ConnectError):
+            lab.fit([1])
+    assert time.monotonic() - started >= 0.1 + 0.2  # two back-offs (jitter: at least half of 0.2, 0.4)
+
+
 def test_bad_csv_names_line_and_column(admin: Client, new_tyre: Callable[[], str]) -> None:
     tyre_id = new_tyre()
     with pytest.raises(RrlabError) as caught:
@@ -189,7 +202,7 @@ def test_unknown_metadata_is_a_field_error(admin: Client, new_tyre: Callable[[],
         upload_pendulum(admin, new_tyre(), presure_kpa=850)
     assert caught.value.status == 422
     assert "presure_kpa" in [issue.field for issue in caught.value.errors]
-    assert "[presure_kpa]" in str(caught.value) or "presure_kpa" in str(caught.value)
+    assert "presure_kpa" in str(caught.value)
 
 
 def test_reader_token_gets_403_on_upload(server: Server, admin: Client, new_tyre: Callable[[], str]) -> None:
@@ -205,3 +218,6 @@ def test_reader_token_gets_403_on_upload(server: Server, admin: Client, new_tyre
             reader.register_rig("rig-by-reader", kind="pendulum", **PENDULUM_RIG)
         assert rig_refused.value.status == 403
     assert admin.traces(tyre_id=tyre_id) == []
+    with server.client("rrlab_" + "0" * 64) as stranger, pytest.raises(RrlabError) as unknown:
+        stranger.history(tyre_id)
+    assert unknown.value.status == 401 and unknown.value.kind == "unauthorized"

@@ -112,7 +112,8 @@ class Client:
 
     ``base_url`` is the server's address (``http://127.0.0.1:8080``; a trailing ``/api/v1``
     is fine) and ``token`` a bearer token (``rrlab_…``). ``timeout`` is in seconds per
-    attempt. ``retries`` is how many times a failed request is sent again: on connection
+    attempt (make it longer than your longest fit: an attempt that times out is abandoned
+    and sent again). ``retries`` is how many times a failed request is sent again: on connection
     errors and timeouts, ``503`` (after its ``Retry-After``), ``409 key-in-use`` and other
     ``5xx``, with exponential back-off from ``backoff`` seconds up to ``max_backoff``.
     Requests that create something carry an ``Idempotency-Key`` that every retry repeats,
@@ -128,7 +129,7 @@ class Client:
         self,
         base_url: str,
         token: str,
-        timeout: float = 60.0,
+        timeout: float | httpx.Timeout = 60.0,
         retries: int = 3,
         *,
         backoff: float = 0.5,
