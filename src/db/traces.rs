@@ -258,6 +258,8 @@ pub struct TraceFilter {
     pub tyre_id: Option<String>,
     /// Only this kind.
     pub kind: Option<TraceKind>,
+    /// Only this rig's traces.
+    pub rig_id: Option<String>,
 }
 
 /// Traces newest first, one page (`after` is the smallest id of the previous page).
@@ -268,13 +270,15 @@ pub async fn list(
 ) -> DbResult<Vec<TraceSummary>> {
     let rows = sqlx::query(
         "select * from trace
-         where deleted_at is null and (?1 is null or tyre_id = ?1) and (?2 is null or kind = ?2) and trace_id < ?3
+         where deleted_at is null and (?1 is null or tyre_id = ?1) and (?2 is null or kind = ?2)
+           and (?5 is null or rig_id = ?5) and trace_id < ?3
          order by trace_id desc limit ?4",
     )
     .bind(&filter.tyre_id)
     .bind(filter.kind.map(TraceKind::as_str))
     .bind(page.after.unwrap_or(i64::MAX))
     .bind(i64::from(page.limit))
+    .bind(&filter.rig_id)
     .fetch_all(db)
     .await?;
     Ok(rows.iter().map(from_row).collect::<Result<_, _>>()?)

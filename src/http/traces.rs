@@ -266,6 +266,8 @@ pub struct TraceListParams {
     pub tyre_id: Option<String>,
     /// Only this kind (`pendulum` or `coastdown`).
     pub kind: Option<String>,
+    /// Only this rig's traces.
+    pub rig_id: Option<String>,
     /// Rows per page, 1–500 (default 50).
     pub limit: Option<u32>,
     /// The `next_after` value of the previous page.
@@ -311,6 +313,7 @@ pub async fn list(
     let filter = TraceFilter {
         tyre_id: params.tyre_id,
         kind,
+        rig_id: params.rig_id,
     };
     let items = service::list(
         &state,

@@ -131,6 +131,31 @@ fn default_model(meta: &TraceMeta, rig: Option<Rig>) -> Option<(Model, Rig)> {
     Some((model, rig))
 }
 
+/// Why an upload with this metadata gets no default fit (or what the default fit needs), in
+/// words for the trace page; the page offers the button that makes it.
+pub fn why_no_default_fit(meta: &TraceMeta) -> String {
+    match meta.kind {
+        TraceKind::Pendulum if meta.contact_patch_m.is_none() => "No fit yet: the upload gave no \
+            contact-patch length L_cp, without which a pendulum fit cannot separate the steady \
+            from the transient coefficient. Enter contact_patch_m in the fit form (or make the \
+            default fit, which reports the apparent coefficient only)."
+            .to_owned(),
+        TraceKind::Coastdown
+            if meta.load_n.is_none()
+                || meta.tyre_inertia_kg_m2.is_none()
+                || meta.tyre_rolling_radius_m.is_none() =>
+        {
+            "No fit yet: a single coast-down is fitted on upload only when it gives load_n, \
+             tyre_inertia_kg_m2 and tyre_rolling_radius_m (a vehicle run needs none of them). \
+             A drum fit usually combines several runs: tick them on the tyre's page."
+                .to_owned()
+        }
+        _ => "No fit yet: the default fit was not made or was refused (the fit form shows the \
+              reasons when it is tried)."
+            .to_owned(),
+    }
+}
+
 /// Parses and validates the samples. CPU-bound for large files, so it runs off the runtime.
 fn parse_samples(
     kind: TraceKind,

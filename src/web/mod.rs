@@ -3,7 +3,9 @@
 //! Handlers here extract, call the same service functions the JSON API uses, and render; forms
 //! go through exactly the validation of the API.
 
+pub mod options_form;
 pub mod pages;
+mod workflow;
 
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
@@ -85,6 +87,7 @@ pub fn pages() -> Router<AppState> {
         .route("/traces/{trace_id}", get(trace_page))
         .route("/fits/{fit_id}", get(fit_page))
         .route("/compare", get(compare_page))
+        .merge(workflow::routes())
         .route(
             "/signin",
             get(signin_form)
@@ -146,7 +149,23 @@ async fn register(
     Ok((tyres, rigs))
 }
 
+/// The page a token without `role` gets instead of a form: what it would need. A page (200),
+/// since the link to it is in every page's header; sending the form would be the 403.
+fn form_needs_role(session: &Session, role: Role, title: &str, what: &str) -> Option<Response> {
+    (session.principal.role < role).then(|| {
+        page(pages::layout(
+            title,
+            workflow::needs_role(session, role, what),
+        ))
+    })
+}
+
 async fn upload_form(SignedIn(session): SignedIn, State(state): State<AppState>) -> PageResult {
+    if let Some(refused) =
+        form_needs_role(&session, Role::Technician, "Upload a trace", "Uploading")
+    {
+        return Ok(refused);
+    }
     let (tyres, rigs) = register(&state).await?;
     Ok(page(pages::upload_form(
         &session.csrf,
@@ -166,6 +185,20 @@ async fn upload_submit(
     let (mut values, file) = (form.values, form.file);
     session.check(&values, Role::Technician)?;
     values.retain(|(k, _)| k != "csrf");
+    // "As the rig": the kind follows from the rig's, so the two cannot clash.
+    if value(&values, "kind").is_none() {
+        values.retain(|(k, _)| k != "kind");
+        let rig_id = value(&values, "rig_id").map(str::to_owned);
+        if let Some(rig_id) = rig_id
+            && let Ok(rig) = service::register::rig(&state, &rig_id).await
+        {
+            let kind = match rig.calibration {
+                RigCalibration::Pendulum { .. } => "pendulum",
+                RigCalibration::Drum { .. } | RigCalibration::Vehicle { .. } => "coastdown",
+            };
+            values.push(("kind".to_owned(), kind.to_owned()));
+        }
+    }
     let mut issues = Issues::new();
     let meta = RawMeta::from_pairs(
         values.iter().map(|(k, v)| (k.as_str(), v.as_str())),
@@ -206,7 +239,8 @@ async fn upload_submit(
 }
 
 async fn tyre_form(SignedIn(session): SignedIn) -> Response {
-    page(pages::tyre_form(&session.csrf, &[], &[]))
+    form_needs_role(&session, Role::Technician, "New tyre", "Registering a tyre")
+        .unwrap_or_else(|| page(pages::tyre_form(&session.csrf, &[], &[])))
 }
 
 fn value<'a>(values: &'a [(String, String)], name: &str) -> Option<&'a str> {
@@ -266,7 +300,8 @@ async fn tyre_submit(
 }
 
 async fn rig_form(SignedIn(session): SignedIn) -> Response {
-    page(pages::rig_form(&session.csrf, &[], &[]))
+    form_needs_role(&session, Role::Admin, "New rig", "Registering a rig")
+        .unwrap_or_else(|| page(pages::rig_form(&session.csrf, &[], &[])))
 }
 
 async fn rig_submit(
@@ -335,19 +370,37 @@ async fn rig_submit(
 }
 
 async fn trace_page(
-    SignedIn(_): SignedIn,
+    SignedIn(session): SignedIn,
     State(state): State<AppState>,
     trace_id: TraceId,
 ) -> PageResult {
     let (summary, trace) = service::traces::with_samples(&state, trace_id).await?;
-    let fit_ids = service::fits::ids_for_trace(&state, trace_id).await?;
+    let fits = service::fits::list(
+        &state,
+        &crate::db::fits::FitFilter {
+            trace_id: Some(trace_id.get()),
+            ..Default::default()
+        },
+        &Page {
+            after: None,
+            limit: 100,
+        },
+    )
+    .await?;
+    let reason = service::traces::why_no_default_fit(&summary.meta);
     let svg = service::figures::render(move || crate::figures::trace_figure(&trace)).await;
     let figure = pages::figure(
         &svg,
         &format!("/api/v1/traces/{trace_id}/plot.svg"),
         "the trace as uploaded, in SI",
     );
-    Ok(page(pages::trace_page(&summary, &fit_ids, figure)))
+    Ok(page(pages::trace_page(
+        &summary,
+        &fits,
+        Some(&reason),
+        &session,
+        figure,
+    )))
 }
 
 async fn fit_page(
@@ -370,7 +423,7 @@ async fn fit_page(
 }
 
 async fn tyre_page(
-    SignedIn(_): SignedIn,
+    SignedIn(session): SignedIn,
     State(state): State<AppState>,
     crate::extract::ApiPath(tyre_id): crate::extract::ApiPath<String>,
     ApiQuery(params): ApiQuery<HistoryParams>,
@@ -385,7 +438,19 @@ async fn tyre_page(
         &format!("/api/v1/tyres/{tyre_id}/history.svg"),
         "steady-state coefficient over time, 95 % intervals",
     );
-    Ok(page(pages::tyre_page(&history, chart)))
+    let traces = service::traces::list(
+        &state,
+        &crate::db::traces::TraceFilter {
+            tyre_id: Some(tyre_id.clone()),
+            ..Default::default()
+        },
+        &Page {
+            after: None,
+            limit: 200,
+        },
+    )
+    .await?;
+    Ok(page(pages::tyre_page(&history, chart, &traces, &session)))
 }
 
 async fn compare_page(
@@ -394,8 +459,9 @@ async fn compare_page(
     ApiQuery(params): ApiQuery<HistoryParams>,
 ) -> PageResult {
     let ids = params.tyre_ids.clone().unwrap_or_default();
-    if ids.trim().is_empty() {
-        return Ok(page(pages::compare_page("", None, &[])));
+    // One tyre (the tyre page's "compare with…" link) is a form to complete, not an error.
+    if ids.split(',').filter(|id| !id.trim().is_empty()).count() < 2 {
+        return Ok(page(pages::compare_page(&ids, None, &[])));
     }
     match service::history::compare(&state, &params).await {
         Ok(comparison) => Ok(page(pages::compare_page(&ids, Some(&comparison), &[]))),

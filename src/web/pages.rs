@@ -19,7 +19,7 @@ body{font-family:system-ui,sans-serif;margin:0;color:#1b1b1b;background:#fafafa}
 header{background:#123;color:#fff;padding:.6rem 1.2rem;display:flex;gap:1.2rem;align-items:baseline;flex-wrap:wrap}
 header a{color:#fff;text-decoration:none}header .brand{font-weight:700;font-size:1.2rem}
 main{max-width:1100px;margin:0 auto;padding:1rem 1.2rem}
-table{border-collapse:collapse;margin:.5rem 0 1rem}td,th{border-bottom:1px solid #ddd;padding:.25rem .6rem;text-align:left;font-variant-numeric:tabular-nums}
+table{border-collapse:collapse;margin:.5rem 0 1rem;display:block;max-width:100%;overflow-x:auto}td,th{border-bottom:1px solid #ddd;padding:.25rem .6rem;text-align:left;font-variant-numeric:tabular-nums}
 th{background:#eef}form.stack label{display:block;margin-top:.6rem;font-weight:600}
 form.stack input,form.stack select,form.stack textarea{padding:.3rem;min-width:18rem}
 .error{color:#a00;font-weight:600;margin:.2rem 0}.errors{border:2px solid #a00;background:#fee;padding:.5rem 1rem}
@@ -27,6 +27,8 @@ form.stack input,form.stack select,form.stack textarea{padding:.3rem;min-width:1
 .figure{background:#fff;border:1px solid #ddd;margin:.5rem 0;max-width:760px}
 .figure svg{width:100%;height:auto}.muted{color:#666}.num{text-align:right}
 button{padding:.4rem 1rem;margin-top:.8rem;font-size:1rem}
+form.stack input[type=checkbox]{min-width:0}form.stack label:has(input[type=checkbox]){font-weight:400}
+.option{margin-top:.7rem}.option label{margin-top:0}.option .muted{display:block;max-width:48rem}
 ";
 
 /// The frame of every page.
@@ -44,8 +46,9 @@ pub fn layout(title: &str, body: Markup) -> Markup {
                 header {
                     a.brand href="/" { "rrlab" }
                     a href="/upload" { "Upload a trace" }
-                    a href="/tyres/new" { "New tyre" }
-                    a href="/rigs/new" { "New rig" }
+                    a href="/fits" { "Fits" }
+                    a href="/tyres" { "Tyres" }
+                    a href="/rigs" { "Rigs" }
                     a href="/compare" { "Compare tyres" }
                     a href="/api/v1/openapi.json" { "API" }
                     a href="/signout" { "Sign out" }
@@ -93,6 +96,20 @@ pub fn number(value: f64) -> String {
         let decimals = (4.0 - magnitude).max(0.0) as usize;
         format!("{value:.decimals$}")
     }
+}
+
+/// A value and its standard error, both to the SE's second significant digit
+/// (`5.3052 ± 0.0021`): the digits shown are the digits the data support.
+pub fn with_se(value: f64, se: f64) -> String {
+    if !(se.is_finite() && se > 0.0 && value.is_finite()) {
+        return format!("{} ± {}", number(value), number(se));
+    }
+    let decimals = (1.0 - se.log10().floor()).max(0.0);
+    if decimals > 12.0 || value.abs() >= 1e6 {
+        return format!("{value:.3e} ± {se:.2e}");
+    }
+    let decimals = decimals as usize;
+    format!("{value:.decimals$} ± {se:.decimals$}")
 }
 
 fn parameters_table(parameters: &[Parameter]) -> Markup {
@@ -272,6 +289,10 @@ pub fn upload_form(
         })
         .collect();
     let kinds = [
+        (
+            String::new(),
+            "as the rig: pendulum on a pendulum, coast-down on a drum or vehicle".to_owned(),
+        ),
         ("pendulum".to_owned(), "pendulum (time vs angle)".to_owned()),
         (
             "coastdown".to_owned(),
@@ -374,31 +395,81 @@ pub fn rig_form(csrf: &str, values: &[(String, String)], issues: &[Issue]) -> Ma
 }
 
 /// A trace page.
-pub fn trace_page(trace: &TraceSummary, fit_ids: &[i64], figure_markup: Markup) -> Markup {
+pub fn trace_page(
+    trace: &TraceSummary,
+    fits: &[crate::db::fits::FitListItem],
+    no_fit_reason: Option<&str>,
+    session: &super::Session,
+    figure_markup: Markup,
+) -> Markup {
     let m = &trace.meta;
+    let technician = session.principal.role >= crate::auth::Role::Technician;
+    let admin = session.principal.role >= crate::auth::Role::Admin;
+    let numbers = [
+        ("load [N]", m.load_n),
+        ("pressure [kPa]", m.pressure_kpa),
+        ("ambient [°C]", m.ambient_c),
+        ("contact patch [m]", m.contact_patch_m),
+        ("tyre inertia [kg m²]", m.tyre_inertia_kg_m2),
+        ("tyre rolling radius [m]", m.tyre_rolling_radius_m),
+        ("time since warm-up [s]", m.t_since_warmup_s),
+    ];
     layout(
         &format!("Trace {}", trace.trace_id),
         html! {
-            table {
+            table id="trace-meta" {
                 tr { th { "kind" } td { (m.kind.as_str()) } }
                 tr { th { "tyre" } td { a href={ "/tyres/" (m.tyre_id) } { (m.tyre_id) } } }
-                tr { th { "rig" } td { (m.rig_id) } }
+                tr { th { "rig" } td { a href={ "/rigs/" (m.rig_id) } { (m.rig_id) } } }
                 tr { th { "samples" } td { (trace.sample_count) " over " (format!("{:.3}", trace.duration_s)) " s at " (format!("{:.1}", trace.sample_rate_hz)) " Hz" } }
                 tr { th { "columns as uploaded" } td { (trace.source_columns.time_header) " [" (trace.source_columns.time_unit) "], " (trace.source_columns.signal_header) " [" (trace.source_columns.signal_unit) "]" } }
-                @for (name, value) in [("load [N]", m.load_n), ("pressure [kPa]", m.pressure_kpa), ("ambient [°C]", m.ambient_c), ("contact patch [m]", m.contact_patch_m), ("time since warm-up [s]", m.t_since_warmup_s)] {
+                @for (name, value) in numbers {
                     @if let Some(v) = value { tr { th { (name) } td { (v) } } }
                 }
+                @if let Some(d) = &m.direction { tr { th { "direction" } td { (d) } } }
+                @if let Some(o) = &m.operator { tr { th { "operator" } td { (o) } } }
+                @if let Some(n) = &m.notes { tr { th { "notes" } td { (n) } } }
                 tr { th { "SHA-256" } td { code { (trace.raw_sha256) } } }
                 tr { th { "uploaded" } td { (trace.uploaded_at) " by " (trace.created_by.as_deref().unwrap_or("unknown")) } }
             }
-            p {
+            p id="downloads" {
                 a href={ "/api/v1/traces/" (trace.trace_id) "/raw" } { "raw bytes" } " · "
                 a href={ "/api/v1/traces/" (trace.trace_id) "/samples?format=csv" } { "samples (CSV, SI)" } " · "
                 a href={ "/api/v1/traces/" (trace.trace_id) } { "JSON" }
             }
+            p id="actions" {
+                @if technician { a href={ "/fit?trace_ids=" (trace.trace_id) } { "Fit this trace…" } }
+                @if technician && admin { " · " }
+                @if admin { a href={ "/traces/" (trace.trace_id) "/delete" } { "Delete…" } }
+            }
             h2 { "Fits" }
-            @if fit_ids.is_empty() { p.muted { "No fit yet." } }
-            ul { @for id in fit_ids { li { a href={ "/fits/" (id) } { "fit " (id) } } } }
+            @if fits.is_empty() {
+                div.warning id="no-fit" {
+                    p { (no_fit_reason.unwrap_or("No fit yet.")) }
+                    @if technician {
+                        form method="post" action="/fit" {
+                            input type="hidden" name="csrf" value=(session.csrf);
+                            input type="hidden" name="trace_ids" value=(trace.trace_id);
+                            button type="submit" id="default-fit" { "Make the default fit" }
+                            " or " a href={ "/fit?trace_ids=" (trace.trace_id) } { "choose the options first" }
+                        }
+                    }
+                }
+            } @else {
+                table id="trace-fits" {
+                    tr { th { "fit" } th { "model" } th { "traces" } th.num { "Cr [N/kN]" } th { "warnings" } th { "ran" } }
+                    @for f in fits {
+                        tr {
+                            td { a href={ "/fits/" (f.fit_id) } { "fit " (f.fit_id) } }
+                            td { (f.model.as_str()) }
+                            td { (f.trace_ids.iter().map(i64::to_string).collect::<Vec<_>>().join(", ")) }
+                            td.num { @if let (Some(v), Some(se)) = (f.cr_steady, f.cr_steady_se) { (with_se(1000.0 * v, 1000.0 * se)) } }
+                            td { (f.warning_codes.join(", ")) }
+                            td { (f.created_at) }
+                        }
+                    }
+                }
+            }
             (figure_markup)
         },
     )
@@ -503,7 +574,7 @@ fn entry_row(e: &HistoryEntry) -> Markup {
             td { (e.method) }
             td.num { (e.load_n.map(|v| format!("{v:.0}")).unwrap_or_default()) }
             td.num { (e.pressure_kpa.map(|v| format!("{v:.0}")).unwrap_or_default()) }
-            td.num { @if let Some(s) = &e.steady { (format!("{:.3} ± {:.3}", Cr(s.value).n_per_kn(), Cr(s.std_error).n_per_kn())) } }
+            td.num { @if let Some(s) = &e.steady { (with_se(Cr(s.value).n_per_kn(), Cr(s.std_error).n_per_kn())) } }
             td { @if let Some(s) = &e.steady { (s.name) } }
             td.num { @if let Some(t) = &e.transient { (t.name) " " (number(t.value)) } }
             td {
@@ -515,8 +586,14 @@ fn entry_row(e: &HistoryEntry) -> Markup {
 }
 
 /// A tyre's page: summary, chart and history table.
-pub fn tyre_page(history: &History, chart: Markup) -> Markup {
+pub fn tyre_page(
+    history: &History,
+    chart: Markup,
+    traces: &[TraceSummary],
+    session: &super::Session,
+) -> Markup {
     let t = &history.tyre;
+    let technician = session.principal.role >= crate::auth::Role::Technician;
     layout(
         &format!("Tyre {}", t.tyre_id),
         html! {
@@ -526,6 +603,27 @@ pub fn tyre_page(history: &History, chart: Markup) -> Markup {
             h2 { "Summary" }
             @if history.summaries.is_empty() { p.muted { "No steady-state results yet." } } @else { (summaries_table(&history.summaries)) }
             (chart)
+            h2 { "Runs" }
+            @if traces.is_empty() { p.muted { "No traces uploaded for this tyre yet." } } @else {
+                form id="runs" method="get" action="/fit" {
+                    table id="tyre-traces" {
+                        tr { th {} th { "trace" } th { "kind" } th { "rig" } th.num { "load [N]" } th.num { "since warm-up [s]" } th { "uploaded" } }
+                        @for tr_ in traces {
+                            tr {
+                                td { @if technician { input type="checkbox" name="trace_ids" value=(tr_.trace_id) aria-label={ "trace " (tr_.trace_id) }; } }
+                                td { a href={ "/traces/" (tr_.trace_id) } { (tr_.trace_id) } }
+                                td { (tr_.meta.kind.as_str()) }
+                                td { a href={ "/rigs/" (tr_.meta.rig_id) } { (tr_.meta.rig_id) } }
+                                td.num { (tr_.meta.load_n.map(|v| format!("{v:.0}")).unwrap_or_default()) }
+                                td.num { (tr_.meta.t_since_warmup_s.map(|v| format!("{v:.0}")).unwrap_or_default()) }
+                                td { (tr_.uploaded_at) }
+                            }
+                        }
+                    }
+                    @if technician { button type="submit" id="fit-selected" { "Fit the ticked runs together…" } }
+                }
+            }
+            p { a href={ "/fits?tyre_id=" (t.tyre_id) } { "every fit of this tyre" } }
             h2 { "History" }
             table id="history" {
                 tr { th { "measured" } th { "source" } th { "method" } th.num { "load [N]" } th.num { "pressure [kPa]" } th.num { "Cr [N/kN]" } th { "coefficient" } th { "transient" } th { "warnings" } }
@@ -541,7 +639,7 @@ pub fn compare_page(tyre_ids: &str, comparison: Option<&Comparison>, issues: &[I
         "Compare tyres",
         html! {
             form.stack method="get" action="/compare" {
-                label for="tyre_ids" { "Tyre ids, comma-separated" }
+                label for="tyre_ids" { "Tyre ids, comma-separated (two or more)" }
                 input id="tyre_ids" name="tyre_ids" value=(tyre_ids);
                 button type="submit" { "Compare" }
             }

@@ -6,11 +6,62 @@
 //! Skipped (with a message) where Chromium and ChromeDriver are not installed; `.ci/run`
 //! installs them and sets `RRLAB_REQUIRE_BROWSER=1`, so in CI a missing browser fails.
 
+use std::collections::BTreeSet;
 use std::time::Duration;
 
+use serde_json::{Value, json};
+
 use crate::harness::TestApp;
-use crate::harness::browser;
+use crate::harness::browser::{self, Browser};
 use rrlab::sim::pendulum::{PendulumSimConfig, simulate};
+
+/// The same-origin links of the page the browser shows.
+async fn links(browser: &Browser) -> Vec<String> {
+    let found = browser
+        .execute(
+            "return Array.from(document.querySelectorAll('a[href]')).map(a => a.getAttribute('href'))",
+            vec![],
+        )
+        .await;
+    found
+        .as_array()
+        .map(|list| {
+            list.iter()
+                .filter_map(Value::as_str)
+                .filter(|h| h.starts_with('/'))
+                .map(str::to_owned)
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Follows every link collected, as the signed-in browser (its cookie, its fetch), and
+/// asserts each answers 200 with a content type. The fetches run from an API page, which
+/// carries no page Content-Security-Policy.
+async fn follow_all(browser: &Browser, app: &TestApp, hrefs: &BTreeSet<String>) {
+    browser.goto(&app.url("/api/v1/health")).await;
+    let list: Vec<Value> = hrefs.iter().map(|h| json!(h)).collect();
+    let results = browser
+        .execute(
+            "return Promise.all(arguments[0].map(h => fetch(h, {credentials: 'same-origin'}).then(r => [h, r.status, r.headers.get('content-type') || ''])));",
+            vec![json!(list)],
+        )
+        .await;
+    let results = results.as_array().cloned().unwrap_or_default();
+    assert_eq!(
+        results.len(),
+        hrefs.len(),
+        "every link was fetched: {results:?}"
+    );
+    for r in &results {
+        assert_eq!(r[1], 200, "link {} answered {} ({})", r[0], r[1], r[2]);
+        assert!(
+            !r[2].as_str().unwrap_or_default().is_empty(),
+            "link {} has no content type",
+            r[0]
+        );
+    }
+}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_new_lab_works_from_the_browser_alone() {
@@ -159,6 +210,194 @@ async fn a_new_lab_works_from_the_browser_alone() {
     );
     browser.screenshot("05-bad-file").await;
 
+    // Every link of every page so far, followed as the signed-in admin.
+    let mut hrefs = BTreeSet::new();
+    for path in [
+        "/".to_owned(),
+        format!("/fits/{fit_id}"),
+        "/tyres/BT-1".to_owned(),
+        "/fits".to_owned(),
+        "/tyres".to_owned(),
+        "/rigs".to_owned(),
+        "/rigs/P-BT".to_owned(),
+        format!("/traces/{}", fit["trace_ids"][0]),
+    ] {
+        browser.goto(&app.url(&path)).await;
+        hrefs.extend(links(&browser).await);
+    }
+    assert!(
+        hrefs.iter().any(|h| h.ends_with(".svg")) && hrefs.iter().any(|h| h.ends_with("/raw")),
+        "the figures and downloads are among the links: {hrefs:?}"
+    );
+    follow_all(&browser, &app, &hrefs).await;
+
+    // A drum day: a drum rig, four runs uploaded through the form, fitted together from the
+    // tyre's page, then the rig calibrated from its skim run.
+    browser.goto(&app.url("/rigs/new")).await;
+    browser.fill("#rig_id", "D-BT").await;
+    browser.select_option("#kind", "drum").await;
+    browser.fill("#drum_radius_m", "1.0").await;
+    browser.fill("#drum_inertia_kg_m2", "1000").await;
+    browser.click("#new-rig button[type=submit]").await;
+    browser.wait_for("#upload", Duration::from_secs(10)).await;
+    for (stem, upload) in rrlab::sim::drum_reference_set(1).expect("drum runs") {
+        let columns = &upload["columns"];
+        let floats = |v: &Value| -> Vec<f64> {
+            v.as_array()
+                .map(|a| a.iter().filter_map(Value::as_f64).collect())
+                .unwrap_or_default()
+        };
+        let path = files.path().join(format!("{stem}.csv"));
+        std::fs::write(
+            &path,
+            rrlab::sim::to_csv(
+                "t_s",
+                "speed_m_s",
+                &floats(&columns["t_s"]),
+                &floats(&columns["speed_m_s"]),
+            ),
+        )
+        .expect("write");
+        browser.goto(&app.url("/upload")).await;
+        browser.upload_file("#file", &path).await;
+        browser.select_option("#tyre_id", "BT-1").await;
+        browser.select_option("#rig_id", "D-BT").await;
+        for field in [
+            "load_n",
+            "pressure_kpa",
+            "ambient_c",
+            "tyre_inertia_kg_m2",
+            "tyre_rolling_radius_m",
+            "t_since_warmup_s",
+        ] {
+            browser
+                .fill(&format!("#{field}"), &upload[field].to_string())
+                .await;
+        }
+        browser.click("#upload button[type=submit]").await;
+        browser.wait_for("h1", Duration::from_secs(20)).await;
+        let url = browser.current_url().await;
+        assert!(
+            url.contains("/fits/") || url.contains("/traces/"),
+            "{stem}: landed on {url}"
+        );
+    }
+    let (_, listed) = app
+        .get_json("/api/v1/traces?tyre_id=BT-1&kind=coastdown")
+        .await;
+    let mut runs: Vec<i64> = listed["items"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|t| t["trace_id"].as_i64()).collect())
+        .unwrap_or_default();
+    runs.sort_unstable();
+    assert_eq!(runs.len(), 4, "four drum runs stored: {listed}");
+    browser.goto(&app.url("/tyres/BT-1")).await;
+    for id in &runs[..3] {
+        browser.click(&format!("#runs input[value='{id}']")).await;
+    }
+    browser.screenshot("06-tyre-runs").await;
+    browser.click("#fit-selected").await;
+    browser.wait_for("#fit", Duration::from_secs(10)).await;
+    browser.click("#options-transient").await;
+    browser.screenshot("07-fit-form").await;
+    browser.click("#fit button[type=submit]").await;
+    browser
+        .wait_for("#parameters", Duration::from_secs(30))
+        .await;
+    let multi_fit: i64 = browser
+        .current_url()
+        .await
+        .rsplit('/')
+        .next()
+        .and_then(|id| id.parse().ok())
+        .expect("on the multi-run fit's page");
+    let (_, fit) = app.get_json(&format!("/api/v1/fits/{multi_fit}")).await;
+    assert_eq!(
+        fit["trace_ids"],
+        json!(runs[..3]),
+        "the ticked runs, fitted together"
+    );
+    assert_eq!(fit["model"], "drum_coastdown");
+    assert_eq!(
+        fit["options"]["transient"], true,
+        "the ticked option was used"
+    );
+    browser.screenshot("08-drum-fit").await;
+
+    browser.goto(&app.url("/rigs/D-BT")).await;
+    assert_eq!(browser.count("#no-calibration").await, 1);
+    browser
+        .click(&format!("#calibrate input[value='{}']", runs[3]))
+        .await;
+    browser.click("#calibrate button[type=submit]").await;
+    browser
+        .wait_for("#calibration", Duration::from_secs(30))
+        .await;
+    browser.screenshot("09-rig-calibrated").await;
+    let (status, calibration) = app
+        .get_json("/api/v1/rigs/D-BT/parasitic-calibration")
+        .await;
+    assert_eq!(status, 200, "{calibration}");
+    assert_eq!(calibration["trace_ids"], json!([runs[3]]));
+
+    // Deleting asks first; then the fit leaves the tyre's history.
+    browser
+        .goto(&app.url(&format!("/fits/{multi_fit}/delete")))
+        .await;
+    browser.wait_for("#delete", Duration::from_secs(10)).await;
+    browser.click("#delete button[type=submit]").await;
+    browser.wait_for("#history", Duration::from_secs(10)).await;
+    let (status, _) = app.get_json(&format!("/api/v1/fits/{multi_fit}")).await;
+    assert_eq!(status, 404, "the deleted fit is gone from the API");
+
+    let mut hrefs = BTreeSet::new();
+    for path in [
+        format!("/traces/{}", runs[0]),
+        "/rigs/D-BT".to_owned(),
+        "/tyres/BT-1".to_owned(),
+    ] {
+        browser.goto(&app.url(&path)).await;
+        hrefs.extend(links(&browser).await);
+    }
+    follow_all(&browser, &app, &hrefs).await;
+
+    // A reader sees no forms, and every link still works for them.
+    let reader = app.token("reader", "designer").await;
+    browser.goto(&app.url("/signout")).await;
+    browser.click("#signout button[type=submit]").await;
+    browser.wait_for("#signin", Duration::from_secs(10)).await;
+    browser.fill("#token", &reader).await;
+    browser.click("#signin button[type=submit]").await;
+    browser.wait_for("h1", Duration::from_secs(10)).await;
+    browser.goto(&app.url("/upload")).await;
+    assert_eq!(
+        browser.count("#needs-role").await,
+        1,
+        "a reader is told what uploading needs"
+    );
+    assert_eq!(
+        browser.count("form#upload").await,
+        0,
+        "and gets no upload form"
+    );
+    browser.goto(&app.url("/tyres/BT-1")).await;
+    assert_eq!(browser.count("#runs input[type=checkbox]").await, 0);
+    let mut hrefs = BTreeSet::new();
+    for path in [
+        "/tyres/BT-1".to_owned(),
+        format!("/fits/{fit_id}"),
+        format!("/traces/{}", runs[0]),
+    ] {
+        browser.goto(&app.url(&path)).await;
+        assert_eq!(
+            browser.count("form[method=post]").await,
+            0,
+            "{path}: no forms for a reader"
+        );
+        hrefs.extend(links(&browser).await);
+    }
+    follow_all(&browser, &app, &hrefs).await;
+
     // Signing out ends the session: pages lead to the sign-in form again.
     browser.goto(&app.url("/signout")).await;
     browser.click("#signout button[type=submit]").await;
@@ -168,7 +407,7 @@ async fn a_new_lab_works_from_the_browser_alone() {
     browser.close().await;
     assert_eq!(
         app.stored_rows().await,
-        [1, 1, 1],
-        "the bad file stored nothing"
+        [5, 5, 5],
+        "one pendulum and four drum runs; the bad file stored nothing"
     );
 }
