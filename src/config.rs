@@ -6,6 +6,14 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 
+/// `key=value` from the command line.
+pub fn key_value(text: &str) -> Result<(String, String), String> {
+    text.split_once('=')
+        .map(|(k, v)| (k.trim().to_owned(), v.trim().to_owned()))
+        .filter(|(k, _)| !k.is_empty())
+        .ok_or_else(|| format!("'{text}' is not key=value"))
+}
+
 /// Command line of the `rrlab` binary.
 #[derive(Debug, Clone, Parser)]
 #[command(
@@ -39,6 +47,63 @@ pub enum Command {
         /// What to do.
         #[command(subcommand)]
         action: TokenAction,
+    },
+    /// Fit trace files on this machine with the server's estimator: the same reading, the
+    /// same fit, the same JSON on stdout as the server's fit; nothing is stored and no server
+    /// is needed. Several files are fitted together (a drum or vehicle multi-run fit).
+    Fit {
+        /// Trace files: CSV (metadata from --meta) or JSON uploads (metadata inside).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// The rig as registered: the JSON body of POST /api/v1/rigs.
+        #[arg(long)]
+        rig_json: PathBuf,
+        /// The tyre as registered: the JSON body of POST /api/v1/tyres (class `other` without it).
+        #[arg(long)]
+        tyre_json: Option<PathBuf>,
+        /// Metadata of CSV files as key=value, repeated: --meta kind=pendulum --meta contact_patch_m=0.22.
+        #[arg(long = "meta", value_parser = key_value)]
+        meta: Vec<(String, String)>,
+        /// The model; the one the traces' kind and rig call for without it.
+        #[arg(long)]
+        model: Option<String>,
+        /// The model's options as JSON, as in POST /api/v1/fits.
+        #[arg(long)]
+        options: Option<String>,
+    },
+    /// Upload a trace file to a server, as a pipeline would, and print the answer. Retried on
+    /// connection errors and 5xx with an Idempotency-Key derived from the file and its
+    /// metadata, so a retried or repeated command stores one trace.
+    Upload {
+        /// The trace file: CSV, or a JSON upload (metadata inside).
+        file: PathBuf,
+        /// The server.
+        #[arg(long, env = "RRLAB_URL", default_value = "http://127.0.0.1:8080")]
+        server: String,
+        /// A file holding the bearer token (else the RRLAB_TOKEN environment variable).
+        #[arg(long)]
+        token_file: Option<PathBuf>,
+        /// Trace kind (`pendulum`, `coastdown`); the rig's kind decides without it.
+        #[arg(long)]
+        kind: Option<String>,
+        /// The tyre (CSV files).
+        #[arg(long)]
+        tyre: Option<String>,
+        /// The rig (CSV files).
+        #[arg(long)]
+        rig: Option<String>,
+        /// Further metadata of a CSV file as key=value, repeated.
+        #[arg(long = "meta", value_parser = key_value)]
+        meta: Vec<(String, String)>,
+        /// Also fit the trace (with --options) when the upload made no default fit.
+        #[arg(long)]
+        fit: bool,
+        /// The fit's options as JSON.
+        #[arg(long)]
+        options: Option<String>,
+        /// Attempts per request.
+        #[arg(long, default_value_t = 4)]
+        attempts: u32,
     },
     /// Print a simulated pendulum trace as CSV: the reference truck rig of the tests
     /// (M 8000 kg on 2 tyres, e 0.25 m, J_cm 800 kg m², r_e 0.52 m, L_cp 0.22 m,

@@ -5,11 +5,11 @@
 //! Keeping it in one small type lets the trace parser, the register validation and the fits
 //! report problems without knowing anything about HTTP.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 /// One problem found in a client's input, with where it is and what to do about it.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Issue {
     /// The request field (query parameter, form field, JSON member) the problem is in.
     #[serde(skip_serializing_if = "Option::is_none")]

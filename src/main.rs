@@ -20,6 +20,57 @@ async fn run() -> anyhow::Result<()> {
             print!("{}", rrlab::openapi::document());
             return Ok(());
         }
+        Some(Command::Fit {
+            files,
+            rig_json,
+            tyre_json,
+            meta,
+            model,
+            options,
+        }) => {
+            let request = rrlab::client::OfflineFit {
+                files,
+                rig_json,
+                tyre_json,
+                meta,
+                model,
+                options,
+            };
+            return finish(rrlab::client::fit_offline(&request));
+        }
+        Some(Command::Upload {
+            file,
+            server,
+            token_file,
+            kind,
+            tyre,
+            rig,
+            meta,
+            fit,
+            options,
+            attempts,
+        }) => {
+            let token = match token_file {
+                Some(path) => std::fs::read_to_string(&path)
+                    .map_err(|e| anyhow::anyhow!("the token file {}: {e}", path.display()))?,
+                None => std::env::var("RRLAB_TOKEN").map_err(|_| {
+                    anyhow::anyhow!("give --token-file, or the token in RRLAB_TOKEN")
+                })?,
+            };
+            let request = rrlab::client::UploadRequest {
+                file,
+                server,
+                token,
+                kind,
+                tyre,
+                rig,
+                meta,
+                fit,
+                options,
+                attempts,
+            };
+            return finish(rrlab::client::upload(&request).await);
+        }
         Some(Command::SimulatePendulum { seed }) => {
             print!("{}", rrlab::sim::reference_pendulum_csv(seed)?);
             return Ok(());
@@ -81,6 +132,20 @@ async fn run() -> anyhow::Result<()> {
         }
     }
     rrlab::app::run(listener, db, config, rrlab::app::shutdown_signal()).await
+}
+
+/// Prints a client command's JSON, or its error, and exits with the command's code.
+fn finish(result: Result<serde_json::Value, rrlab::client::ClientError>) -> anyhow::Result<()> {
+    match result {
+        Ok(value) => {
+            println!("{}", serde_json::to_string_pretty(&value)?);
+            Ok(())
+        }
+        Err(err) => {
+            eprintln!("rrlab: {}", err.message);
+            std::process::exit(err.code);
+        }
+    }
 }
 
 async fn token_command(config: &rrlab::config::Config, action: TokenAction) -> anyhow::Result<()> {

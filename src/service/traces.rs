@@ -156,6 +156,82 @@ pub fn why_no_default_fit(meta: &TraceMeta) -> String {
     }
 }
 
+/// A trace file read as an upload is read (the same metadata checks, the same parser, the
+/// same conversion to SI), with nothing stored: `rrlab fit FILE`, the estimate without a
+/// server. `pairs` are the metadata of a CSV file; a JSON file carries its own.
+pub fn read_offline(
+    raw: Vec<u8>,
+    json: bool,
+    pairs: &[(String, String)],
+    rig: &Rig,
+) -> Result<(TraceSummary, Trace), Vec<Issue>> {
+    let mut issues = Issues::new();
+    let raw = Bytes::from(raw);
+    let (meta, body) = if json {
+        if !pairs.is_empty() {
+            issues.push(Issue::general(
+                "a JSON trace carries its metadata itself: leave out --meta",
+            ));
+        }
+        match trace::json::parse(&raw) {
+            Ok((meta, columns)) => (meta, Body::Json { raw, columns }),
+            Err(err) => return Err(vec![Issue::general(format!("the JSON file: {err}"))]),
+        }
+    } else {
+        let meta = RawMeta::from_pairs(
+            pairs.iter().map(|(k, v)| (k.as_str(), v.as_str())),
+            &mut issues,
+        );
+        (meta, Body::Csv(raw))
+    };
+    let meta = meta.validate(&mut issues);
+    if let Some(meta) = &meta
+        && !meta.kind.runs_on(rig.calibration.kind())
+    {
+        issues.push(Issue::field(
+            "kind",
+            format!(
+                "a {} trace cannot come from a {} rig",
+                meta.kind.as_str(),
+                rig.calibration.kind().as_str()
+            ),
+        ));
+    }
+    let Some(meta) = meta else {
+        return Err(issues.into_vec());
+    };
+    let upload_format = match &body {
+        Body::Csv(_) => UploadFormat::Csv,
+        Body::Json { .. } => UploadFormat::Json,
+    };
+    let (parsed, body, sha256) = parse_samples(meta.kind, body, Some(rig.clone()));
+    let trace = match parsed {
+        Ok(Some(trace)) if issues.is_empty() => trace,
+        Ok(_) => return Err(issues.into_vec()),
+        Err(found) => {
+            found.into_iter().for_each(|i| issues.push(i));
+            return Err(issues.into_vec());
+        }
+    };
+    let summary = TraceSummary {
+        trace_id: 0,
+        meta,
+        upload_format,
+        content_type: body.content_type().to_owned(),
+        file_name: None,
+        source_columns: trace.source().clone(),
+        sample_count: trace.len() as i64,
+        t_start_s: trace.time_s()[0],
+        duration_s: trace.duration_s(),
+        sample_rate_hz: trace.sample_rate_hz(),
+        raw_sha256: sha256,
+        raw_bytes: body.raw().len() as i64,
+        uploaded_at: crate::timestamp::Timestamp::now(),
+        created_by: None,
+    };
+    Ok((summary, trace))
+}
+
 /// Parses and validates the samples. CPU-bound for large files, so it runs off the runtime.
 fn parse_samples(
     kind: TraceKind,

@@ -1,5 +1,5 @@
 //! The fit options as a form, generated from the options' own typed schema (the one the API
-//! document publishes): every option with its description, its unit (in its name and text)
+//! document publishes, from the same derives): every option with its description, its unit (in its name and text)
 //! and its default, so the page and the API can never disagree about what may be set.
 
 use std::sync::LazyLock;
@@ -9,9 +9,18 @@ use serde_json::{Map, Value};
 use crate::domain::fit::Model;
 use crate::issue::Issue;
 
-/// The API document, parsed once: the options' schemas are read from it.
-static DOCUMENT: LazyLock<Value> =
-    LazyLock::new(|| serde_json::from_str(&crate::openapi::document()).unwrap_or(Value::Null));
+/// The options' schemas by name (the ones the API document publishes), built once from their
+/// `ToSchema` derives.
+static SCHEMAS: LazyLock<Value> = LazyLock::new(|| {
+    use utoipa::ToSchema;
+    let mut schemas = Vec::new();
+    crate::domain::fit::FitOptions::schemas(&mut schemas);
+    let named: Map<String, Value> = schemas
+        .into_iter()
+        .filter_map(|(name, schema)| Some((name, serde_json::to_value(schema).ok()?)))
+        .collect();
+    Value::Object(named)
+});
 
 /// The hidden field that says the options' inputs were on the submitted form.
 pub const MARKER: &str = "options_form";
@@ -67,7 +76,7 @@ fn schema_name(model: Model) -> &'static str {
 }
 
 fn component(name: &str) -> Option<&'static Value> {
-    DOCUMENT.pointer(&format!("/components/schemas/{name}"))
+    SCHEMAS.get(name)
 }
 
 /// The schema a property refers to (`$ref`, or a one-element `oneOf`/`allOf` around one).

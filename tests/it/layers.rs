@@ -201,6 +201,7 @@ fn allowed(module: &str) -> Option<&'static [&'static str]> {
         "estimate" => &[],
         "issue" | "ids" | "timestamp" | "auth" => &[],
         "config" => &["auth"],
+        "client" => &["domain", "issue", "service", "timestamp"],
         "trace" => &["domain", "issue"],
         "domain" => &["estimate", "issue", "trace", "timestamp"],
         "db" => &[

@@ -11,6 +11,7 @@ mod harness;
 mod access;
 mod backup;
 mod browser;
+mod cli;
 mod coastdown;
 mod crash;
 mod history;
