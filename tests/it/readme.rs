@@ -121,7 +121,7 @@ async fn readme_curl_examples_work_verbatim() {
         "the comparison gave its verdict"
     );
     assert!(
-        all.contains("\"name\":\"DAQ bench 3\""),
+        all.contains("\"name\":\"DAQ bench 4\"") && all.contains("HTTP 204"),
         "the token API answered"
     );
     assert_eq!(
