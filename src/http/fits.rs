@@ -13,9 +13,8 @@ use crate::db::Page;
 use crate::db::fits::{Fit, FitFilter, FitListItem};
 use crate::db::idempotency::Lease;
 use crate::domain::fit::{FitOptions, Model};
-use crate::error::{ApiError, ApiResult, Problem};
+use crate::error::{ApiResult, Problem};
 use crate::ids::FitId;
-use crate::issue::Issue;
 use crate::service::fits as service;
 use crate::state::AppState;
 
@@ -108,20 +107,12 @@ pub async fn list(
         after: None,
     }
     .limit()?;
-    let model = match params.model.as_deref() {
-        None => None,
-        Some(text) => Some(Model::parse(text).ok_or_else(|| {
-            ApiError::invalid(
-                "Unknown model.",
-                Issue::field(
-                    "model",
-                    format!(
-                        "'{text}' is not a model: use pendulum, drum_coastdown or vehicle_coastdown"
-                    ),
-                ),
-            )
-        })?),
-    };
+    let model = super::filter(
+        "model",
+        params.model.as_deref(),
+        Model::parse,
+        "pendulum, drum_coastdown or vehicle_coastdown",
+    )?;
     let filter = FitFilter {
         tyre_id: params.tyre_id,
         rig_id: params.rig_id,
@@ -137,9 +128,7 @@ pub async fn list(
         },
     )
     .await?;
-    let next_after = (items.len() == limit as usize)
-        .then(|| items.last().map(|f| f.fit_id))
-        .flatten();
+    let next_after = super::next_after(&items, limit, |f| f.fit_id);
     Ok(Json(FitList { items, next_after }))
 }
 

@@ -42,6 +42,32 @@ impl PageParams {
     }
 }
 
+/// The `next_after` of a page of `limit` rows: the last row's key when the page is full.
+pub fn next_after<T>(items: &[T], limit: u32, key: impl Fn(&T) -> i64) -> Option<i64> {
+    (items.len() == limit as usize)
+        .then(|| items.last().map(key))
+        .flatten()
+}
+
+/// An optional filter given as text, read by `parse`; a 422 naming `field` when it is not one
+/// of `choices`.
+pub fn filter<T>(
+    field: &str,
+    text: Option<&str>,
+    parse: impl Fn(&str) -> Option<T>,
+    choices: &str,
+) -> Result<Option<T>, ApiError> {
+    text.map(|text| {
+        parse(text).ok_or_else(|| {
+            ApiError::invalid(
+                format!("Unknown {field}."),
+                Issue::field(field, format!("'{text}' is not a {field}: use {choices}")),
+            )
+        })
+    })
+    .transpose()
+}
+
 /// Whether a response should be CSV: `?format=csv|json` decides, else an `Accept` that names
 /// `text/csv`.
 pub fn wants_csv(format: Option<&str>, headers: &axum::http::HeaderMap) -> Result<bool, ApiError> {

@@ -298,18 +298,12 @@ pub async fn list(
         after: None,
     }
     .limit()?;
-    let kind = match params.kind.as_deref() {
-        None => None,
-        Some(text) => Some(TraceKind::parse(text).ok_or_else(|| {
-            ApiError::invalid(
-                "Unknown trace kind.",
-                Issue::field(
-                    "kind",
-                    format!("'{text}' is not a trace kind: use pendulum or coastdown"),
-                ),
-            )
-        })?),
-    };
+    let kind = super::filter(
+        "kind",
+        params.kind.as_deref(),
+        TraceKind::parse,
+        "pendulum or coastdown",
+    )?;
     let filter = TraceFilter {
         tyre_id: params.tyre_id,
         kind,
@@ -324,9 +318,7 @@ pub async fn list(
         },
     )
     .await?;
-    let next_after = (items.len() == limit as usize)
-        .then(|| items.last().map(|t| t.trace_id))
-        .flatten();
+    let next_after = super::next_after(&items, limit, |t| t.trace_id);
     Ok(Json(TraceList { items, next_after }))
 }
 

@@ -5,6 +5,7 @@
 
 pub mod options_form;
 pub mod pages;
+mod records;
 mod workflow;
 
 use axum::Router;
@@ -88,6 +89,7 @@ pub fn pages() -> Router<AppState> {
         .route("/fits/{fit_id}", get(fit_page))
         .route("/compare", get(compare_page))
         .merge(workflow::routes())
+        .merge(records::routes())
         .route(
             "/signin",
             get(signin_form)

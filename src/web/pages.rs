@@ -50,6 +50,7 @@ pub fn layout(title: &str, body: Markup) -> Markup {
                     a href="/tyres" { "Tyres" }
                     a href="/rigs" { "Rigs" }
                     a href="/compare" { "Compare tyres" }
+                    a href="/tokens" { "Tokens" }
                     a href="/api/v1/openapi.json" { "API" }
                     a href="/signout" { "Sign out" }
                 }
@@ -623,7 +624,10 @@ pub fn tyre_page(
                     @if technician { button type="submit" id="fit-selected" { "Fit the ticked runs together…" } }
                 }
             }
-            p { a href={ "/fits?tyre_id=" (t.tyre_id) } { "every fit of this tyre" } }
+            p {
+                a href={ "/fits?tyre_id=" (t.tyre_id) } { "every fit of this tyre" }
+                @if technician { " · " a href={ "/tyres/" (t.tyre_id) "/results/new" } { "post a result measured elsewhere" } }
+            }
             h2 { "History" }
             table id="history" {
                 tr { th { "measured" } th { "source" } th { "method" } th.num { "load [N]" } th.num { "pressure [kPa]" } th.num { "Cr [N/kN]" } th { "coefficient" } th { "transient" } th { "warnings" } }

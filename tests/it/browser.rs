@@ -361,8 +361,62 @@ async fn a_new_lab_works_from_the_browser_alone() {
     }
     follow_all(&browser, &app, &hrefs).await;
 
+    // The rest of the walkthrough: a result measured elsewhere, and tokens made and revoked.
+    browser.goto(&app.url("/tyres/BT-1/results/new")).await;
+    browser.select_option("#method", "drum_coastdown").await;
+    browser.fill("#cr", "0.00531").await;
+    browser.fill("#cr_std_error", "0.00003").await;
+    browser.fill("#load_n", "33354").await;
+    browser
+        .fill("#source_system", "drum 2, ISO 28580 software")
+        .await;
+    browser.click("#new-result button[type=submit]").await;
+    browser.wait_for("#history", Duration::from_secs(10)).await;
+    assert!(
+        browser.text("#history").await.contains("external: drum 2"),
+        "the external result is in the history"
+    );
+    let make_token = |name: &'static str| {
+        let browser = &browser;
+        let app = &app;
+        async move {
+            browser.goto(&app.url("/tokens")).await;
+            browser.fill("#name", name).await;
+            browser.select_option("#role", "reader").await;
+            browser.click("#new-token-form button[type=submit]").await;
+            browser
+                .wait_for("#new-token", Duration::from_secs(10))
+                .await;
+            browser.text("#new-token code").await
+        }
+    };
+    let old = make_token("old tablet").await;
+    assert!(
+        old.starts_with("rrlab_"),
+        "the new token is shown once: {old}"
+    );
+    let (_, tokens) = app.get_json("/api/v1/tokens").await;
+    let old_id = tokens
+        .as_array()
+        .and_then(|t| t.iter().find(|t| t["name"] == "old tablet"))
+        .and_then(|t| t["token_id"].as_i64())
+        .expect("the token is listed");
+    browser
+        .click(&format!("form[action='/tokens/{old_id}/revoke'] button"))
+        .await;
+    browser.wait_for("#tokens", Duration::from_secs(10)).await;
+    let (_, tokens) = app.get_json("/api/v1/tokens").await;
+    assert!(
+        tokens
+            .as_array()
+            .and_then(|t| t.iter().find(|t| t["token_id"] == old_id))
+            .is_some_and(|t| !t["revoked_at"].is_null()),
+        "revoked from the page"
+    );
+    let reader = make_token("designer").await;
+    browser.screenshot("10-tokens").await;
+
     // A reader sees no forms, and every link still works for them.
-    let reader = app.token("reader", "designer").await;
     browser.goto(&app.url("/signout")).await;
     browser.click("#signout button[type=submit]").await;
     browser.wait_for("#signin", Duration::from_secs(10)).await;
