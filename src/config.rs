@@ -6,6 +6,15 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 
+/// How log lines are written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Text,
+    /// One JSON object a line.
+    Json,
+}
+
 /// `key=value` from the command line.
 pub fn key_value(text: &str) -> Result<(String, String), String> {
     text.split_once('=')
@@ -214,6 +223,9 @@ pub struct Config {
     /// nothing. Unlimited when absent (the disk is then the limit, also answered 507).
     #[arg(long, env = "RRLAB_MAX_DATABASE_MB", global = true)]
     pub max_database_mb: Option<u64>,
+    /// Log lines as text (for a terminal) or JSON (one object a line, for a log collector).
+    #[arg(long, env = "RRLAB_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text, global = true)]
+    pub log_format: LogFormat,
     /// Fill an empty database with simulated tyres, rigs and runs at start.
     #[arg(long, env = "RRLAB_DEMO", global = true)]
     pub demo: bool,
@@ -237,6 +249,7 @@ impl Config {
             max_connections: 256,
             header_timeout_s: 10,
             max_database_mb: None,
+            log_format: LogFormat::Text,
             demo: false,
             secure_cookies: false,
         }

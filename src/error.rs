@@ -30,6 +30,15 @@ pub struct Problem {
     /// The individual problems found, each with where it is (field, or line and column).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub errors: Vec<Issue>,
+    /// The request's `x-request-id` (the load balancer's, or one the server made), as in the
+    /// server's log lines for this request.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub request_id: Option<String>,
+}
+
+tokio::task_local! {
+    /// The `x-request-id` of the request being answered, for its problem answers.
+    pub static REQUEST_ID: String;
 }
 
 /// Everything a request can fail with.
@@ -99,6 +108,9 @@ pub enum ApiError {
     /// The database has reached its configured size or its disk is full.
     #[error("storage full")]
     StorageFull,
+    /// A dependency the server needs does not answer (readiness).
+    #[error("not ready: {0}")]
+    NotReady(String),
     /// Anything that is the server's fault; logged, never shown.
     #[error(transparent)]
     Internal(#[from] anyhow::Error),
@@ -139,6 +151,7 @@ impl ApiError {
             Self::TooManyRequests(_) => StatusCode::TOO_MANY_REQUESTS,
             Self::KeyInUse(_) => StatusCode::CONFLICT,
             Self::StorageFull => StatusCode::INSUFFICIENT_STORAGE,
+            Self::NotReady(_) => StatusCode::SERVICE_UNAVAILABLE,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -228,6 +241,15 @@ impl ApiError {
                 detail,
                 vec![],
             ),
+            Self::NotReady(detail) => {
+                tracing::error!(%detail, "not ready");
+                (
+                    "not-ready",
+                    "Not ready",
+                    format!("A dependency does not answer ({detail}); send requests elsewhere."),
+                    vec![],
+                )
+            }
             Self::StorageFull => {
                 tracing::error!("storage full: a write was refused");
                 (
@@ -256,6 +278,7 @@ impl ApiError {
             status: status.as_u16(),
             detail,
             errors,
+            request_id: REQUEST_ID.try_with(Clone::clone).ok(),
         }
     }
 }

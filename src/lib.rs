@@ -38,6 +38,7 @@ pub mod figures;
 pub mod http;
 pub mod ids;
 pub mod issue;
+pub mod metrics;
 pub mod service;
 pub mod sim;
 pub mod state;

@@ -98,12 +98,24 @@ async fn run() -> anyhow::Result<()> {
         }
         Some(Command::Serve) | None => {}
     }
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| EnvFilter::new("info,tower_http=info,sqlx=warn")),
-        )
-        .init();
+    let filter = EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| EnvFilter::new("info,tower_http=info,sqlx=warn"));
+    // Log lines go to stderr; stdout carries only what a person must read (the first-start
+    // note), so either can be redirected on its own.
+    match cli.config.log_format {
+        rrlab::config::LogFormat::Text => tracing_subscriber::fmt()
+            .with_writer(std::io::stderr)
+            .with_env_filter(filter)
+            .init(),
+        // One JSON object a line, with the request span (method, path, request_id) on each.
+        rrlab::config::LogFormat::Json => tracing_subscriber::fmt()
+            .json()
+            .with_writer(std::io::stderr)
+            .with_current_span(true)
+            .with_span_list(false)
+            .with_env_filter(filter)
+            .init(),
+    }
     let config = cli.config;
     let listener = tokio::net::TcpListener::bind(config.bind)
         .await

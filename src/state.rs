@@ -23,6 +23,8 @@ pub struct AppState {
     pub fit_workers: Arc<tokio::sync::Semaphore>,
     /// Failed token checks per client address (the back-off against guessing).
     pub failed_tokens: Arc<crate::auth::FailedTokens>,
+    /// What `/metrics` reports.
+    pub metrics: Arc<crate::metrics::Metrics>,
 }
 
 impl AppState {
@@ -34,6 +36,7 @@ impl AppState {
             config: Arc::new(config),
             fit_workers: Arc::new(tokio::sync::Semaphore::new(workers)),
             failed_tokens: Arc::new(crate::auth::FailedTokens::default()),
+            metrics: Arc::new(crate::metrics::Metrics::default()),
         }
     }
 
@@ -41,11 +44,17 @@ impl AppState {
     /// loading a fit's samples: a request queued for a worker then holds no samples, so
     /// memory is bounded by the workers, not by the requests waiting.
     pub async fn fit_worker(&self) -> ApiResult<FitWorker> {
-        let permit = tokio::time::timeout(FIT_QUEUE_WAIT, self.fit_workers.clone().acquire_owned())
-            .await
+        self.metrics.fits_waiting.inc();
+        let permit =
+            tokio::time::timeout(FIT_QUEUE_WAIT, self.fit_workers.clone().acquire_owned()).await;
+        self.metrics.fits_waiting.dec();
+        let permit = permit
             .map_err(|_| ApiError::Busy(5))?
             .map_err(|err| anyhow::anyhow!("fit worker pool closed: {err}"))?;
-        Ok(FitWorker { permit })
+        Ok(FitWorker {
+            permit,
+            metrics: self.metrics.clone(),
+        })
     }
 
     /// Runs CPU-bound estimation off the async runtime, at most one job per fit worker; waits
@@ -93,6 +102,7 @@ fn return_freed_memory() {
 /// One of the bounded fit workers, held until its job is done.
 pub struct FitWorker {
     permit: tokio::sync::OwnedSemaphorePermit,
+    metrics: Arc<crate::metrics::Metrics>,
 }
 
 impl FitWorker {
@@ -101,10 +111,13 @@ impl FitWorker {
         self,
         job: impl FnOnce() -> T + Send + 'static,
     ) -> ApiResult<T> {
-        let permit = self.permit;
+        let (permit, metrics) = (self.permit, self.metrics);
+        metrics.fits_running.inc();
+        let running = metrics.clone();
         tokio::task::spawn_blocking(move || {
             let _permit = permit;
             let answer = job();
+            running.fits_running.dec();
             return_freed_memory();
             answer
         })

@@ -289,3 +289,11 @@ pub async fn list(
 pub async fn soft_delete(db: &SqlitePool, trace_id: i64, by: &str) -> DbResult<bool> {
     super::soft_delete(db, super::SoftDeleted::Trace, trace_id, by).await
 }
+
+/// Whether the raw bytes can be read (the readiness check of the blob store).
+pub async fn raw_store_readable(db: &SqlitePool) -> DbResult<()> {
+    sqlx::query("select count(*) from (select 1 from trace_raw limit 1)")
+        .execute(db)
+        .await?;
+    Ok(())
+}

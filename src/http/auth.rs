@@ -17,7 +17,7 @@ use crate::state::AppState;
 pub fn required_role(method: &Method, route: &str) -> Option<Role> {
     let route = route.strip_prefix("/api/v1").unwrap_or(route);
     match (method.as_str(), route) {
-        ("GET", "/health" | "/openapi.json") => None,
+        ("GET", "/health" | "/health/live" | "/health/ready" | "/openapi.json") => None,
         (_, "/tokens" | "/tokens/{token_id}") => Some(Role::Admin),
         ("POST", "/rigs" | "/rigs/{rig_id}/parasitic-calibration") => Some(Role::Admin),
         ("DELETE", _) => Some(Role::Admin),

@@ -32,6 +32,62 @@ pub async fn health(State(state): State<AppState>) -> ApiResult<Json<Health>> {
     }))
 }
 
+/// Liveness: the process answers (no dependency is checked).
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Live {
+    /// Always `live`.
+    pub status: String,
+}
+
+/// Liveness: answered by the process itself, for a supervisor's restart decision.
+#[utoipa::path(get, path = "/api/v1/health/live", tag = "service", security(()),
+    responses((status = 200, description = "The process answers", body = Live)))]
+pub async fn live() -> Json<Live> {
+    Json(Live {
+        status: "live".into(),
+    })
+}
+
+/// Readiness: the checks a load balancer routes on.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Ready {
+    /// `ready`.
+    pub status: String,
+    /// Each dependency checked, with `ok`.
+    pub checks: Vec<Check>,
+}
+
+/// One readiness check.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Check {
+    /// What was checked: `database`, `blob_store`.
+    pub name: String,
+    /// `ok`.
+    pub status: String,
+}
+
+/// Readiness: the database answers, and so does the blob store (raw traces; in the SQLite
+/// default they are in the database, so both checks read it). 503 with the failing check
+/// otherwise, so a load balancer sends no requests here.
+#[utoipa::path(get, path = "/api/v1/health/ready", tag = "service", security(()),
+    responses(
+        (status = 200, description = "Ready for requests", body = Ready),
+        (status = 503, description = "A dependency does not answer", body = crate::error::Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn ready(State(state): State<AppState>) -> ApiResult<Json<Ready>> {
+    crate::service::readiness(&state).await?;
+    Ok(Json(Ready {
+        status: "ready".into(),
+        checks: ["database", "blob_store"]
+            .into_iter()
+            .map(|name| Check {
+                name: name.into(),
+                status: "ok".into(),
+            })
+            .collect(),
+    }))
+}
+
 /// The OpenAPI document of this server (the same as `api/openapi.json`).
 #[utoipa::path(get, path = "/api/v1/openapi.json", tag = "service", security(()),
     responses((status = 200, description = "OpenAPI 3.1 document", content_type = "application/json")))]

@@ -104,6 +104,8 @@ pub fn created(location: String, body: impl serde::Serialize) -> axum::response:
 pub fn routes() -> (OpenApiRouter<AppState>, OpenApiRouter<AppState>) {
     let plain = OpenApiRouter::new()
         .routes(routes!(health::health))
+        .routes(routes!(health::live))
+        .routes(routes!(health::ready))
         .routes(routes!(health::openapi))
         .routes(routes!(tyres::list, tyres::create))
         .routes(routes!(tyres::get))

@@ -99,6 +99,7 @@ async fn fit_and_store_on(
         RigCalibration::Drum { .. } => db::rigs::current_parasitic(&state.db, &rig.rig_id).await?,
         _ => None,
     };
+    let started = std::time::Instant::now();
     let (outcome, rig, tyre) = worker
         .run(move || {
             let outcome = analysis::run(&FitInput {
@@ -111,6 +112,9 @@ async fn fit_and_store_on(
             (outcome, rig, tyre)
         })
         .await?;
+    state
+        .metrics
+        .fit(model.as_str(), started.elapsed().as_secs_f64());
     let outcome = outcome.map_err(refusal_error)?;
     let fit = db::fits::insert(
         &state.db,

@@ -34,6 +34,19 @@ pub fn page_size(limit: Option<u32>) -> ApiResult<u32> {
 }
 
 /// The database's engine version; asking for it proves the database answers.
+/// Whether the server can take requests: the database answers a query, and the blob store
+/// (the same SQLite file here) can be read.
+pub async fn readiness(state: &crate::state::AppState) -> ApiResult<()> {
+    crate::db::engine_version(&state.db)
+        .await
+        .map_err(|err| ApiError::NotReady(format!("database: {err}")))?;
+    crate::db::traces::raw_store_readable(&state.db)
+        .await
+        .map_err(|err| ApiError::NotReady(format!("blob store: {err}")))?;
+    Ok(())
+}
+
+/// The database engine's version, read by a query (the health check).
 pub async fn database_version(state: &crate::state::AppState) -> ApiResult<String> {
     crate::db::engine_version(&state.db)
         .await

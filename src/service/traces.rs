@@ -340,6 +340,10 @@ pub async fn ingest(
         samples = summary.sample_count,
         "trace stored"
     );
+    state
+        .metrics
+        .upload_bytes
+        .inc_by(u64::try_from(summary.raw_bytes).unwrap_or(0));
     let (fit, fit_problems) = match plan {
         Some((model, rig, tyre)) => {
             let traces = vec![FitTrace {

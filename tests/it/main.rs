@@ -19,6 +19,7 @@ mod layers;
 mod load;
 mod migrations;
 mod openapi;
+mod operating;
 mod parsers;
 mod pendulum;
 mod readme;

@@ -96,6 +96,18 @@ pub fn expected(f: &Fixture) -> Vec<Case> {
         case("GET", "/api/v1/health", Need::Public, p("/api/v1/health")),
         case(
             "GET",
+            "/api/v1/health/live",
+            Need::Public,
+            p("/api/v1/health/live"),
+        ),
+        case(
+            "GET",
+            "/api/v1/health/ready",
+            Need::Public,
+            p("/api/v1/health/ready"),
+        ),
+        case(
+            "GET",
             "/api/v1/openapi.json",
             Need::Public,
             p("/api/v1/openapi.json"),

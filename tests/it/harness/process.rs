@@ -31,6 +31,16 @@ pub async fn start_with_args(
     database: &std::path::Path,
     args: &[&str],
 ) -> ServerProcess {
+    start_with(binary, database, args, "warn").await
+}
+
+/// [`start`] with extra arguments and a log filter (`RUST_LOG`).
+pub async fn start_with(
+    binary: &str,
+    database: &std::path::Path,
+    args: &[&str],
+    log_filter: &str,
+) -> ServerProcess {
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .map(|a| a.port())
@@ -47,7 +57,7 @@ pub async fn start_with_args(
         .arg("--bind")
         .arg(format!("127.0.0.1:{port}"))
         .args(args)
-        .env("RUST_LOG", "warn")
+        .env("RUST_LOG", log_filter)
         .stdout(Stdio::null())
         .stderr(log)
         .kill_on_drop(true)
@@ -105,7 +115,7 @@ pub async fn start_with_args(
 }
 
 /// The file the server's stderr goes to.
-fn server_log(database: &std::path::Path) -> std::path::PathBuf {
+pub fn server_log(database: &std::path::Path) -> std::path::PathBuf {
     let mut name = database.as_os_str().to_owned();
     name.push(".server.log");
     name.into()
