@@ -108,7 +108,7 @@ async fn request_ids_metrics_and_health_for_operators() {
             .is_some_and(|t| t.starts_with("application/openmetrics-text"))
     );
     let text = metrics.text().await.expect("text");
-    let value = |series: &str| -> f64 {
+    let value = |series: &str| -> i64 {
         text.lines()
             .find(|l| l.starts_with(series))
             .and_then(|l| l.rsplit(' ').next())
@@ -117,20 +117,20 @@ async fn request_ids_metrics_and_health_for_operators() {
     };
     assert_eq!(
         value(r#"rrlab_http_requests_total{method="POST",route="/api/v1/traces",status="201"}"#),
-        1.0
+        1
     );
     assert_eq!(
         value(r#"rrlab_http_requests_total{method="POST",route="/api/v1/traces",status="422"}"#),
-        1.0
+        1
     );
     assert_eq!(
         value(r#"rrlab_fit_duration_seconds_count{model="pendulum"}"#),
-        1.0,
+        1,
         "the upload's default fit"
     );
-    assert_eq!(value("rrlab_upload_bytes_total"), csv.len() as f64);
-    assert_eq!(value("rrlab_fits_waiting"), 0.0);
-    assert!(value("rrlab_db_connections") >= 1.0);
+    assert_eq!(value("rrlab_upload_bytes_total"), csv.len() as i64);
+    assert_eq!(value("rrlab_fits_waiting"), 0);
+    assert!(value("rrlab_db_connections") >= 1);
     assert!(
         !text.contains("/api/v1/traces/1\""),
         "routes are templates, not paths with ids"
