@@ -67,6 +67,15 @@ impl IntoResponse for PageError {
 
 type PageResult = Result<Response, PageError>;
 
+/// What a refused form shows: the refusal's own words (a `Forbidden`'s detail names the role
+/// needed), not its one-word summary.
+fn refusal(err: &ApiError) -> String {
+    match err {
+        ApiError::Forbidden(detail) | ApiError::Unauthorized(detail) => detail.clone(),
+        other => other.to_string(),
+    }
+}
+
 /// The page routes (HTML).
 pub fn pages() -> Router<AppState> {
     Router::new()
@@ -185,7 +194,16 @@ async fn upload_submit(
 ) -> PageResult {
     let form = read_multipart(form, state.config.max_upload_bytes).await?;
     let (mut values, file) = (form.values, form.file);
-    session.check(&values, Role::Technician)?;
+    // A refused form (stale page, or a token whose role changed) comes back with its entries.
+    if let Err(PageError(err)) = session.check(&values, Role::Technician) {
+        let (tyres, rigs) = register(&state).await?;
+        let issue = Issue::general(refusal(&err));
+        return Ok((
+            err.status(),
+            pages::upload_form(&session.csrf, &tyres, &rigs, &values, &[issue]),
+        )
+            .into_response());
+    }
     values.retain(|(k, _)| k != "csrf");
     // "As the rig": the kind follows from the rig's, so the two cannot clash.
     if value(&values, "kind").is_none() {
@@ -272,7 +290,14 @@ async fn tyre_submit(
     State(state): State<AppState>,
     crate::extract::PageForm(values): crate::extract::PageForm,
 ) -> PageResult {
-    session.check(&values, Role::Technician)?;
+    if let Err(PageError(err)) = session.check(&values, Role::Technician) {
+        let issue = Issue::general(refusal(&err));
+        return Ok((
+            err.status(),
+            pages::tyre_form(&session.csrf, &values, &[issue]),
+        )
+            .into_response());
+    }
     let mut issues = Issues::new();
     let load_index = number::<i64>(&values, "load_index", &mut issues);
     let new = NewTyre {
@@ -311,7 +336,14 @@ async fn rig_submit(
     State(state): State<AppState>,
     crate::extract::PageForm(values): crate::extract::PageForm,
 ) -> PageResult {
-    session.check(&values, Role::Admin)?;
+    if let Err(PageError(err)) = session.check(&values, Role::Admin) {
+        let issue = Issue::general(refusal(&err));
+        return Ok((
+            err.status(),
+            pages::rig_form(&session.csrf, &values, &[issue]),
+        )
+            .into_response());
+    }
     let mut issues = Issues::new();
     let required = |name: &str, issues: &mut Issues| {
         let v = number::<f64>(&values, name, issues);

@@ -145,7 +145,7 @@ async fn result_submit(
             .into_response())
     };
     if let Err(super::PageError(err)) = session.check(&values, Role::Technician) {
-        return refuse(err.status(), &[Issue::general(err.to_string())]);
+        return refuse(err.status(), &[Issue::general(super::refusal(&err))]);
     }
     // The form's text becomes the API's JSON body, so both are read by the same checks.
     let mut body = Map::new();

@@ -160,7 +160,7 @@ async fn fit_submit(
                 &values,
                 true,
                 &[],
-                Some(&err.to_string()),
+                Some(&super::refusal(&err)),
             ),
         )
             .into_response());
@@ -583,7 +583,7 @@ async fn calibrate_submit(
     PageForm(values): PageForm,
 ) -> PageResult {
     if let Err(super::PageError(err)) = session.check(&values, Role::Admin) {
-        let issue = Issue::general(err.to_string());
+        let issue = Issue::general(super::refusal(&err));
         let page = rig_page_with(&session, &state, &rig_id, &values, &[issue]).await?;
         let (mut parts, body) = page.into_parts();
         parts.status = err.status();

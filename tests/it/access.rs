@@ -630,3 +630,53 @@ async fn a_browser_session_reads_the_api_with_its_role_but_cannot_write() {
         .expect("get");
     assert_eq!(stale.status(), 401);
 }
+
+/// A form the session's role may not send is answered 403 with the form again, its entries
+/// kept and the reason shown (it was a bare "403: forbidden" that lost them).
+#[tokio::test]
+async fn a_refused_form_keeps_its_entries() {
+    let app = TestApp::spawn().await;
+    let technician = app.token("technician", "bench tablet").await;
+    let cookie = session_cookie(&app, &technician).await;
+    let plain = reqwest::Client::new();
+    let upload_page = plain
+        .get(app.url("/upload"))
+        .header("cookie", cookie.clone())
+        .send()
+        .await
+        .expect("page")
+        .text()
+        .await
+        .expect("html");
+    let csrf = upload_page
+        .split("name=\"csrf\" value=\"")
+        .nth(1)
+        .and_then(|rest| rest.split('"').next())
+        .expect("the page's CSRF value")
+        .to_owned();
+    let refused = plain
+        .post(app.url("/rigs/new"))
+        .header("cookie", cookie)
+        .form(&[
+            ("csrf", csrf.as_str()),
+            ("rig_id", "DRUM-KEEP-ME"),
+            ("kind", "drum"),
+            ("drum_radius_m", "1.0"),
+            ("drum_inertia_kg_m2", "1000"),
+        ])
+        .send()
+        .await
+        .expect("post");
+    assert_eq!(refused.status(), 403);
+    let html = refused.text().await.expect("html");
+    assert!(
+        html.contains("value=\"DRUM-KEEP-ME\""),
+        "the entries are kept"
+    );
+    assert!(
+        html.contains("needs the admin role"),
+        "and the reason is shown"
+    );
+    let (status, _) = app.get_json("/api/v1/rigs/DRUM-KEEP-ME").await;
+    assert_eq!(status, 404, "nothing was stored");
+}
