@@ -15,6 +15,16 @@ use crate::harness::TestApp;
 use crate::harness::browser::{self, Browser};
 use rrlab::sim::pendulum::{PendulumSimConfig, simulate};
 
+/// Waits until the browser's URL satisfies `done` (a form post's redirect has landed): a
+/// selector that the form's own page also has cannot tell the two pages apart.
+async fn wait_for_url(browser: &Browser, what: &str, done: impl Fn(&str) -> bool) -> String {
+    crate::harness::wait_until(what, Duration::from_secs(30), || async {
+        let url = browser.current_url().await;
+        done(&url).then_some(url)
+    })
+    .await
+}
+
 /// The same-origin links of the page the browser shows.
 async fn links(browser: &Browser) -> Vec<String> {
     let found = browser
@@ -99,8 +109,7 @@ async fn a_new_lab_works_from_the_browser_alone() {
     browser.fill("#designation", "315/80R22.5 156/150L").await;
     browser.screenshot("01-new-tyre").await;
     browser.click("#new-tyre button[type=submit]").await;
-    browser.wait_for("h1", Duration::from_secs(10)).await;
-    assert!(browser.current_url().await.ends_with("/tyres/BT-1"));
+    wait_for_url(&browser, "the tyre's page", |u| u.ends_with("/tyres/BT-1")).await;
     assert_eq!(browser.text("h1").await, "Tyre BT-1");
 
     // A pendulum rig, through its form; a missing value is shown next to its field first.
@@ -275,12 +284,10 @@ async fn a_new_lab_works_from_the_browser_alone() {
                 .await;
         }
         browser.click("#upload button[type=submit]").await;
-        browser.wait_for("h1", Duration::from_secs(20)).await;
-        let url = browser.current_url().await;
-        assert!(
-            url.contains("/fits/") || url.contains("/traces/"),
-            "{stem}: landed on {url}"
-        );
+        wait_for_url(&browser, "the upload's fit or trace page", |u| {
+            u.contains("/fits/") || u.contains("/traces/")
+        })
+        .await;
     }
     let (_, listed) = app
         .get_json("/api/v1/traces?tyre_id=BT-1&kind=coastdown")
@@ -404,15 +411,20 @@ async fn a_new_lab_works_from_the_browser_alone() {
     browser
         .click(&format!("form[action='/tokens/{old_id}/revoke'] button"))
         .await;
-    browser.wait_for("#tokens", Duration::from_secs(10)).await;
-    let (_, tokens) = app.get_json("/api/v1/tokens").await;
-    assert!(
-        tokens
-            .as_array()
-            .and_then(|t| t.iter().find(|t| t["token_id"] == old_id))
-            .is_some_and(|t| !t["revoked_at"].is_null()),
-        "revoked from the page"
-    );
+    // The page is the same before and after the post: wait for the revocation itself.
+    crate::harness::wait_until(
+        "the token to be revoked from the page",
+        Duration::from_secs(10),
+        || async {
+            let (_, tokens) = app.get_json("/api/v1/tokens").await;
+            tokens
+                .as_array()
+                .and_then(|t| t.iter().find(|t| t["token_id"] == old_id))
+                .is_some_and(|t| !t["revoked_at"].is_null())
+                .then_some(())
+        },
+    )
+    .await;
     let reader = make_token("designer").await;
     browser.screenshot("10-tokens").await;
 
@@ -422,7 +434,10 @@ async fn a_new_lab_works_from_the_browser_alone() {
     browser.wait_for("#signin", Duration::from_secs(10)).await;
     browser.fill("#token", &reader).await;
     browser.click("#signin button[type=submit]").await;
-    browser.wait_for("h1", Duration::from_secs(10)).await;
+    wait_for_url(&browser, "the reader's start page", |u| {
+        !u.contains("/signin")
+    })
+    .await;
     browser.goto(&app.url("/upload")).await;
     assert_eq!(
         browser.count("#needs-role").await,
