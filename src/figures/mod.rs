@@ -13,13 +13,24 @@ use crate::estimate::report::{FitReport, ModelDetails};
 use crate::estimate::units::Cr;
 use crate::trace::{Trace, TraceKind};
 
-use plots::{CrCurve, ForceCurve, HistoryPoint, HistorySeries, SpeedRun, SwingPoint};
+use plots::{
+    CrCurve, ForceCurve, HistoryPoint, HistorySeries, ResidualRun, SpeedRun, Surface, SwingPoint,
+};
 
 /// The figures a fit page shows, by URL name.
 pub fn fit_figure_names(report: &FitReport) -> &'static [&'static str] {
     match report.details {
         ModelDetails::Pendulum(_) => &["trace", "apparent-cr", "residuals"],
-        ModelDetails::Coastdown(_) => &["speed", "force"],
+        ModelDetails::Coastdown(_) => &["speed", "force", "residuals"],
+    }
+}
+
+/// Whether figure `name` of the fit is drawn from the fit's traces (so it cannot be drawn
+/// once one of them is deleted) rather than from the report alone.
+pub fn figure_needs_traces(report: &FitReport, name: &str) -> bool {
+    match report.details {
+        ModelDetails::Pendulum(_) => name == "trace",
+        ModelDetails::Coastdown(_) => matches!(name, "speed" | "residuals"),
     }
 }
 
@@ -70,6 +81,9 @@ pub fn fit_figure(
         }
         (ModelDetails::Coastdown(details), "speed") => Some(coastdown_speed(details, traces)),
         (ModelDetails::Coastdown(details), "force") => Some(coastdown_force(details)),
+        (ModelDetails::Coastdown(details), "residuals") => {
+            Some(coastdown_residuals(details, traces))
+        }
         _ => None,
     }
 }
@@ -122,6 +136,40 @@ fn coastdown_speed(details: &CoastdownDetails, traces: &[Trace]) -> Result<Strin
     plots::coastdown_speed(&runs)
 }
 
+/// The speed residuals of every run, measured − fitted. A coast-down report stores only a
+/// summary per run (`rmse_speed_m_s`), not the residual of each sample, so they are computed
+/// here from the fit's traces and the report's fitted force model: the fitted speed is the
+/// one the speed figure draws ([`crate::estimate::curves::coastdown_speed`], the model
+/// integrated from the fitted run energy). σ of the ±2σ lines is the report's
+/// `speed_noise_m_s`, the speed noise the fit's own (energy-form) residuals show. The traces
+/// must be the fit's, in order (the caller checks that none was deleted).
+fn coastdown_residuals(details: &CoastdownDetails, traces: &[Trace]) -> Result<String, PlotError> {
+    let runs: Vec<ResidualRun> = traces
+        .iter()
+        .zip(&details.runs)
+        .map(|(trace, run)| {
+            let fitted =
+                crate::estimate::curves::coastdown_speed(&details.force_model, run, trace.time_s());
+            let t0 = trace.time_s().first().copied().unwrap_or(0.0);
+            // A run whose model gives no curve has no residuals (its fitted energy is not
+            // positive); `zip` stops at the shorter column.
+            let (time_s, residual_m_s) = trace
+                .time_s()
+                .iter()
+                .zip(trace.signal())
+                .zip(&fitted)
+                .map(|((t, v), f)| (t - t0, v - f))
+                .unzip();
+            ResidualRun {
+                label: format!("run {} ({:.0} N)", run.index + 1, run.load_n),
+                time_s,
+                residual_m_s,
+            }
+        })
+        .collect();
+    plots::coastdown_residuals(&runs, Some(details.speed_noise_m_s))
+}
+
 fn coastdown_force(details: &CoastdownDetails) -> Result<String, PlotError> {
     let curves: Vec<ForceCurve> = details
         .force_curves
@@ -162,6 +210,7 @@ pub fn history_figure(entries: &[HistoryEntry]) -> Result<String, PlotError> {
             Some(s) => s.points.push(point),
             None => series.push(HistorySeries {
                 label,
+                surface: Surface::of_method(&entry.method),
                 points: vec![point],
             }),
         }

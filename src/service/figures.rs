@@ -68,7 +68,7 @@ pub async fn of_fit(state: &AppState, fit_id: FitId, name: &str) -> ApiResult<St
             id: name.to_owned(),
         });
     }
-    if traces.len() < fit.trace_ids.len() && figure_needs_traces(&figure) {
+    if traces.len() < fit.trace_ids.len() && figures::figure_needs_traces(&fit.report, &figure) {
         // A trace of the fit was deleted: the figure cannot be drawn, and an empty 200 would
         // read as a drawing.
         return Err(ApiError::NotFound {
@@ -86,11 +86,6 @@ pub async fn of_fit(state: &AppState, fit_id: FitId, name: &str) -> ApiResult<St
         render(move || figures::fit_figure(&report, &traces, &figure).unwrap_or(Ok(String::new())))
             .await,
     )
-}
-
-/// The figures drawn from the samples rather than the report alone.
-fn figure_needs_traces(figure: &str) -> bool {
-    matches!(figure, "trace" | "speed")
 }
 
 /// A tyre's steady-state coefficient over time with 95 % intervals, with the history's

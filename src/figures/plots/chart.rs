@@ -30,11 +30,38 @@ pub(super) struct Spec<'a> {
     pub(super) y: Axis,
     /// A grey note at the top right (e.g. how many values were left out).
     pub(super) notes: Option<String>,
+    /// Lines of a grey subtitle under the title (e.g. that the series are not directly
+    /// comparable); each line must fit the width (≈ 100 characters).
+    pub(super) subtitle: Vec<String>,
     /// Nothing to draw: show "no data" instead of calling the drawing code.
     pub(super) empty: bool,
-    /// Where the legend goes; `None` for no legend.
-    pub(super) legend: Option<SeriesLabelPosition>,
+    /// How many entries the legend has (0: no legend). The legend goes in a band reserved for
+    /// it at the top of the plotting area, sized for this many rows: the y range is extended
+    /// over the band (without ticks or grid there), and data clipped to `y` never reaches it,
+    /// so the legend can never hide data. Every series drawn with a label counts one row.
+    pub(super) legend_rows: usize,
 }
+
+/// Pixels of the legend band for `rows` entries: plotters' legend box (rows × 1.25 line
+/// heights of the legend font, 8 px margins), its 5 px offset from the top of the plotting
+/// area, and a gap below it.
+pub(super) fn legend_band_px(rows: usize) -> f64 {
+    if rows == 0 {
+        return 0.0;
+    }
+    let line = LEGEND_SIZE / SF * 1.25;
+    let box_h = (rows as f64 - 1.0) * line + LEGEND_SIZE / SF + 2.0 * LEGEND_MARGIN_PX;
+    box_h + 5.0 + LEGEND_GAP_PX
+}
+
+/// The legend's inner margin, pixels.
+const LEGEND_MARGIN_PX: f64 = 8.0;
+/// Room between the legend box and the data below it, pixels.
+const LEGEND_GAP_PX: f64 = 8.0;
+/// Chart margins and the x label area (pixels), as [`draw_axes`] builds the chart.
+const MARGIN_TOP_PX: u32 = 4;
+const MARGIN_BOTTOM_PX: u32 = 8;
+const X_LABEL_AREA_PX: u32 = 46;
 
 /// Draw title, notes, frame, grid and labels, call `draw(chart, plot_width_px)` for the data,
 /// then the legend (if `spec.legend`; every series drawn must then have a label), and return
@@ -44,19 +71,25 @@ where
     F: FnOnce(&mut Chart<'_>, usize) -> Result<(), PlotError>,
 {
     let mut svg = String::new();
+    let rows = if spec.empty { 0 } else { spec.legend_rows };
     {
         let root =
             SVGBackend::with_string(&mut svg, (WIDTH_PX * SU, HEIGHT_PX * SU)).into_drawing_area();
         root.fill(&WHITE)?;
-        let body = draw_heading(&root, &spec)?;
-        let mut chart = draw_axes(&body, &spec)?;
+        let (body, body_top_px) = draw_heading(&root, &spec)?;
+        // The plotting area's height follows from the layout of `draw_axes`.
+        let plot_h = f64::from(HEIGHT_PX - body_top_px - MARGIN_TOP_PX - MARGIN_BOTTOM_PX)
+            - f64::from(X_LABEL_AREA_PX);
+        let band = legend_band_px(rows).min(0.6 * plot_h);
+        let y_top = spec.y.hi + (spec.y.hi - spec.y.lo) * band / (plot_h - band).max(1.0);
+        let mut chart = draw_axes(&body, &spec, y_top)?;
         if spec.empty {
             draw_no_data(&chart, &spec)?;
         } else {
             let plot_w = (chart.plotting_area().dim_in_pixel().0 / SU) as usize;
             draw(&mut chart, plot_w)?;
-            if let Some(position) = spec.legend {
-                draw_legend(&mut chart, position)?;
+            if rows > 0 {
+                draw_legend(&mut chart)?;
             }
         }
         root.present()?;
@@ -66,8 +99,9 @@ where
 
 type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
 
-/// The title and the note on `root`; returns the area below them.
-fn draw_heading<'a>(root: &Area<'a>, spec: &Spec<'_>) -> Result<Area<'a>, PlotError> {
+/// The title, the note and the subtitle on `root`; returns the area below them and its top
+/// in pixels.
+fn draw_heading<'a>(root: &Area<'a>, spec: &Spec<'_>) -> Result<(Area<'a>, u32), PlotError> {
     let title_font = FontDesc::new(FontFamily::SansSerif, TITLE_SIZE, FontStyle::Bold);
     root.draw(&Text::new(
         spec.title.to_string(),
@@ -86,13 +120,29 @@ fn draw_heading<'a>(root: &Area<'a>, spec: &Spec<'_>) -> Result<Area<'a>, PlotEr
                 .pos(Pos::new(HPos::Right, VPos::Top)),
         ))?;
     }
-    let body_top = if spec.notes.is_some() { 52 * S } else { 38 * S };
-    let (_, body) = root.split_vertically(body_top);
-    Ok(body)
+    let mut y = 34;
+    if spec.notes.is_some() {
+        y += 18;
+    }
+    for line in &spec.subtitle {
+        root.draw(&Text::new(
+            line.clone(),
+            (14 * S, y * S),
+            ("sans-serif", NOTE_SIZE)
+                .into_font()
+                .color(&NOTE)
+                .pos(Pos::new(HPos::Left, VPos::Top)),
+        ))?;
+        y += 16;
+    }
+    let body_top = y.max(38);
+    let (_, body) = root.split_vertically(body_top * S);
+    Ok((body, body_top as u32))
 }
 
-/// The frame, grid, ticks and axis descriptions on `body`.
-fn draw_axes<'a>(body: &Area<'a>, spec: &Spec<'_>) -> Result<Chart<'a>, PlotError> {
+/// The frame, grid, ticks and axis descriptions on `body`; the y axis runs up to `y_top`
+/// (above `spec.y.hi` by the legend band, which gets no ticks).
+fn draw_axes<'a>(body: &Area<'a>, spec: &Spec<'_>, y_top: f64) -> Result<Chart<'a>, PlotError> {
     let x_fmt = spec.x.formatter();
     let y_fmt = spec.y.formatter();
     let widest_y = spec
@@ -105,13 +155,13 @@ fn draw_axes<'a>(body: &Area<'a>, spec: &Spec<'_>) -> Result<Chart<'a>, PlotErro
     // ≈ 0.6 em per character of 12.5 px tick text, plus the rotated description.
     let y_area = (widest_y as f64 * 7.8 + 36.0).clamp(52.0, 160.0) as u32 * SU;
     let mut chart = ChartBuilder::on(body)
-        .margin_top(4 * SU)
+        .margin_top(MARGIN_TOP_PX * SU)
         .margin_right(22 * SU)
-        .margin_bottom(8 * SU)
+        .margin_bottom(MARGIN_BOTTOM_PX * SU)
         .margin_left(8 * SU)
-        .x_label_area_size(46 * SU)
+        .x_label_area_size(X_LABEL_AREA_PX * SU)
         .y_label_area_size(y_area)
-        .build_cartesian_2d(spec.x.range(), spec.y.range())?;
+        .build_cartesian_2d(spec.x.range(), spec.y.range_up_to(y_top))?;
     chart
         .configure_mesh()
         .x_desc(spec.x_desc)
@@ -141,13 +191,13 @@ fn draw_no_data(chart: &Chart<'_>, spec: &Spec<'_>) -> Result<(), PlotError> {
     Ok(())
 }
 
-/// The legend of every labelled series, on a mostly opaque box so that grid lines do not
-/// cross its text.
-fn draw_legend(chart: &mut Chart<'_>, position: SeriesLabelPosition) -> Result<(), PlotError> {
+/// The legend of every labelled series, in the band reserved for it at the top left of the
+/// plotting area, on a mostly opaque box.
+fn draw_legend(chart: &mut Chart<'_>) -> Result<(), PlotError> {
     chart
         .configure_series_labels()
-        .position(position)
-        .margin(8 * SU)
+        .position(SeriesLabelPosition::UpperLeft)
+        .margin(LEGEND_MARGIN_PX as u32 * SU)
         .legend_area_size(26 * SU)
         .background_style(WHITE.mix(0.88))
         .border_style(LEGEND_BORDER.stroke_width(SU))

@@ -76,6 +76,10 @@ pub fn coastdown_speed(runs: &[SpeedRun]) -> Result<String, PlotError> {
         let empty = data
             .iter()
             .all(|d| d.measured.is_empty() && d.fitted.is_empty());
+        let legend_rows = data
+            .iter()
+            .filter(|d| !(d.measured.is_empty() && d.fitted.is_empty()))
+            .count();
         if !empty {
             xr.add(0.0);
         }
@@ -86,8 +90,9 @@ pub fn coastdown_speed(runs: &[SpeedRun]) -> Result<String, PlotError> {
             x: Axis::linear(xr.padded_hi(0.03, 1.0), false),
             y: Axis::linear((y_lo, y_hi), false),
             notes,
+            subtitle: Vec::new(),
             empty,
-            legend: Some(SeriesLabelPosition::UpperRight),
+            legend_rows,
         };
         render(spec, |chart, plot_w| {
             for (i, run) in data.iter().enumerate() {
@@ -165,7 +170,9 @@ struct ForceData<'a> {
 }
 
 /// Coast-down resistance force vs speed (km/h), one line per curve with its 95 % confidence
-/// band shaded in the same colour.
+/// band shaded in a light tint of the same colour and edged by thin lines, and a legend entry
+/// for the bands that gives their half-widths in newtons: a band narrower than the line (a
+/// well-determined fit) is then still read off the figure, not lost under the line.
 pub fn coastdown_force(curves: &[ForceCurve]) -> Result<String, PlotError> {
     for c in curves {
         let series = format!("coast-down force, curve {:?}", c.label);
@@ -197,6 +204,12 @@ pub fn coastdown_force(curves: &[ForceCurve]) -> Result<String, PlotError> {
             xr.add(0.0);
             yr.add(0.0);
         }
+        let band_label = band_label(&data);
+        let legend_rows = data
+            .iter()
+            .filter(|d| !(d.line.is_empty() && d.band.is_empty()))
+            .count()
+            + usize::from(band_label.is_some());
         let spec = Spec {
             title: "Coast-down resistance force vs speed (shaded: 95 % confidence band)",
             x_desc: "speed v (km/h)",
@@ -204,12 +217,28 @@ pub fn coastdown_force(curves: &[ForceCurve]) -> Result<String, PlotError> {
             x: Axis::linear(xr.padded_hi(0.03, 10.0), false),
             y: Axis::linear(yr.padded_hi(0.1, 10.0), false),
             notes: skipped_note(skipped, "values"),
+            subtitle: Vec::new(),
             empty,
-            legend: Some(SeriesLabelPosition::UpperLeft),
+            legend_rows,
         };
         render(spec, |chart, plot_w| {
             for (i, curve) in data.iter().enumerate() {
+                draw_force_band(chart, curve, palette(i), plot_w)?;
+            }
+            for (i, curve) in data.iter().enumerate() {
                 draw_force_curve(chart, curve, palette(i), plot_w)?;
+            }
+            if let Some(label) = band_label {
+                // A legend-only series for the bands of every curve.
+                chart
+                    .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
+                    .label(label)
+                    .legend(|(x, y)| {
+                        Rectangle::new(
+                            [(x, y - 6 * S), (x + 20 * S, y + 6 * S)],
+                            BAND_GLYPH.filled(),
+                        )
+                    });
             }
             Ok(())
         })
@@ -242,8 +271,63 @@ fn force_data<'a>(c: &'a ForceCurve, skipped: &mut usize) -> ForceData<'a> {
     }
 }
 
-/// One curve: its band (thinned to one point per pixel column), its line, and a legend entry
-/// showing both. A single point is drawn as a dot, since a one-point line is invisible.
+/// The legend glyph of the bands: a neutral light grey, since each curve's band has its
+/// curve's tint.
+const BAND_GLYPH: RGBColor = RGBColor(0xCC, 0xCC, 0xCC);
+
+/// Opacity of a band's fill: light enough for the line and the other bands to show through,
+/// dark enough to be seen on white.
+const BAND_ALPHA: f64 = 0.25;
+
+/// The legend text of the bands, with the smallest and largest half-width over every curve;
+/// `None` when no curve has a band.
+fn band_label(data: &[ForceData<'_>]) -> Option<String> {
+    let mut half = Extent::default();
+    for d in data.iter().filter(|d| d.band.len() >= 2) {
+        for &(_, lo, hi) in &d.band {
+            half.add((hi - lo) / 2.0);
+        }
+    }
+    if half.is_empty() {
+        return None;
+    }
+    Some(format!(
+        "shaded: 95 % confidence band, ±{:.2} to ±{:.2} N",
+        half.lo, half.hi
+    ))
+}
+
+/// One curve's band (thinned to one point per pixel column): a light fill and thin edges.
+fn draw_force_band(
+    chart: &mut Chart<'_>,
+    curve: &ForceData<'_>,
+    c: RGBColor,
+    plot_w: usize,
+) -> Result<(), PlotError> {
+    let band = &curve.band;
+    if band.len() < 2 {
+        return Ok(());
+    }
+    let step = band.len().div_ceil(plot_w.max(1));
+    let thin: Vec<_> = band.iter().step_by(step.max(1)).copied().collect();
+    let upper: Vec<(f64, f64)> = thin.iter().map(|&(x, _, hi)| (x, hi)).collect();
+    let lower: Vec<(f64, f64)> = thin.iter().map(|&(x, lo, _)| (x, lo)).collect();
+    let mut poly = upper.clone();
+    poly.extend(lower.iter().rev());
+    chart.draw_series(std::iter::once(Polygon::new(
+        poly,
+        c.mix(BAND_ALPHA).filled(),
+    )))?;
+    chart.draw_series(
+        [upper, lower]
+            .into_iter()
+            .map(|edge| PathElement::new(edge, c.mix(0.6).stroke_width(SU))),
+    )?;
+    Ok(())
+}
+
+/// One curve: its line and a legend entry. A single point is drawn as a dot, since a
+/// one-point line is invisible.
 fn draw_force_curve(
     chart: &mut Chart<'_>,
     curve: &ForceData<'_>,
@@ -251,18 +335,9 @@ fn draw_force_curve(
     plot_w: usize,
 ) -> Result<(), PlotError> {
     let (x0, x1) = chart_x_range(chart);
-    let band = &curve.band;
-    if band.len() >= 2 {
-        let step = band.len().div_ceil(plot_w.max(1));
-        let thin: Vec<_> = band.iter().step_by(step.max(1)).copied().collect();
-        let mut poly: Vec<(f64, f64)> = thin.iter().map(|&(x, _, hi)| (x, hi)).collect();
-        poly.extend(thin.iter().rev().map(|&(x, lo, _)| (x, lo)));
-        chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.2).filled())))?;
-    }
-    if curve.line.is_empty() && band.is_empty() {
+    if curve.line.is_empty() && curve.band.is_empty() {
         return Ok(());
     }
-    let has_band = band.len() >= 2;
     let pts = minmax_decimate(&curve.line, x0, x1, plot_w.max(1));
     let single = pts.len() == 1;
     chart
@@ -272,10 +347,7 @@ fn draw_force_curve(
         )))?
         .label(curve.label)
         .legend(move |(x, y)| {
-            let a = if has_band { 0.2 } else { 0.0 };
-            EmptyElement::at((x, y))
-                + Rectangle::new([(0, -6 * S), (20 * S, 6 * S)], c.mix(a).filled())
-                + PathElement::new(vec![(0, 0), (20 * S, 0)], c.stroke_width(2 * SU))
+            PathElement::new(vec![(x, y), (x + 20 * S, y)], c.stroke_width(2 * SU))
         });
     if single {
         chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3 * S, c.filled())))?;

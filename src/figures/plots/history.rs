@@ -5,7 +5,7 @@ use plotters::prelude::*;
 use super::chart::{Chart, Spec, chart_x_range, guarded, render};
 use super::data::{Extent, minmax_decimate, plottable, skipped_note};
 use super::error::PlotError;
-use super::inputs::{HistoryPoint, HistorySeries};
+use super::inputs::{HistoryPoint, HistorySeries, Surface};
 use super::scale::Axis;
 use super::style::{S, SU, palette};
 use super::time_axis::{MAX_UNIX_S, MIN_UNIX_S};
@@ -13,18 +13,30 @@ use super::time_axis::{MAX_UNIX_S, MIN_UNIX_S};
 /// Seconds in a day.
 const DAY_S: f64 = 86_400.0;
 
-/// Steady-state coefficient (N/kN) ± its 95 % interval over time, one colour per method,
-/// with dates (UTC) on the x axis.
+/// The shortest time axis: runs seconds or milliseconds apart (uploads of one session) get
+/// ten minutes around them, so that the axis has minute ticks with the date rather than one
+/// second tick or none.
+const MIN_SPAN_S: f64 = 600.0;
+
+/// Steady-state coefficient (N/kN) ± its 95 % interval over time, one colour per method and
+/// one marker per [`Surface`], with dates (UTC) on the x axis. When the series lie on more
+/// than one surface, a subtitle says that their values are not directly comparable.
 pub fn history(series: &[HistorySeries]) -> Result<String, PlotError> {
     guarded(|| {
         let mut skipped = 0usize;
-        let data: Vec<(&str, Vec<HistoryPoint>)> = series
+        let data: Vec<(&str, Surface, Vec<HistoryPoint>)> = series
             .iter()
-            .map(|s| (s.label.as_str(), drawable(&s.points, &mut skipped)))
+            .map(|s| {
+                (
+                    s.label.as_str(),
+                    s.surface,
+                    drawable(&s.points, &mut skipped),
+                )
+            })
             .collect();
         let mut xr = Extent::default();
         let mut yr = Extent::default();
-        for p in data.iter().flat_map(|(_, pts)| pts) {
+        for p in data.iter().flat_map(|(_, _, pts)| pts) {
             xr.add(p.time_unix_s);
             yr.add(p.value_n_per_kn);
             if has_bar(p) {
@@ -32,15 +44,21 @@ pub fn history(series: &[HistorySeries]) -> Result<String, PlotError> {
                 yr.add(p.hi_n_per_kn);
             }
         }
-        let empty = data.iter().all(|(_, p)| p.is_empty());
-        let legend_rows = data.iter().filter(|(_, p)| !p.is_empty()).count();
-        // Head-room at the top for the legend so that it never hides a point.
+        let empty = data.iter().all(|(_, _, p)| p.is_empty());
+        let legend_rows = data.iter().filter(|(_, _, p)| !p.is_empty()).count();
         let (ylo, yhi) = yr.padded(0.08, 0.5);
-        let head = (legend_rows as f64 * 19.0 + 14.0) / 300.0;
-        let yhi = yhi + (yhi - ylo) * head.min(0.6);
         // A single time gets four days around it: a readable day axis, not a second's.
-        let (xlo, xhi) = xr.padded_abs(0.04, 4.0 * DAY_S);
+        let (mut xlo, mut xhi) = xr.padded_abs(0.04, 4.0 * DAY_S);
+        if xhi - xlo < MIN_SPAN_S {
+            let mid = xlo / 2.0 + xhi / 2.0;
+            (xlo, xhi) = (mid - MIN_SPAN_S / 2.0, mid + MIN_SPAN_S / 2.0);
+        }
         let (xlo, xhi) = (xlo.max(MIN_UNIX_S), xhi.min(MAX_UNIX_S));
+        let surfaces: Vec<Surface> = data
+            .iter()
+            .filter(|(_, _, p)| !p.is_empty())
+            .map(|&(_, s, _)| s)
+            .collect();
         let spec = Spec {
             title: "Steady-state rolling resistance over time (bars: 95 % interval)",
             x_desc: "date of run (UTC)",
@@ -48,19 +66,83 @@ pub fn history(series: &[HistorySeries]) -> Result<String, PlotError> {
             x: Axis::time(xlo, xhi),
             y: Axis::linear((ylo, yhi), false),
             notes: skipped_note(skipped, "results"),
+            subtitle: surface_note(&surfaces),
             empty,
-            legend: Some(SeriesLabelPosition::UpperRight),
+            legend_rows,
         };
         render(spec, |chart, _| {
-            for (i, (label, pts)) in data.iter().enumerate() {
+            for (i, (label, surface, pts)) in data.iter().enumerate() {
                 if !pts.is_empty() {
-                    draw_series(chart, label, pts, palette(i))?;
+                    draw_series(chart, label, *surface, pts, palette(i))?;
                 }
             }
             Ok(())
         })
     })
 }
+
+/// The subtitle of a chart whose series lie on more than one surface: what each surface is and
+/// that the values are not directly comparable; empty for one surface.
+fn surface_note(surfaces: &[Surface]) -> Vec<String> {
+    let mut present: Vec<Surface> = Vec::new();
+    for &s in surfaces {
+        if !present.contains(&s) {
+            present.push(s);
+        }
+    }
+    if present.len() < 2 {
+        return Vec::new();
+    }
+    let order = [Surface::Flat, Surface::Drum, Surface::Road, Surface::Other];
+    let parts: Vec<&str> = order
+        .iter()
+        .filter(|s| present.contains(s))
+        .map(|s| match s {
+            Surface::Flat => "● pendulum values are on a flat surface",
+            Surface::Drum => "■ drum values on the drum's curvature",
+            Surface::Road => "▲ vehicle values on a road",
+            Surface::Other => "◆ other results on their own rig",
+        })
+        .collect();
+    vec![
+        format!("{}:", parts.join(", ")),
+        "not directly comparable; the standards block converts them to one surface".to_string(),
+    ]
+}
+
+/// The marker of `surface` centred `dx` drawing units right of `(0, 0)`, 8 px across: a
+/// circle, or a square, triangle or diamond polygon. One element type for every surface (the
+/// part a surface does not use is transparent, which the SVG backend leaves out), so that a
+/// series' markers and its legend glyph are one plotters series.
+fn marker(
+    surface: Surface,
+    c: RGBColor,
+    dx: i32,
+) -> Composed<Circle<(i32, i32), i32>, Polygon<(i32, i32)>> {
+    let r = 4 * S;
+    let shape: Vec<(i32, i32)> = match surface {
+        Surface::Flat => Vec::new(),
+        Surface::Drum => vec![(-r, -r), (r, -r), (r, r), (-r, r)],
+        Surface::Road => vec![(0, -r - S), (r + S, r), (-r - S, r)],
+        Surface::Other => vec![(0, -r - S), (r + S, 0), (0, r + S), (-r - S, 0)],
+    };
+    let (circle, polygon) = if surface == Surface::Flat {
+        (c.filled(), TRANSPARENT.filled())
+    } else {
+        (TRANSPARENT.filled(), c.filled())
+    };
+    let shape = shape
+        .into_iter()
+        .map(|(x, y)| (x + dx, y))
+        .collect::<Vec<_>>();
+    (
+        Circle::new((dx, 0), r, circle),
+        Polygon::new(shape, polygon),
+    )
+}
+
+/// A marker's two parts.
+type Composed<A, B> = (A, B);
 
 /// The points with a time the axis can label and a plottable value, sorted by time; the others
 /// are counted in `skipped`.
@@ -82,11 +164,12 @@ fn has_bar(p: &HistoryPoint) -> bool {
     plottable(p.lo_n_per_kn) && plottable(p.hi_n_per_kn)
 }
 
-/// One method: interval bars, a pale line joining the results in time order, and a dot per
-/// result.
+/// One method: interval bars, a pale line joining the results in time order, and its
+/// surface's marker per result.
 fn draw_series(
     chart: &mut Chart<'_>,
     label: &str,
+    surface: Surface,
     pts: &[HistoryPoint],
     c: RGBColor,
 ) -> Result<(), PlotError> {
@@ -106,10 +189,10 @@ fn draw_series(
         )))?;
     }
     chart
-        .draw_series(
-            keep.iter()
-                .map(|p| Circle::new((p.time_unix_s, p.value_n_per_kn), 4 * S, c.filled())),
-        )?
+        .draw_series(keep.iter().map(|p| {
+            let (circle, polygon) = marker(surface, c, 0);
+            EmptyElement::at((p.time_unix_s, p.value_n_per_kn)) + circle + polygon
+        }))?
         .label(label)
         .legend(move |(x, y)| {
             EmptyElement::at((x, y))
@@ -117,7 +200,8 @@ fn draw_series(
                     vec![(10 * S, -7 * S), (10 * S, 7 * S)],
                     c.stroke_width(2 * SU),
                 )
-                + Circle::new((10 * S, 0), 4 * S, c.filled())
+                + marker(surface, c, 10 * S).0
+                + marker(surface, c, 10 * S).1
         });
     Ok(())
 }

@@ -44,6 +44,19 @@ pub struct SpeedRun {
     pub fitted_speed_m_s: Option<Vec<f64>>,
 }
 
+/// The speed residuals of one coast-down run for
+/// [`coastdown_residuals`](super::coastdown_residuals); `residual_m_s` has the length of
+/// `time_s`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResidualRun {
+    /// Legend text, e.g. `"run 1 (4000 N)"`.
+    pub label: String,
+    /// Sample times since the start of the run, in seconds.
+    pub time_s: Vec<f64>,
+    /// Measured minus fitted speed at each sample, in m/s (shown in km/h).
+    pub residual_m_s: Vec<f64>,
+}
+
 /// A fitted force-vs-speed curve of one coast-down run for
 /// [`coastdown_force`](super::coastdown_force). `force_n` has the length of `speed_m_s`; `lo_n`
 /// and `hi_n` (the pointwise 95 % confidence band) have that length too, or are both empty for
@@ -75,12 +88,42 @@ pub struct HistoryPoint {
     pub hi_n_per_kn: f64,
 }
 
+/// What a history series' values were measured on. Rolling resistance on a flat surface, on
+/// a drum's curvature and on a road differ for the same tyre, so [`history`](super::history)
+/// draws each surface with its own marker and says so when a chart mixes them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Surface {
+    /// A flat surface (the rolling pendulum): circles.
+    Flat,
+    /// A test drum: squares.
+    Drum,
+    /// A road (vehicle coast-down): triangles.
+    Road,
+    /// Not known (an external result of another method): diamonds.
+    Other,
+}
+
+impl Surface {
+    /// The surface of a stored method name (`pendulum`, `drum_coastdown`, `vehicle_coastdown`;
+    /// anything else is [`Surface::Other`]).
+    pub fn of_method(method: &str) -> Surface {
+        match method {
+            "pendulum" => Surface::Flat,
+            "drum_coastdown" => Surface::Drum,
+            "vehicle_coastdown" => Surface::Road,
+            _ => Surface::Other,
+        }
+    }
+}
+
 /// The history of one method (pendulum, drum, vehicle, external, …) for
 /// [`history`](super::history).
 #[derive(Debug, Clone, PartialEq)]
 pub struct HistorySeries {
     /// Legend text: the method, e.g. `"pendulum"`.
     pub label: String,
+    /// What the values were measured on (sets the marker).
+    pub surface: Surface,
     /// Results, in any order.
     pub points: Vec<HistoryPoint>,
 }

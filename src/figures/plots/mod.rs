@@ -45,9 +45,11 @@ mod tests;
 pub use coastdown::{coastdown_force, coastdown_speed};
 pub use error::PlotError;
 pub use history::history;
-pub use inputs::{CrCurve, ForceCurve, HistoryPoint, HistorySeries, SpeedRun, SwingPoint};
+pub use inputs::{
+    CrCurve, ForceCurve, HistoryPoint, HistorySeries, ResidualRun, SpeedRun, Surface, SwingPoint,
+};
 pub use pendulum::{pendulum_apparent_cr, pendulum_trace};
-pub use residuals::residuals;
+pub use residuals::{coastdown_residuals, residuals};
 
 /// Width of every plot in pixels (the SVG also carries a `viewBox`, so it scales).
 pub const WIDTH_PX: u32 = 720;

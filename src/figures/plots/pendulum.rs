@@ -57,8 +57,9 @@ pub fn pendulum_trace(
             x: Axis::linear(xr.padded(0.0, 1.0), false),
             y: Axis::linear(yr.padded(0.08, 0.1), false),
             notes: skipped_note(skipped, "values"),
+            subtitle: Vec::new(),
             empty: n_trace == 0 && tps.is_empty(),
-            legend: Some(SeriesLabelPosition::UpperRight),
+            legend_rows: usize::from(n_trace > 0) + usize::from(!tps.is_empty()),
         };
         render(spec, |chart, plot_w| {
             let (x0, x1) = chart_x_range(chart);
@@ -99,8 +100,9 @@ pub fn pendulum_apparent_cr(
             x: Axis::linear((0.0, layout.x_hi), false),
             y: Axis::linear(layout.y_range, false),
             notes: skipped_note(layout.skipped, "swings"),
+            subtitle: Vec::new(),
             empty: layout.pts.is_empty() && layout.curve.is_empty(),
-            legend: Some(SeriesLabelPosition::UpperRight),
+            legend_rows: layout.legend_rows(),
         };
         let (y0, y1) = (spec.y.lo, spec.y.hi);
         render(spec, |chart, _| layout.draw(chart, y0, y1))
@@ -175,6 +177,14 @@ impl CrLayout {
             x_hi,
             y_range,
         }
+    }
+
+    /// The entries [`CrLayout::draw`] puts in the legend.
+    fn legend_rows(&self) -> usize {
+        usize::from(!self.band.is_empty())
+            + usize::from(self.fit.is_some() && !self.curve.is_empty())
+            + usize::from(!self.pts.is_empty())
+            + usize::from(self.l_cp.is_some())
     }
 
     /// Everything, back to front, clipped to `[y0, y1]`.

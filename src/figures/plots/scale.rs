@@ -3,7 +3,7 @@
 
 use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint, Ranged};
 
-use super::time_axis::{TimeStep, time_label, time_ticks};
+use super::time_axis::{TimeStep, time_label, widened_time_range};
 
 /// How tick values are written.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,10 +47,11 @@ impl Axis {
         }
     }
 
-    /// A time axis over `[lo, hi]` unix seconds with calendar-aligned ticks (UTC).
+    /// A time axis over `[lo, hi]` unix seconds with calendar-aligned ticks (UTC), widened
+    /// about its middle where needed so that it carries at least three labelled ticks.
     pub(super) fn time(lo: f64, hi: f64) -> Axis {
         let (lo, hi) = sane_range(lo, hi);
-        let (step, ticks) = time_ticks(lo, hi);
+        let (lo, hi, step, ticks) = widened_time_range(lo, hi);
         Axis {
             lo,
             hi,
@@ -98,6 +99,21 @@ impl Axis {
         TickRange {
             lo: self.lo,
             hi: self.hi,
+            ticks: self.ticks.clone(),
+        }
+    }
+
+    /// The axis as a plotters coordinate that runs on to `top` (when above `hi`) with no
+    /// ticks past `hi`: room reserved above the data, e.g. for the legend.
+    pub(super) fn range_up_to(&self, top: f64) -> TickRange {
+        let hi = if top.is_finite() && top > self.hi {
+            top
+        } else {
+            self.hi
+        };
+        TickRange {
+            lo: self.lo,
+            hi,
             ticks: self.ticks.clone(),
         }
     }

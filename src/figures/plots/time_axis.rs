@@ -147,6 +147,31 @@ pub(super) fn time_ticks(lo: f64, hi: f64) -> (TimeStep, Vec<f64>) {
     (step, ticks)
 }
 
+/// The fewest labelled ticks a time axis gets from [`widened_time_range`].
+pub(super) const MIN_TICKS: usize = 3;
+
+/// `[lo, hi]` widened about its middle (by half again at a time) until [`time_ticks`] gives it
+/// at least [`MIN_TICKS`] ticks, with those ticks. The step is the finest with at most
+/// [`MAX_STEPS`] steps, so a span just past a step's threshold can hold fewer than two of the
+/// new, coarser steps; widening the span by ≤ 1.5 × at a time cannot jump past the spans that
+/// hold three to six of them, so the loop ends after a few rounds (bounded all the same).
+/// Times are kept within [`MIN_UNIX_S`], [`MAX_UNIX_S`].
+pub(super) fn widened_time_range(lo: f64, hi: f64) -> (f64, f64, TimeStep, Vec<f64>) {
+    let (mut lo, mut hi) = (lo, hi);
+    for _ in 0..200 {
+        let (step, ticks) = time_ticks(lo, hi);
+        let at_limits = lo <= MIN_UNIX_S && hi >= MAX_UNIX_S;
+        if ticks.len() >= MIN_TICKS || at_limits || !(hi - lo).is_finite() || hi <= lo {
+            return (lo, hi, step, ticks);
+        }
+        let (mid, half) = (lo / 2.0 + hi / 2.0, (hi - lo) * 0.75);
+        lo = (mid - half).max(MIN_UNIX_S);
+        hi = (mid + half).min(MAX_UNIX_S);
+    }
+    let (step, ticks) = time_ticks(lo, hi);
+    (lo, hi, step, ticks)
+}
+
 /// The tick times of `step` from the last one at or before `lo` on, in order.
 fn candidates(step: TimeStep, lo: f64) -> Box<dyn Iterator<Item = Timestamp>> {
     let Ok(lo) = Timestamp::from_second(lo.floor() as i64) else {
@@ -356,6 +381,61 @@ mod tests {
             ["1960", "1980", "2000", "2020"]
         );
         assert_eq!(time_label(-1.0, TimeStep::Day), "1969-12-31");
+    }
+
+    /// At any span, from a second to five millennia, the widened axis has at least three
+    /// labelled ticks, no more than eight, inside it; spans within a day read as times of day.
+    #[test]
+    fn widened_axes_have_three_ticks_at_every_span() {
+        let lo = at("2026-12-14T09:12:05Z");
+        let mut span = 0.25;
+        while span < 5_000.0 * 365.0 * 86_400.0 {
+            let (a, b, step, ticks) = widened_time_range(lo, lo + span);
+            assert!(a <= lo && b >= lo + span, "{span} s: [{a}, {b}]");
+            assert!(
+                (MIN_TICKS..=8).contains(&ticks.len()),
+                "{span} s: {step:?} {ticks:?}"
+            );
+            assert!(ticks.iter().all(|t| (a..=b).contains(t)));
+            let labels: Vec<String> = ticks.iter().map(|&t| time_label(t, step)).collect();
+            assert!(labels.iter().all(|l| !l.is_empty()), "{labels:?}");
+            if b - a <= 86_400.0 {
+                assert!(
+                    labels.iter().all(|l| l.contains(':')),
+                    "{span} s: {labels:?}"
+                );
+            }
+            // Distinct labels: no two ticks read the same.
+            let mut unique = labels.clone();
+            unique.dedup();
+            assert_eq!(unique, labels, "{span} s");
+            span *= 1.37;
+        }
+        // Ten minutes (the history chart's shortest axis): minute ticks with the date.
+        let (_, _, step, ticks) = widened_time_range(lo - 300.0, lo + 300.0);
+        let labels: Vec<String> = ticks.iter().map(|&t| time_label(t, step)).collect();
+        assert_eq!(
+            labels,
+            [
+                "12-14 09:08",
+                "12-14 09:10",
+                "12-14 09:12",
+                "12-14 09:14",
+                "12-14 09:16"
+            ]
+        );
+        // One day: hours. Years: years.
+        let (_, _, step, ticks) =
+            widened_time_range(at("2026-12-14T00:00:00Z"), at("2026-12-15T00:00:00Z"));
+        assert_eq!(step, TimeStep::Hours(6));
+        assert_eq!(ticks.len(), 5);
+        let (_, _, step, _) =
+            widened_time_range(at("2010-01-01T00:00:00Z"), at("2026-01-01T00:00:00Z"));
+        assert!(matches!(step, TimeStep::Years(_)));
+        // Near the end of the calendar the range stays within it.
+        let (a, b, _, ticks) = widened_time_range(MAX_UNIX_S - 0.5, MAX_UNIX_S);
+        assert!(b <= MAX_UNIX_S && a >= MIN_UNIX_S);
+        assert!(ticks.len() >= MIN_TICKS, "{ticks:?}");
     }
 
     #[test]

@@ -96,6 +96,60 @@ fn check_numbers(name: &str, tag: &str) {
     }
 }
 
+/// The value of attribute `key` in one tag's text (`x="…"`), as a number.
+fn attr(tag: &str, key: &str) -> Option<f64> {
+    let start = tag.find(&format!(" {key}=\""))? + key.len() + 3;
+    tag[start..].split('"').next()?.parse().ok()
+}
+
+/// The tags `<name …>` of `svg` (the text between `<name ` and `>`).
+fn tags<'a>(svg: &'a str, name: &str) -> Vec<&'a str> {
+    svg.split(&format!("<{name} "))
+        .skip(1)
+        .map(|s| &s[..s.find('>').unwrap_or(s.len())])
+        .collect()
+}
+
+/// The legend box `(top, bottom)` in drawing units: the rectangle with the legend's border
+/// colour.
+fn legend_box(svg: &str) -> Option<(f64, f64)> {
+    let tag = tags(svg, "rect")
+        .into_iter()
+        .find(|t| t.contains("\"#AAAAAA\""))?;
+    let (y, h) = (attr(tag, "y")?, attr(tag, "height")?);
+    Some((y, y + h))
+}
+
+/// The `points` of a `<polygon>` or `<polyline>` tag.
+fn points(tag: &str) -> Vec<(f64, f64)> {
+    let Some(start) = tag.find("points=\"") else {
+        return Vec::new();
+    };
+    tag[start + 8..]
+        .split('"')
+        .next()
+        .unwrap_or_default()
+        .split_whitespace()
+        .filter_map(|p| {
+            let (x, y) = p.split_once(',')?;
+            Some((x.parse().ok()?, y.parse().ok()?))
+        })
+        .collect()
+}
+
+/// The area a polygon encloses (shoelace formula), in square drawing units.
+fn polygon_area(pts: &[(f64, f64)]) -> f64 {
+    let n = pts.len();
+    (0..n)
+        .map(|i| {
+            let (a, b) = (pts[i], pts[(i + 1) % n]);
+            a.0 * b.1 - b.0 * a.1
+        })
+        .sum::<f64>()
+        .abs()
+        / 2.0
+}
+
 /// The texts of the `<text>` elements of `svg`, in order.
 fn texts(svg: &str) -> Vec<&str> {
     svg.split("<text")
@@ -235,6 +289,7 @@ fn history_series() -> Vec<HistorySeries> {
     .enumerate()
     .map(|(j, &(label, base, half))| HistorySeries {
         label: label.into(),
+        surface: [Surface::Flat, Surface::Drum, Surface::Other][j],
         points: (0..9)
             .map(|i| {
                 let v = base + 0.1 * rng.next() + 0.01 * i as f64;
@@ -254,6 +309,7 @@ fn history_series() -> Vec<HistorySeries> {
 fn series_at(label: &str, times: &[f64]) -> HistorySeries {
     HistorySeries {
         label: label.into(),
+        surface: Surface::Flat,
         points: times
             .iter()
             .enumerate()

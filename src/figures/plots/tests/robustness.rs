@@ -136,12 +136,14 @@ fn degenerate_history_inputs_do_not_panic() {
         };
         let hs = HistorySeries {
             label: "h".into(),
+            surface: Surface::Flat,
             points: points(1.0, None),
         };
         check(history(std::slice::from_ref(&hs)), "history", pts);
         // Scaled past year 9999: skipped, not wrapped round.
         let hs2 = HistorySeries {
             label: "h2".into(),
+            surface: Surface::Drum,
             points: points(1e9, Some(1.0)),
         };
         check(history(&[hs, hs2]), "history 2", pts);
@@ -175,6 +177,7 @@ fn many_markers_are_reduced() {
     assert!(svg.len() < 300_000, "{}", svg.len());
     let hs = HistorySeries {
         label: "many".into(),
+        surface: Surface::Flat,
         points: (0..100_000)
             .map(|i| HistoryPoint {
                 time_unix_s: 1.6e9 + i as f64 * 600.0,
@@ -197,6 +200,7 @@ fn user_text_is_escaped() {
     assert!(svg.contains("&lt;script&gt;"));
     let hs = HistorySeries {
         label: "a\"<b>'&".into(),
+        surface: Surface::Other,
         points: history_series().remove(0).points,
     };
     let svg = history(&[hs]).unwrap();
