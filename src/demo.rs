@@ -133,10 +133,53 @@ pub async fn seed(state: &Target) -> anyhow::Result<()> {
         }
     }
     seed_drum(state).await?;
+    spread_run_times(state).await?;
     tracing::info!(
         tyres = TYRES.len(),
         "demo: seeded simulated tyres, a pendulum rig, a drum and their runs"
     );
+    Ok(())
+}
+
+/// Minutes between two demo runs in their stored times.
+const RUN_SPACING_MIN: f64 = 20.0;
+
+/// Spreads the demo's runs over distinct times, [`RUN_SPACING_MIN`] apart in upload order and
+/// ending now, so that a tyre's "over time" chart has a point per run rather than one stack.
+///
+/// A fit's measured time is its traces' latest upload time, and the API has no way to give a
+/// trace a measurement time of its own: the demo therefore rewrites the upload times of the
+/// rows it has just seeded (its traces, `operator = 'demo'`) and its fits' measured times,
+/// directly in the database, after everything went through the router. Spreading them over
+/// days or weeks would need a measurement time on the upload (see the report on this branch);
+/// until then the runs look like one bench session, which upload times can honestly be.
+async fn spread_run_times(state: &Target) -> anyhow::Result<()> {
+    let ids: Vec<i64> =
+        sqlx::query_scalar("select trace_id from trace where operator = 'demo' order by trace_id")
+            .fetch_all(&state.db)
+            .await?;
+    let now = crate::timestamp::Timestamp::now().unix_seconds();
+    let mut tx = state.db.begin().await?;
+    for (k, id) in ids.iter().enumerate() {
+        let back_s = (ids.len() - 1 - k) as f64 * RUN_SPACING_MIN * 60.0;
+        let at = crate::timestamp::Timestamp::from_unix_seconds(now - back_s)
+            .ok_or_else(|| anyhow::anyhow!("demo: no time {back_s} s before now"))?;
+        sqlx::query("update trace set uploaded_at = ? where trace_id = ?")
+            .bind(at)
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+    }
+    // As the fit service sets it: the latest upload time of the fit's traces.
+    sqlx::query(
+        "update fit set measured_at = (select max(t.uploaded_at) from fit_trace ft \
+         join trace t on t.trace_id = ft.trace_id where ft.fit_id = fit.fit_id) \
+         where fit_id in (select ft.fit_id from fit_trace ft join trace t \
+         on t.trace_id = ft.trace_id where t.operator = 'demo')",
+    )
+    .execute(&mut *tx)
+    .await?;
+    tx.commit().await?;
     Ok(())
 }
 
@@ -179,4 +222,97 @@ async fn seed_drum(state: &Target) -> anyhow::Result<()> {
         serde_json::json!({"trace_ids": [ids[3]]}),
     )
     .await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The demo's runs get distinct times, 20 minutes apart, and its first tyre's chart draws
+    /// a marker per run (not one stack) on an axis with times of day.
+    #[tokio::test(flavor = "multi_thread")]
+    async fn demo_runs_are_spread_over_distinct_times() {
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        let config = crate::config::Config::for_database(dir.path().join("demo.db"));
+        let db = crate::db::open(&config).await.expect("a database");
+        let state = AppState::new(db.clone(), config);
+        let target = Target {
+            router: crate::app::router(state.clone()),
+            state,
+        };
+        seed(&target).await.expect("seeded");
+        let times: Vec<String> =
+            sqlx::query_scalar("select uploaded_at from trace order by trace_id")
+                .fetch_all(&db)
+                .await
+                .expect("times");
+        assert_eq!(times.len(), 13);
+        let secs: Vec<f64> = times
+            .iter()
+            .map(|t| {
+                crate::timestamp::Timestamp::parse(t)
+                    .expect("a stored time")
+                    .unix_seconds()
+            })
+            .collect();
+        for w in secs.windows(2) {
+            assert!((w[1] - w[0] - 1200.0).abs() < 1e-6, "{times:?}");
+        }
+        // Every fit is measured at its latest trace's time: 13 distinct times for 14 fits
+        // (the joint drum fit shares its last run's).
+        let fits: Vec<String> =
+            sqlx::query_scalar("select distinct measured_at from fit order by measured_at")
+                .fetch_all(&db)
+                .await
+                .expect("fit times");
+        assert_eq!(fits, times);
+        let entries = crate::db::history::entries(
+            &db,
+            TYRES[0].0,
+            &crate::db::history::HistoryFilter::default(),
+            None,
+            0,
+        )
+        .await
+        .expect("history");
+        let svg = crate::figures::history_figure(&entries).expect("a chart");
+        // Three pendulum runs (circles), four drum runs and their joint fit (squares), each
+        // with its legend glyph: the markers are at distinct x.
+        let xs: std::collections::BTreeSet<&str> = svg
+            .split("<circle ")
+            .skip(1)
+            .filter_map(|c| c.split("cx=\"").nth(1)?.split('"').next())
+            .collect();
+        assert!(xs.len() >= 3 + 1, "{xs:?}");
+        assert!(svg.contains("not directly comparable"));
+        if let Ok(dir) = std::env::var("RRLAB_FIGURE_DIR") {
+            std::fs::write(format!("{dir}/history.svg"), &svg).expect("written");
+        }
+        // The joint drum fit has a residuals figure at its own URL, drawn from its traces.
+        let joint: i64 =
+            sqlx::query_scalar("select fit_id from fit_trace group by fit_id having count(*) = 4")
+                .fetch_one(&db)
+                .await
+                .expect("the joint fit");
+        let fit_id = crate::ids::FitId::parse(&joint.to_string()).expect("an id");
+        for name in ["residuals.svg", "force.svg", "speed.svg"] {
+            let svg = crate::service::figures::of_fit(&target.state, fit_id, name)
+                .await
+                .expect("a figure");
+            if let Ok(dir) = std::env::var("RRLAB_FIGURE_DIR") {
+                std::fs::write(format!("{dir}/{name}"), &svg).expect("written");
+            }
+            if name == "residuals.svg" {
+                for text in [
+                    "Coast-down speed residuals (measured − fitted) vs time",
+                    "run 1 (",
+                    "run 4 (",
+                    "(σ: the fit&apos;s speed noise)",
+                ] {
+                    assert!(svg.contains(text), "{text}");
+                }
+                assert!(svg.matches("<circle").count() > 4 * 50);
+            }
+        }
+    }
 }

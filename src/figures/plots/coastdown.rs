@@ -204,7 +204,7 @@ pub fn coastdown_force(curves: &[ForceCurve]) -> Result<String, PlotError> {
             xr.add(0.0);
             yr.add(0.0);
         }
-        let band_label = band_label(&data);
+        let band_label = band_label(&data, (yr.hi.max(0.0) - yr.lo.min(0.0)).max(1e-9));
         let legend_rows = data
             .iter()
             .filter(|d| !(d.line.is_empty() && d.band.is_empty()))
@@ -279,9 +279,13 @@ const BAND_GLYPH: RGBColor = RGBColor(0xCC, 0xCC, 0xCC);
 /// dark enough to be seen on white.
 const BAND_ALPHA: f64 = 0.25;
 
-/// The legend text of the bands, with the smallest and largest half-width over every curve;
-/// `None` when no curve has a band.
-fn band_label(data: &[ForceData<'_>]) -> Option<String> {
+/// Nominal height of the plotting area, pixels: enough to tell a band thinner than the line.
+const NOMINAL_PLOT_H_PX: f64 = 300.0;
+
+/// The legend text of the bands, with the smallest and largest half-width over every curve
+/// (two significant digits), and a warning when even the widest band is narrower than the
+/// 2-px line on a y axis spanning `y_span_n` newtons; `None` when no curve has a band.
+fn band_label(data: &[ForceData<'_>], y_span_n: f64) -> Option<String> {
     let mut half = Extent::default();
     for d in data.iter().filter(|d| d.band.len() >= 2) {
         for &(_, lo, hi) in &d.band {
@@ -291,10 +295,27 @@ fn band_label(data: &[ForceData<'_>]) -> Option<String> {
     if half.is_empty() {
         return None;
     }
+    let widest_px = 2.0 * half.hi / y_span_n * NOMINAL_PLOT_H_PX;
+    let thin = if widest_px < 2.0 {
+        ": narrower than the line"
+    } else {
+        ""
+    };
     Some(format!(
-        "shaded: 95 % confidence band, ±{:.2} to ±{:.2} N",
-        half.lo, half.hi
+        "shaded: 95 % confidence band, ±{} to ±{} N{thin}",
+        two_digits(half.lo),
+        two_digits(half.hi)
     ))
+}
+
+/// `v` with two significant digits (at least two decimals, at most six).
+fn two_digits(v: f64) -> String {
+    let decimals = if v > 0.0 && v.is_finite() {
+        (1.0 - v.log10().floor()).clamp(2.0, 6.0) as usize
+    } else {
+        2
+    };
+    format!("{v:.decimals$}")
 }
 
 /// One curve's band (thinned to one point per pixel column): a light fill and thin edges.

@@ -220,6 +220,21 @@ fn coastdown_force_band_is_visible_with_a_legend_entry() {
     let svg = coastdown_force(&bare).unwrap();
     assert!(!svg.contains("confidence band, ±"));
     assert_eq!(count(&svg, "<polygon"), 0);
+    // A well-determined fit: bands of hundredths of a newton on a 300 N axis are drawn all
+    // the same, and the legend says they are thinner than the line.
+    let mut tight = force_curves();
+    for c in &mut tight {
+        for (i, f) in c.force_n.iter().enumerate() {
+            c.lo_n[i] = f - 0.002 - 0.0005 * i as f64;
+            c.hi_n[i] = f + 0.002 + 0.0005 * i as f64;
+        }
+    }
+    let svg = coastdown_force(&tight).unwrap();
+    assert_svg(
+        &svg,
+        &["shaded: 95 % confidence band, ±0.0020 to ±0.032 N: narrower than the line"],
+    );
+    assert_eq!(count(&svg, "<polygon"), 3);
 }
 
 /// Every legend sits in a band reserved for it at the top of the plotting area: every mark
