@@ -283,7 +283,8 @@ mod tests {
             .skip(1)
             .filter_map(|c| c.split("cx=\"").nth(1)?.split('"').next())
             .collect();
-        assert!(xs.len() >= 3 + 1, "{xs:?}");
+        // Three pendulum runs and the legend's circle.
+        assert!(xs.len() >= 4, "{xs:?}");
         assert!(svg.contains("not directly comparable"));
         if let Ok(dir) = std::env::var("RRLAB_FIGURE_DIR") {
             std::fs::write(format!("{dir}/history.svg"), &svg).expect("written");

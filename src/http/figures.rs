@@ -19,7 +19,7 @@ fn svg(svg: String) -> Response {
 /// A figure of a fit as SVG.
 #[utoipa::path(get, path = "/api/v1/fits/{fit_id}/plots/{name}", tag = "figures",
     params(("fit_id" = i64, Path, description = "Fit identifier"),
-           ("name" = String, Path, description = "pendulum: `trace.svg`, `apparent-cr.svg`, `residuals.svg`; coast-down: `speed.svg`, `force.svg`")),
+           ("name" = String, Path, description = "pendulum: `trace.svg`, `apparent-cr.svg`, `residuals.svg`; coast-down: `speed.svg`, `force.svg`, `residuals.svg`")),
     responses(
         (status = 200, description = "The figure", content_type = "image/svg+xml", body = String),
         (status = 404, description = "No such fit or figure", body = Problem, content_type = "application/problem+json"),

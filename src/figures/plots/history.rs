@@ -81,6 +81,9 @@ pub fn history(series: &[HistorySeries]) -> Result<String, PlotError> {
     })
 }
 
+/// Characters of grey note text that fit one line of the chart's width.
+const NOTE_LINE_CHARS: usize = 96;
+
 /// The subtitle of a chart whose series lie on more than one surface: what each surface is and
 /// that the values are not directly comparable; empty for one surface.
 fn surface_note(surfaces: &[Surface]) -> Vec<String> {
@@ -104,21 +107,40 @@ fn surface_note(surfaces: &[Surface]) -> Vec<String> {
             Surface::Other => "◆ other results on their own rig",
         })
         .collect();
-    vec![
-        format!("{}:", parts.join(", ")),
-        "not directly comparable; the standards block converts them to one surface".to_string(),
-    ]
+    // Whole phrases per line, as many as fit the width (≈ 100 characters of note text).
+    let last = parts.len() - 1;
+    let phrases = parts.iter().enumerate().map(|(i, p)| {
+        if i == last {
+            format!("{p}:")
+        } else {
+            format!("{p},")
+        }
+    });
+    let mut lines: Vec<String> = Vec::new();
+    for phrase in phrases.chain(std::iter::once(
+        "not directly comparable; the standards block converts pendulum and drum values to a \
+         2.0 m drum"
+            .to_string(),
+    )) {
+        match lines.last_mut() {
+            Some(line) if line.chars().count() + 1 + phrase.chars().count() <= NOTE_LINE_CHARS => {
+                line.push(' ');
+                line.push_str(&phrase);
+            }
+            _ => lines.push(phrase),
+        }
+    }
+    lines
 }
+
+/// A marker's two parts, one of them transparent (see [`marker`]).
+type Marker = (Circle<(i32, i32), i32>, Polygon<(i32, i32)>);
 
 /// The marker of `surface` centred `dx` drawing units right of `(0, 0)`, 8 px across: a
 /// circle, or a square, triangle or diamond polygon. One element type for every surface (the
 /// part a surface does not use is transparent, which the SVG backend leaves out), so that a
 /// series' markers and its legend glyph are one plotters series.
-fn marker(
-    surface: Surface,
-    c: RGBColor,
-    dx: i32,
-) -> Composed<Circle<(i32, i32), i32>, Polygon<(i32, i32)>> {
+fn marker(surface: Surface, c: RGBColor, dx: i32) -> Marker {
     let r = 4 * S;
     let shape: Vec<(i32, i32)> = match surface {
         Surface::Flat => Vec::new(),
@@ -140,9 +162,6 @@ fn marker(
         Polygon::new(shape, polygon),
     )
 }
-
-/// A marker's two parts.
-type Composed<A, B> = (A, B);
 
 /// The points with a time the axis can label and a plottable value, sorted by time; the others
 /// are counted in `skipped`.

@@ -21,11 +21,15 @@
 //!
 //! Colours are the Okabe–Ito colour-blind-safe palette (yellow left out: too pale on white).
 //!
+//! Legends never hide data: each goes in a band reserved for it at the top of the plotting
+//! area (the y range runs on over the band, without ticks or grid there, and the data stay
+//! below it), sized for the figure's number of entries.
+//!
 //! The parts, in the order a plot uses them: `inputs` (what callers fill in), `data`
 //! (filtering, ranges, reduction), `scale` and `time_axis` (ticks and labels; calendar
 //! arithmetic by jiff), `chart` (frame, axes, legend, SVG document) with `style`, then one
-//! module per figure kind: `pendulum`, `residuals`, `coastdown`, `history`. `cargo run --example
-//! plots -- <dir>` writes every figure kind to `<dir>` for a look in a browser.
+//! module per figure kind: `pendulum`, `residuals` (a pendulum fit's per swing, a coast-down fit's
+//! per sample), `coastdown`, `history`.
 
 mod chart;
 mod coastdown;

@@ -438,11 +438,18 @@ fn history_renders_dates_and_bars() {
     assert_svg(
         &svg,
         &[
-            "● pendulum values are on a flat surface, ■ drum values on the drum's curvature, \
-             ◆ other results on their own rig:",
-            "not directly comparable; the standards block converts them to one surface",
+            "● pendulum values are on a flat surface, ■ drum values on the drum's curvature,",
+            "◆ other results on their own rig:",
+            "not directly comparable; the standards block converts pendulum and drum values to a 2.0 m drum",
         ],
     );
+    // Every line of it fits the width (≈ 0.57 em per character of 12 px text, 692 px).
+    for line in texts(&svg)
+        .iter()
+        .filter(|t| t.contains("values") || t.contains("results"))
+    {
+        assert!(line.chars().count() <= 96, "{line}");
+    }
     // One surface: no subtitle.
     let one = history(&history_series()[..1]).unwrap();
     assert!(!one.contains("not directly comparable"));
