@@ -1,6 +1,8 @@
 //! `--demo`: fills an empty database with simulated tyres, rigs and runs, so a newcomer sees
 //! real results at once. Everything goes through the real router (in-process, no network),
-//! so the demo data is exactly what uploads through the API would produce.
+//! so the demo data is exactly what uploads through the API would produce — but for the
+//! upload times, which the demo spreads afterwards (`spread_run_times`), since the API cannot
+//! give a run a measurement time.
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode};
