@@ -144,7 +144,7 @@ fn standards_block(s: &StandardsSummary) -> Markup {
         h2 { "Against the standards" }
         table {
             tr { th { "coefficient" } td { (s.parameter) " measured on " (s.surface) } }
-            tr { th { "as measured" } td id="cr-n-per-kn" { (number(s.cr_n_per_kn)) " ± " (number(s.cr_n_per_kn_std_error)) " N/kN" } }
+            tr { th { "as measured" } td id="cr-n-per-kn" { (with_se(s.cr_n_per_kn, s.cr_n_per_kn_std_error)) " N/kN" } }
             @if let Some(v) = s.drum_2m_n_per_kn { tr { th { "on a 2.0 m drum" } td { (format!("{v:.3}")) " N/kN" } } }
             @if let Some(v) = s.corrected_25c_n_per_kn { tr { th { "corrected to 25 °C" } td { (format!("{v:.3}")) " N/kN" } } }
             tr { th { "reported" } td { strong { (format!("{:.1}", s.reported_n_per_kn)) " N/kN" } } }
@@ -483,7 +483,7 @@ pub fn fit_page(fit: &Fit, figures: Markup) -> Markup {
         &format!("Fit {} · {}", fit.fit_id, fit.model.as_str()),
         html! {
             p {
-                "Tyre " a href={ "/tyres/" (fit.tyre_id) } { (fit.tyre_id) } " on rig " (fit.rig_id) ", traces "
+                "Tyre " a href={ "/tyres/" (fit.tyre_id) } { (fit.tyre_id) } " on rig " a href={ "/rigs/" (fit.rig_id) } { (fit.rig_id) } ", traces "
                 @for (i, id) in fit.trace_ids.iter().enumerate() { @if i > 0 { ", " } a href={ "/traces/" (id) } { (id) } }
                 ". Model " code { (report.model_version) } ", " (fit.created_at) " by " (fit.created_by.as_deref().unwrap_or("unknown")) "."
             }
@@ -689,4 +689,18 @@ pub fn signout_form(session: &super::Session) -> Markup {
             }
         },
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::with_se;
+
+    #[test]
+    fn a_value_is_shown_to_its_standard_errors_second_digit() {
+        assert_eq!(with_se(5.3097, 0.0054773), "5.3097 ± 0.0055");
+        assert_eq!(with_se(5.305_18, 0.000_21), "5.30518 ± 0.00021");
+        assert_eq!(with_se(909.64, 16.908), "910 ± 17");
+        // No usable SE: the value alone decides the digits.
+        assert_eq!(with_se(5.305, 0.0), "5.3050 ± 0");
+    }
 }
