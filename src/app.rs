@@ -348,6 +348,8 @@ pub async fn run(
 struct ConnectionLimits {
     max_connections: usize,
     header_timeout: Duration,
+    /// How long shutdown waits for open connections.
+    drain: Duration,
 }
 
 impl ConnectionLimits {
@@ -368,6 +370,7 @@ impl ConnectionLimits {
         Self {
             max_connections,
             header_timeout: Duration::from_secs(header_timeout_s.max(1)),
+            drain: Duration::from_secs(config.request_timeout_s.max(1)),
         }
     }
 }
@@ -431,10 +434,13 @@ async fn serve_connections(
     tokio::pin!(shutdown);
     loop {
         let permit = tokio::select! {
-            permit = permits.clone().acquire_owned() => permit?,
+            biased;
             () = &mut shutdown => break,
+            permit = permits.clone().acquire_owned() => permit?,
         };
         let (stream, remote) = tokio::select! {
+            biased;
+            () = &mut shutdown => break,
             accepted = listener.accept() => match accepted {
                 Ok(accepted) => accepted,
                 Err(err) => {
@@ -442,7 +448,6 @@ async fn serve_connections(
                     continue;
                 }
             },
-            () = &mut shutdown => break,
         };
         if let Err(err) = stream.set_nodelay(true) {
             tracing::debug!(%err, "TCP_NODELAY not set");
@@ -462,7 +467,17 @@ async fn serve_connections(
         });
     }
     drop(listener);
-    graceful.shutdown().await;
+    // In-flight requests finish; a client that stops reading its answer does not hold the
+    // exit for longer than the request time limit.
+    if tokio::time::timeout(limits.drain, graceful.shutdown())
+        .await
+        .is_err()
+    {
+        tracing::warn!(
+            "connections still open after {:?} of shutdown: closing them",
+            limits.drain
+        );
+    }
     Ok(())
 }
 

@@ -193,14 +193,27 @@ pub struct Config {
         global = true
     )]
     pub request_timeout_s: u64,
-    /// How long an Idempotency-Key is remembered, in hours.
+    /// How long an Idempotency-Key is remembered, in hours (at least 1).
     #[arg(
         long,
         env = "RRLAB_IDEMPOTENCY_TTL_HOURS",
         default_value_t = 24,
+        value_parser = clap::value_parser!(u32).range(1..),
         global = true
     )]
     pub idempotency_ttl_hours: u32,
+    /// How long a running request's claim on its Idempotency-Key lasts without renewal, in
+    /// seconds (renewed every sixth of it). After a kill, a retry runs or replays within this
+    /// time. Keep it well above --busy-timeout-ms, so that a renewal delayed by a busy
+    /// database does not let a live request's claim run out.
+    #[arg(
+        long,
+        env = "RRLAB_IDEMPOTENCY_LEASE_S",
+        default_value_t = 60,
+        value_parser = clap::value_parser!(u32).range(2..),
+        global = true
+    )]
+    pub idempotency_lease_s: u32,
     /// Most connections open at once; a client over the limit waits in the kernel's accept
     /// queue until one closes, so health checks keep answering.
     #[arg(
@@ -246,6 +259,7 @@ impl Config {
             busy_timeout_ms: 10_000,
             request_timeout_s: 300,
             idempotency_ttl_hours: 24,
+            idempotency_lease_s: 60,
             max_connections: 256,
             header_timeout_s: 10,
             max_database_mb: None,
@@ -253,5 +267,21 @@ impl Config {
             demo: false,
             secure_cookies: false,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::Cli;
+
+    #[test]
+    fn settings_that_would_defeat_retries_are_refused() {
+        // A TTL of 0 h would purge every claim on every keyed request.
+        assert!(Cli::try_parse_from(["rrlab", "--idempotency-ttl-hours", "0"]).is_err());
+        assert!(Cli::try_parse_from(["rrlab", "--idempotency-lease-s", "1"]).is_err());
+        let cli = Cli::try_parse_from(["rrlab"]).expect("defaults");
+        assert_eq!(cli.config.idempotency_lease_s, 60);
     }
 }

@@ -108,6 +108,9 @@ pub enum ApiError {
     /// The database has reached its configured size or its disk is full.
     #[error("storage full")]
     StorageFull,
+    /// The database stayed locked by other writes past the busy timeout; retry shortly.
+    #[error("database busy")]
+    DatabaseBusy,
     /// A dependency the server needs does not answer (readiness).
     #[error("not ready: {0}")]
     NotReady(String),
@@ -151,7 +154,7 @@ impl ApiError {
             Self::TooManyRequests(_) => StatusCode::TOO_MANY_REQUESTS,
             Self::KeyInUse(_) => StatusCode::CONFLICT,
             Self::StorageFull => StatusCode::INSUFFICIENT_STORAGE,
-            Self::NotReady(_) => StatusCode::SERVICE_UNAVAILABLE,
+            Self::NotReady(_) | Self::DatabaseBusy => StatusCode::SERVICE_UNAVAILABLE,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -241,6 +244,15 @@ impl ApiError {
                 detail,
                 vec![],
             ),
+            Self::DatabaseBusy => (
+                "database-busy",
+                "Database busy",
+                "Other writes held the database for longer than the server waits \
+                 (--busy-timeout-ms); nothing was stored by this request. Retry after the \
+                 Retry-After seconds."
+                    .to_owned(),
+                vec![],
+            ),
             Self::NotReady(detail) => {
                 tracing::error!(%detail, "not ready");
                 (
@@ -288,6 +300,7 @@ impl IntoResponse for ApiError {
         let status = self.status();
         let retry_after = match &self {
             Self::Busy(seconds) | Self::TooManyRequests(seconds) => Some(*seconds),
+            Self::DatabaseBusy => Some(2),
             _ => None,
         };
         let challenge = matches!(self, Self::Unauthorized(_));
@@ -317,6 +330,7 @@ impl From<DbError> for ApiError {
             DbError::Duplicate(detail) => Self::Conflict(detail),
             DbError::LeaseLost => Self::KeyInUse(DbError::LeaseLost.to_string()),
             DbError::Full => Self::StorageFull,
+            DbError::Busy => Self::DatabaseBusy,
             DbError::Other(err) => Self::Internal(err.into()),
         }
     }

@@ -79,10 +79,11 @@ impl<T> AnswerWith<'_, T> {
     }
 }
 
-/// Forgets keys older than `ttl_hours`.
+/// Forgets keys older than `ttl_hours`, but never one whose request still runs.
 pub async fn purge_expired(db: &SqlitePool, ttl_hours: u32) -> DbResult<()> {
     sqlx::query(
-        "delete from idempotency where created_at < strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?)",
+        "delete from idempotency where created_at < strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?)
+            and (lease_until is null or lease_until < strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))",
     )
     .bind(format!("-{ttl_hours} hours"))
     .execute(db)
@@ -94,18 +95,20 @@ fn lease_end(lease: &Lease) -> String {
     format!("+{} seconds", lease.seconds)
 }
 
-/// Claims a key for a request: a new row, or the takeover of a claim by the same request
-/// (same hash) that has no answer and whose lease has run out. False when someone else holds
-/// it or it is answered.
+/// Claims a key for a request: a new row, or the takeover of a claim that has no answer and
+/// whose lease has run out (its request stored nothing, so any request may take it). False
+/// when someone else holds it or it is answered.
 pub async fn try_claim(db: &SqlitePool, lease: &Lease, request_hash: &str) -> DbResult<bool> {
     let claimed = sqlx::query(
         "insert into idempotency (scope, request_hash, holder, lease_until)
              values (?1, ?2, ?3, strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?4))
          on conflict (scope) do update
-            set holder = excluded.holder, lease_until = excluded.lease_until
+            set holder = excluded.holder, lease_until = excluded.lease_until,
+                request_hash = excluded.request_hash
           where idempotency.status is null
-            and idempotency.request_hash = excluded.request_hash
-            and (idempotency.lease_until is null or idempotency.lease_until < strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))",
+            and (idempotency.lease_until is null
+                 or idempotency.lease_until < strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
+                 or idempotency.lease_until > excluded.lease_until)",
     )
     .bind(&lease.scope)
     .bind(request_hash)
@@ -120,7 +123,7 @@ pub async fn try_claim(db: &SqlitePool, lease: &Lease, request_hash: &str) -> Db
 pub async fn renew(db: &SqlitePool, lease: &Lease) -> DbResult<bool> {
     let renewed = sqlx::query(
         "update idempotency set lease_until = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?)
-          where scope = ? and holder = ?",
+          where scope = ? and holder = ? and lease_until is not null",
     )
     .bind(lease_end(lease))
     .bind(&lease.scope)
@@ -130,13 +133,16 @@ pub async fn renew(db: &SqlitePool, lease: &Lease) -> DbResult<bool> {
     Ok(renewed.rows_affected() == 1)
 }
 
-/// The claim on a key, if there is one.
-pub async fn claimed(db: &SqlitePool, scope: &str) -> DbResult<Option<Claimed>> {
+/// The claim on a key, if there is one. A lease that ends further ahead than a whole lease
+/// from now was written before the clock stepped back: it counts as run out.
+pub async fn claimed(db: &SqlitePool, scope: &str, lease_s: u32) -> DbResult<Option<Claimed>> {
     let row = sqlx::query(
         "select request_hash, status, content_type, location, body, answer_final,
-                coalesce(lease_until >= strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), 0) as lease_live
+                coalesce(lease_until >= strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
+                     and lease_until <= strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?), 0) as lease_live
            from idempotency where scope = ?",
     )
+    .bind(format!("+{lease_s} seconds"))
     .bind(scope)
     .fetch_optional(db)
     .await?;

@@ -33,6 +33,9 @@ pub enum DbError {
     /// The database has reached its size limit or the disk is full.
     #[error("the database or its disk is full")]
     Full,
+    /// Another writer held the database for longer than the busy timeout.
+    #[error("the database stayed locked by other writes past the busy timeout")]
+    Busy,
     /// Anything else: the server's problem, not the client's.
     #[error(transparent)]
     Other(sqlx::Error),
@@ -43,19 +46,27 @@ const PAGE_SIZE: u64 = 4096;
 
 /// SQLite's primary result code for "database or disk is full" (`SQLITE_FULL`).
 const SQLITE_FULL: i64 = 13;
+/// SQLite's primary result codes for a lock held past the busy timeout.
+const SQLITE_BUSY: i64 = 5;
+const SQLITE_LOCKED: i64 = 6;
 
 impl From<sqlx::Error> for DbError {
     fn from(err: sqlx::Error) -> Self {
         // A full disk (or the `max_page_count` limit) is the operator's to fix and the client's
         // to retry: it is told apart so that it can be answered 507, not 500.
-        let full = match &err {
+        // A busy database is the client's to retry (503), not the server's fault (500).
+        let primary = match &err {
             sqlx::Error::Database(db) => db
                 .code()
                 .and_then(|code| code.parse::<i64>().ok())
-                .is_some_and(|code| code & 0xff == SQLITE_FULL),
-            _ => false,
+                .map(|code| code & 0xff),
+            _ => None,
         };
-        if full { Self::Full } else { Self::Other(err) }
+        match primary {
+            Some(SQLITE_FULL) => Self::Full,
+            Some(SQLITE_BUSY | SQLITE_LOCKED) => Self::Busy,
+            _ => Self::Other(err),
+        }
     }
 }
 

@@ -4,13 +4,12 @@
 //! and expire after the configured time.
 //!
 //! The first request claims its key before it runs, so concurrent retries wait for it instead
-//! of running twice. The claim is a lease of [`LEASE_S`] seconds, renewed while the request
-//! runs; the handler stores its answer in the same transaction as its work
+//! of running twice. The claim is a lease (`--idempotency-lease-s`, 60 s), renewed every
+//! sixth of it while the request runs; the handler stores its answer in the same transaction as its work
 //! ([`crate::db::idempotency::answer_in`]), and only while it still holds the claim. So:
 //! - a client that disconnects, or a request that fails (5xx) before storing anything,
 //!   releases the claim at once, and a retry runs afresh;
-//! - a server killed mid-request leaves a claim whose lease runs out within [`LEASE_S`]
-//!   seconds: a retry then gets the answer stored with the work, or runs afresh if nothing
+//! - a server killed mid-request leaves a claim whose lease runs out within the lease: a retry then gets the answer stored with the work, or runs afresh if nothing
 //!   was stored — never a second copy of the work, and never a 409 past the lease.
 
 use std::time::Duration;
@@ -33,10 +32,6 @@ pub const HEADER: &str = "idempotency-key";
 
 /// How long a retry waits for the first request with its key to finish.
 const WAIT_FOR_FIRST: Duration = Duration::from_secs(120);
-
-/// How long a claim lasts without renewal, in seconds; the holder renews it every third of
-/// that, so only a request that has stopped running (or a server that has) lets it run out.
-pub const LEASE_S: u32 = 10;
 
 fn bad_key(message: &str) -> Response {
     ApiError::invalid(
@@ -92,7 +87,7 @@ pub async fn idempotent(
     let lease = Lease {
         scope,
         holder: random_holder(),
-        seconds: LEASE_S,
+        seconds: state.config.idempotency_lease_s,
     };
     match claim(&state, &lease, &request_hash).await {
         Ok(Claim::Mine) => {}
@@ -154,7 +149,9 @@ impl Held {
     fn new(state: &AppState, lease: Lease) -> Self {
         let (db, renewed) = (state.db.clone(), lease.clone());
         let renewing = tokio::spawn(async move {
-            let every = Duration::from_secs(u64::from(renewed.seconds)) / 3;
+            // Every sixth of the lease: five renewals may be late (a busy database) before a
+            // live request's claim could run out.
+            let every = Duration::from_secs(u64::from(renewed.seconds)) / 6;
             loop {
                 tokio::time::sleep(every).await;
                 match db::idempotency::renew(&db, &renewed).await {
@@ -225,9 +222,16 @@ async fn claim(state: &AppState, lease: &Lease, request_hash: &str) -> Result<Cl
             return Ok(Claim::Mine);
         }
         // Released between the two statements: claim again.
-        let Some(claimed) = db::idempotency::claimed(&state.db, &lease.scope).await? else {
+        let Some(claimed) =
+            db::idempotency::claimed(&state.db, &lease.scope, lease.seconds).await?
+        else {
             continue;
         };
+        // An unanswered claim whose lease ran out stored nothing: any request may take it
+        // (a multipart retry differs in its boundary, so its hash does too).
+        if claimed.answer.is_none() && !claimed.lease_live {
+            continue;
+        }
         if claimed.request_hash != request_hash {
             return Ok(Claim::Conflict);
         }
@@ -237,8 +241,6 @@ async fn claim(state: &AppState, lease: &Lease, request_hash: &str) -> Result<Cl
             Some(answer) if claimed.answer_final || !claimed.lease_live => {
                 return Ok(Claim::Replay(replay(answer)));
             }
-            // No answer and no live holder: the next `try_claim` takes it over.
-            None if !claimed.lease_live => continue,
             _ => {}
         }
         if started.elapsed() > WAIT_FOR_FIRST {

@@ -122,7 +122,7 @@ async fn retries_with_one_idempotency_key_store_one_trace() {
 /// timeout is answered within about one lease (it was 409 after 120 s), and one trace is stored.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_request_its_client_abandons_leaves_no_stuck_key() {
-    let app = TestApp::spawn().await;
+    let app = TestApp::spawn_with(|c| c.idempotency_lease_s = 4).await;
     app.seed_register().await;
     let token = app.token("technician", "impatient-daq").await;
     let impatient = reqwest::Client::builder()
@@ -163,7 +163,7 @@ async fn a_request_its_client_abandons_leaves_no_stuck_key() {
     let waited = started.elapsed();
     assert_eq!(retry.status(), 201);
     assert!(
-        waited < std::time::Duration::from_secs(3 * u64::from(rrlab::http::idempotency::LEASE_S)),
+        waited < std::time::Duration::from_secs(3 * 4),
         "the retry waited {waited:?}"
     );
     let answer: Value = retry.json().await.expect("json");

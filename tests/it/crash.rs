@@ -10,7 +10,7 @@ use std::time::Duration;
 use serde_json::{Value, json};
 use sha2::{Digest, Sha256};
 
-use crate::harness::process::{ServerProcess, pendulum_register, start};
+use crate::harness::process::{ServerProcess, pendulum_register, start, start_with_args};
 use crate::harness::wait_until;
 
 /// How long the first answers may take (a debug build on a busy machine).
@@ -279,7 +279,8 @@ async fn count(pool: &sqlx::SqlitePool, sql: &'static str) -> i64 {
 async fn sigkill_before_the_answer_then_retry_gets_the_stored_work_once() {
     let dir = tempfile::tempdir().expect("dir");
     let database = dir.path().join("lease.sqlite");
-    let mut server = start_server(&database).await;
+    let lease = ["--idempotency-lease-s", "4"];
+    let mut server = start_with_args(env!("CARGO_BIN_EXE_rrlab"), &database, &lease).await;
     let client = server.client.clone();
     server.register(&pendulum_register()).await;
     let csv = long_pendulum_csv();
@@ -307,7 +308,7 @@ async fn sigkill_before_the_answer_then_retry_gets_the_stored_work_once() {
     let _ = first.await;
     assert_eq!(count(&pool, "select count(*) from trace").await, 1);
 
-    let server = start_server(&database).await;
+    let server = start_with_args(env!("CARGO_BIN_EXE_rrlab"), &database, &lease).await;
     let started = std::time::Instant::now();
     let retry = upload(&server.base).await.expect("retry");
     let waited = started.elapsed();
@@ -317,7 +318,7 @@ async fn sigkill_before_the_answer_then_retry_gets_the_stored_work_once() {
         "the retry gets the stored upload's answer"
     );
     assert!(
-        waited < Duration::from_secs(3 * u64::from(rrlab::http::idempotency::LEASE_S)),
+        waited < Duration::from_secs(3 * 4),
         "the retry waited {waited:?}: no longer than the lease, not the old 120 s"
     );
     let answer: Value = retry.json().await.expect("json");
@@ -375,7 +376,7 @@ async fn sigkill_before_the_answer_then_retry_gets_the_stored_work_once() {
     server.child.start_kill().expect("SIGKILL");
     let _ = server.child.wait().await;
     let _ = first.await;
-    let server = start_server(&database).await;
+    let server = start_with_args(env!("CARGO_BIN_EXE_rrlab"), &database, &lease).await;
     let retry = fit(&server.base).await.expect("retry fit");
     assert_eq!(retry.status(), 201);
     let answer: Value = retry.json().await.expect("json");
