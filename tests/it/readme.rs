@@ -121,6 +121,15 @@ async fn readme_curl_examples_work_verbatim() {
         "the comparison gave its verdict"
     );
     assert!(
+        all.contains("\"status\":\"ready\"")
+            && all.contains("route=\"/api/v1/health/ready\",status=\"200\"} 1"),
+        "readiness answered and /metrics counted it"
+    );
+    assert!(
+        all.contains("\"model\":\"drum_coastdown\"") && all.contains("\"next_after\""),
+        "the fit list answered"
+    );
+    assert!(
         all.contains("\"name\":\"DAQ bench 4\"") && all.contains("HTTP 204"),
         "the token API answered"
     );
