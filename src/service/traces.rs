@@ -117,34 +117,39 @@ async fn lookup(
 /// The model a freshly uploaded trace is fitted with on its own, if one trace suffices.
 fn default_model(meta: &TraceMeta, rig: Option<Rig>) -> Option<(Model, Rig)> {
     let rig = rig?;
-    let model = match fits::default_model(meta.kind, &rig.calibration)? {
-        // Without L_cp a pendulum fit cannot separate Cr1 from Cr2; the client asks for it
-        // explicitly then (POST /fits with options.contact_patch_m).
-        Model::Pendulum => meta.contact_patch_m.map(|_| Model::Pendulum),
-        // A drum run needs its load and the tyre's inertia and radius for the equivalent mass.
-        Model::DrumCoastdown => (meta.load_n.is_some()
-            && meta.tyre_inertia_kg_m2.is_some()
-            && meta.tyre_rolling_radius_m.is_some())
-        .then_some(Model::DrumCoastdown),
-        Model::VehicleCoastdown => Some(Model::VehicleCoastdown),
-    }?;
-    Some((model, rig))
+    let model = fits::default_model(meta.kind, &rig.calibration)?;
+    lone_fit_is_possible(meta, model).then_some((model, rig))
+}
+
+/// Whether one trace with this metadata is enough for `model` on its own: without L_cp a
+/// pendulum fit cannot separate Cr1 from Cr2 (the client asks for it explicitly then, with
+/// options.contact_patch_m), and a drum run needs its load and the tyre's inertia and radius
+/// for the equivalent mass. The upload's default fit and the trace page's reason both read
+/// this one rule.
+fn lone_fit_is_possible(meta: &TraceMeta, model: Model) -> bool {
+    match model {
+        Model::Pendulum => meta.contact_patch_m.is_some(),
+        Model::DrumCoastdown => {
+            meta.load_n.is_some()
+                && meta.tyre_inertia_kg_m2.is_some()
+                && meta.tyre_rolling_radius_m.is_some()
+        }
+        Model::VehicleCoastdown => true,
+    }
 }
 
 /// Why an upload with this metadata gets no default fit (or what the default fit needs), in
 /// words for the trace page; the page offers the button that makes it.
 pub fn why_no_default_fit(meta: &TraceMeta) -> String {
     match meta.kind {
-        TraceKind::Pendulum if meta.contact_patch_m.is_none() => "No fit yet: the upload gave no \
-            contact-patch length L_cp, without which a pendulum fit cannot separate the steady \
-            from the transient coefficient. Enter contact_patch_m in the fit form (or make the \
-            default fit, which reports the apparent coefficient only)."
-            .to_owned(),
-        TraceKind::Coastdown
-            if meta.load_n.is_none()
-                || meta.tyre_inertia_kg_m2.is_none()
-                || meta.tyre_rolling_radius_m.is_none() =>
-        {
+        TraceKind::Pendulum if !lone_fit_is_possible(meta, Model::Pendulum) => {
+            "No fit yet: the upload gave no contact-patch length L_cp, without which a pendulum \
+             fit cannot separate the steady from the transient coefficient. Enter \
+             contact_patch_m in the fit form (or make the default fit, which reports the \
+             apparent coefficient only)."
+                .to_owned()
+        }
+        TraceKind::Coastdown if !lone_fit_is_possible(meta, Model::DrumCoastdown) => {
             "No fit yet: a single coast-down is fitted on upload only when it gives load_n, \
              tyre_inertia_kg_m2 and tyre_rolling_radius_m (a vehicle run needs none of them). \
              A drum fit usually combines several runs: tick them on the tyre's page."
