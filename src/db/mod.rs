@@ -115,7 +115,7 @@ pub async fn open(config: &Config) -> anyhow::Result<SqlitePool> {
         .map_err(|err| {
             anyhow::anyhow!("cannot open database {}: {err}", config.database.display())
         })?;
-    sqlx::migrate!("./migrations").run(&pool).await?;
+    sqlx::migrate!("./migrations/sqlite").run(&pool).await?;
     Ok(pool)
 }
 
