@@ -203,7 +203,10 @@ async fn observe(
 /// it names routes and counts, no data and no tokens.
 async fn metrics(State(state): State<AppState>) -> axum::response::Response {
     use axum::response::IntoResponse;
-    let text = state.metrics.render(state.db.size(), state.db.num_idle());
+    let queue = crate::service::jobs::queue_depth(&state).await;
+    let text = state
+        .metrics
+        .render(state.db.size(), state.db.num_idle(), queue);
     (
         [(
             header::CONTENT_TYPE,
@@ -328,7 +331,10 @@ pub async fn run(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let demo = config.demo;
-    let state = AppState::new(db.clone(), config);
+    let state = AppState::new(db.clone(), config)?;
+    crate::db::blobs::adopt_legacy(&db, &state.blobs).await?;
+    spawn_sweeper(&state);
+    crate::service::jobs::spawn_workers(&state);
     if demo {
         crate::demo::seed(&crate::demo::Target {
             state: state.clone(),
@@ -340,6 +346,32 @@ pub async fn run(
     serve_connections(listener, router(state), limits, shutdown).await?;
     db.close().await;
     Ok(())
+}
+
+/// Starts the sweeper that removes blobs no record refers to (left by uploads that failed
+/// between writing their blobs and committing their record), every `--sweep-interval-s`.
+fn spawn_sweeper(state: &AppState) {
+    let interval = state.config.sweep_interval_s;
+    if interval == 0 {
+        return;
+    }
+    let grace = Duration::from_secs(state.config.blob_grace_s);
+    let blobs = state.blobs.clone();
+    tokio::spawn(async move {
+        let mut ticks = tokio::time::interval(Duration::from_secs(interval));
+        // The first tick is immediate: a sweep at start clears what a crash left.
+        loop {
+            ticks.tick().await;
+            match crate::db::blobs::sweep(&blobs, grace).await {
+                Ok(swept) => {
+                    tracing::debug!(listed = swept.listed, removed = swept.removed, "blob sweep")
+                }
+                Err(err) => {
+                    tracing::warn!(%err, "blob sweep failed; next try in --sweep-interval-s")
+                }
+            }
+        }
+    });
 }
 
 /// What bounds the connections: how many at once, and how long a client may take to send a

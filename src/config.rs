@@ -236,6 +236,44 @@ pub struct Config {
     /// nothing. Unlimited when absent (the disk is then the limit, also answered 507).
     #[arg(long, env = "RRLAB_MAX_DATABASE_MB", global = true)]
     pub max_database_mb: Option<u64>,
+    /// Where raw traces and samples are kept: `database` (the default: in the database file),
+    /// a directory (`/path` or `file:///path`), or an S3-compatible bucket
+    /// (`s3://bucket/prefix`, with credentials, region and endpoint from the `AWS_*`
+    /// environment variables).
+    #[arg(
+        long,
+        env = "RRLAB_BLOB_STORE",
+        default_value = "database",
+        global = true
+    )]
+    pub blob_store: BlobLocation,
+    /// How old a blob that no record refers to must be before the sweeper removes it, in
+    /// seconds. It must exceed the request time limit, so that no upload still running can
+    /// lose the blob it wrote.
+    #[arg(
+        long,
+        env = "RRLAB_BLOB_GRACE_S",
+        default_value_t = 3600,
+        global = true
+    )]
+    pub blob_grace_s: u64,
+    /// How often the sweeper looks for blobs no record refers to, in seconds (0: never).
+    #[arg(
+        long,
+        env = "RRLAB_SWEEP_INTERVAL_S",
+        default_value_t = 3600,
+        global = true
+    )]
+    pub sweep_interval_s: u64,
+    /// Workers on this instance that take queued fit jobs (batches); every instance sharing
+    /// the database takes jobs from the same queue. 0: this instance queues jobs but runs none.
+    #[arg(long, env = "RRLAB_FIT_WORKERS", default_value_t = default_fit_workers(), global = true)]
+    pub fit_workers: usize,
+    /// How long a worker's claim on a job lasts without renewal, in seconds: a job whose
+    /// instance died is taken over by another worker this long after its last renewal.
+    #[arg(long, env = "RRLAB_JOB_LEASE_S", default_value_t = 30,
+          value_parser = clap::value_parser!(u32).range(3..), global = true)]
+    pub job_lease_s: u32,
     /// Log lines as text (for a terminal) or JSON (one object a line, for a log collector).
     #[arg(long, env = "RRLAB_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text, global = true)]
     pub log_format: LogFormat,
@@ -246,6 +284,64 @@ pub struct Config {
     /// is served behind a TLS proxy.
     #[arg(long, env = "RRLAB_SECURE_COOKIES", global = true)]
     pub secure_cookies: bool,
+}
+
+/// Where blobs are kept, as given by `--blob-store`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BlobLocation {
+    /// The records database's `blob` table.
+    Database,
+    /// A directory on this machine (or a shared mount).
+    Directory(std::path::PathBuf),
+    /// An S3-compatible bucket and a key prefix (possibly empty).
+    S3 {
+        /// The bucket's name.
+        bucket: String,
+        /// Keys start with this (no leading or trailing `/`).
+        prefix: String,
+    },
+}
+
+impl std::str::FromStr for BlobLocation {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        if text == "database" || text == "sqlite" {
+            return Ok(Self::Database);
+        }
+        if let Some(rest) = text.strip_prefix("s3://") {
+            let (bucket, prefix) = rest.split_once('/').unwrap_or((rest, ""));
+            if bucket.is_empty() {
+                return Err("an S3 blob store needs a bucket: s3://bucket/prefix".into());
+            }
+            return Ok(Self::S3 {
+                bucket: bucket.to_owned(),
+                prefix: prefix.trim_matches('/').to_owned(),
+            });
+        }
+        let path = text.strip_prefix("file://").unwrap_or(text);
+        if path.is_empty() || text.contains("://") && !text.starts_with("file://") {
+            return Err(format!(
+                "unknown blob store {text:?}: give `database`, a directory (`/path` or `file:///path`) or `s3://bucket/prefix`"
+            ));
+        }
+        Ok(Self::Directory(path.into()))
+    }
+}
+
+impl std::fmt::Display for BlobLocation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Database => f.write_str("database"),
+            Self::Directory(path) => write!(f, "file://{}", path.display()),
+            Self::S3 { bucket, prefix } => write!(f, "s3://{bucket}/{prefix}"),
+        }
+    }
+}
+
+/// One job worker per core: a fit is CPU-bound.
+fn default_fit_workers() -> usize {
+    std::thread::available_parallelism().map_or(2, std::num::NonZeroUsize::get)
 }
 
 impl Config {
@@ -263,6 +359,11 @@ impl Config {
             max_connections: 256,
             header_timeout_s: 10,
             max_database_mb: None,
+            blob_store: BlobLocation::Database,
+            blob_grace_s: 3600,
+            sweep_interval_s: 3600,
+            fit_workers: default_fit_workers(),
+            job_lease_s: 30,
             log_format: LogFormat::Text,
             demo: false,
             secure_cookies: false,

@@ -237,7 +237,7 @@ mod tests {
         let dir = tempfile::tempdir().expect("a temporary directory");
         let config = crate::config::Config::for_database(dir.path().join("demo.db"));
         let db = crate::db::open(&config).await.expect("a database");
-        let state = AppState::new(db.clone(), config);
+        let state = AppState::new(db.clone(), config).expect("state");
         let target = Target {
             router: crate::app::router(state.clone()),
             state,

@@ -111,6 +111,10 @@ pub enum ApiError {
     /// The database stayed locked by other writes past the busy timeout; retry shortly.
     #[error("database busy")]
     DatabaseBusy,
+    /// The blob store (a directory or a bucket) failed a read or a write; the detail is logged,
+    /// not shown. Nothing was stored by the request.
+    #[error("blob store unavailable: {0}")]
+    BlobStore(String),
     /// A dependency the server needs does not answer (readiness).
     #[error("not ready: {0}")]
     NotReady(String),
@@ -154,12 +158,15 @@ impl ApiError {
             Self::TooManyRequests(_) => StatusCode::TOO_MANY_REQUESTS,
             Self::KeyInUse(_) => StatusCode::CONFLICT,
             Self::StorageFull => StatusCode::INSUFFICIENT_STORAGE,
-            Self::NotReady(_) | Self::DatabaseBusy => StatusCode::SERVICE_UNAVAILABLE,
+            Self::NotReady(_) | Self::DatabaseBusy | Self::BlobStore(_) => {
+                StatusCode::SERVICE_UNAVAILABLE
+            }
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
 
-    fn problem(self) -> Problem {
+    /// The problem document this error answers with.
+    pub fn problem(self) -> Problem {
         let status = self.status();
         let (tag, title, detail, errors) = match self {
             Self::Validation { detail, issues } => {
@@ -253,6 +260,17 @@ impl ApiError {
                     .to_owned(),
                 vec![],
             ),
+            Self::BlobStore(detail) => {
+                tracing::error!(%detail, "blob store failed");
+                (
+                    "blob-store-unavailable",
+                    "Blob store unavailable",
+                    "The store that holds raw traces did not answer; nothing was stored by this \
+                     request. Retry after the Retry-After seconds; the server's log says what failed."
+                        .to_owned(),
+                    vec![],
+                )
+            }
             Self::NotReady(detail) => {
                 tracing::error!(%detail, "not ready");
                 (
@@ -301,6 +319,7 @@ impl IntoResponse for ApiError {
         let retry_after = match &self {
             Self::Busy(seconds) | Self::TooManyRequests(seconds) => Some(*seconds),
             Self::DatabaseBusy => Some(2),
+            Self::BlobStore(_) => Some(5),
             _ => None,
         };
         let challenge = matches!(self, Self::Unauthorized(_));
@@ -331,6 +350,7 @@ impl From<DbError> for ApiError {
             DbError::LeaseLost => Self::KeyInUse(DbError::LeaseLost.to_string()),
             DbError::Full => Self::StorageFull,
             DbError::Busy => Self::DatabaseBusy,
+            DbError::Blob(detail) => Self::BlobStore(detail),
             DbError::Other(err) => Self::Internal(err.into()),
         }
     }

@@ -8,7 +8,7 @@ use axum::http::{StatusCode, header};
 use serde::de::DeserializeOwned;
 
 use crate::error::ApiError;
-use crate::ids::{FitId, TokenId, TraceId};
+use crate::ids::{FitId, JobId, TokenId, TraceId};
 use crate::issue::Issue;
 
 /// A JSON request body that fails like every other error: 415 without a JSON media type,
@@ -247,4 +247,5 @@ macro_rules! path_id {
 
 path_id!(TraceId);
 path_id!(FitId);
+path_id!(JobId);
 path_id!(TokenId);

@@ -48,6 +48,12 @@ record_id!(
     "fit_id"
 );
 record_id!(
+    /// A queued job (a batch of fits).
+    JobId,
+    "job",
+    "job_id"
+);
+record_id!(
     /// An access token (its record, never its value).
     TokenId,
     "active token",

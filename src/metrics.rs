@@ -60,6 +60,13 @@ pub struct Metrics {
     pub db_connections: Gauge,
     /// Of those, idle.
     pub db_idle: Gauge,
+    /// Fit jobs waiting for a worker, across every instance sharing the database.
+    pub jobs_queued: Gauge,
+    /// Fit jobs a worker holds, across every instance.
+    pub jobs_running: Gauge,
+    /// Seconds since the stalest held job's lease was last renewed; near the lease length
+    /// means its worker is stuck or its instance died.
+    pub job_lease_age: Gauge<f64, std::sync::atomic::AtomicU64>,
 }
 
 impl Default for Metrics {
@@ -74,6 +81,23 @@ impl Default for Metrics {
         let (fits_waiting, fits_running) = (Gauge::default(), Gauge::default());
         let upload_bytes = Counter::default();
         let (db_connections, db_idle) = (Gauge::default(), Gauge::default());
+        let (jobs_queued, jobs_running) = (Gauge::default(), Gauge::default());
+        let job_lease_age = Gauge::<f64, std::sync::atomic::AtomicU64>::default();
+        registry.register(
+            "jobs_queued",
+            "Fit jobs waiting for a worker",
+            jobs_queued.clone(),
+        );
+        registry.register(
+            "jobs_running",
+            "Fit jobs a worker holds",
+            jobs_running.clone(),
+        );
+        registry.register(
+            "job_lease_age_seconds",
+            "Seconds since the stalest held job's lease was renewed",
+            job_lease_age.clone(),
+        );
         registry.register(
             "http_requests",
             "Requests answered, by method, route and status",
@@ -124,6 +148,9 @@ impl Default for Metrics {
             upload_bytes,
             db_connections,
             db_idle,
+            jobs_queued,
+            jobs_running,
+            job_lease_age,
         }
     }
 }
@@ -145,7 +172,15 @@ impl Metrics {
     }
 
     /// The text to serve, with the pool's state as of now.
-    pub fn render(&self, pool_size: u32, pool_idle: usize) -> String {
+    pub fn render(
+        &self,
+        pool_size: u32,
+        pool_idle: usize,
+        queue: crate::db::jobs::QueueDepth,
+    ) -> String {
+        self.jobs_queued.set(queue.queued);
+        self.jobs_running.set(queue.running);
+        self.job_lease_age.set(queue.oldest_lease_age_s);
         self.db_connections.set(i64::from(pool_size));
         self.db_idle
             .set(i64::try_from(pool_idle).unwrap_or(i64::MAX));

@@ -25,19 +25,37 @@ pub struct AppState {
     pub failed_tokens: Arc<crate::auth::FailedTokens>,
     /// What `/metrics` reports.
     pub metrics: Arc<crate::metrics::Metrics>,
+    /// Where raw traces and samples are kept (`--blob-store`).
+    pub blobs: crate::db::blobs::Blobs,
+    /// Wakes this instance's job workers when a job is queued here.
+    pub jobs_wake: Arc<tokio::sync::Notify>,
 }
 
 impl AppState {
-    /// State over an open database.
-    pub fn new(db: SqlitePool, config: Config) -> Self {
+    /// State over an open database, with the blob store the configuration names.
+    pub fn new(db: SqlitePool, config: Config) -> anyhow::Result<Self> {
         let workers = std::thread::available_parallelism().map_or(2, std::num::NonZeroUsize::get);
-        Self {
+        anyhow::ensure!(
+            config.blob_grace_s > config.request_timeout_s,
+            "--blob-grace-s ({} s) must exceed --request-timeout-s ({} s): the sweeper could \
+             otherwise remove a blob that a running upload is about to refer to",
+            config.blob_grace_s,
+            config.request_timeout_s
+        );
+        let blobs = crate::db::blobs::Blobs::open(
+            &config.blob_store,
+            db.clone(),
+            Duration::from_secs(config.request_timeout_s.max(1)),
+        )?;
+        Ok(Self {
+            blobs,
+            jobs_wake: Arc::new(tokio::sync::Notify::new()),
             db,
             config: Arc::new(config),
             fit_workers: Arc::new(tokio::sync::Semaphore::new(workers)),
             failed_tokens: Arc::new(crate::auth::FailedTokens::default()),
             metrics: Arc::new(crate::metrics::Metrics::default()),
-        }
+        })
     }
 
     /// A fit worker, waiting [`FIT_QUEUE_WAIT`] for one to be free, then 503. Take it before

@@ -19,7 +19,8 @@ impl Timestamp {
         Self::from_jiff(jiff::Timestamp::now())
     }
 
-    fn from_jiff(t: jiff::Timestamp) -> Self {
+    /// A time to the millisecond, as stored.
+    pub fn from_jiff(t: jiff::Timestamp) -> Self {
         // Stored to the millisecond: drop the rest so a value reads back equal to itself.
         Self(jiff::Timestamp::from_millisecond(t.as_millisecond()).unwrap_or(t))
     }

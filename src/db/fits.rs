@@ -97,11 +97,13 @@ pub fn trace_key(trace_ids: &[i64]) -> String {
 }
 
 /// Stores a fit and the traces it used, in one transaction; with `answer`, the request's
-/// idempotent answer is written in that same transaction.
+/// idempotent answer is written in that same transaction, and with `step`, the outcome of a
+/// queued job's fit request (which fails the whole write unless the worker still holds the job).
 pub async fn insert(
     db: &SqlitePool,
     new: NewFit<'_>,
     answer: Option<AnswerWith<'_, Fit>>,
+    step: Option<super::jobs::JobStep<'_>>,
 ) -> DbResult<Fit> {
     let report = to_json(&new.outcome.report)?;
     let standards = new.outcome.standards.as_ref().map(to_json).transpose()?;
@@ -171,6 +173,9 @@ pub async fn insert(
         .ok_or_else(|| super::DbError::Other(sqlx::Error::RowNotFound))?;
     if let Some(answer) = answer {
         answer.write(&mut tx, &fit).await?;
+    }
+    if let Some(step) = step {
+        super::jobs::record_in(&mut tx, step, Some(fit_id), None).await?;
     }
     tx.commit().await?;
     Ok(fit)

@@ -59,6 +59,14 @@ impl Answer {
             body: super::to_json(body)?.into_bytes(),
         })
     }
+
+    /// A `202 Accepted` answer (a queued job) with a JSON body and the job's address.
+    pub fn accepted(location: String, body: &impl serde::Serialize) -> DbResult<Self> {
+        Ok(Self {
+            status: 202,
+            ..Self::created(location, body)?
+        })
+    }
 }
 
 /// An answer to store with the work it answers, in the work's own transaction: built from

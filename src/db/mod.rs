@@ -2,9 +2,11 @@
 //! queries; nothing outside `db` writes SQL.
 
 mod blob;
+pub mod blobs;
 pub mod fits;
 pub mod history;
 pub mod idempotency;
+pub mod jobs;
 pub mod rigs;
 pub mod tokens;
 pub mod traces;
@@ -36,6 +38,9 @@ pub enum DbError {
     /// Another writer held the database for longer than the busy timeout.
     #[error("the database stayed locked by other writes past the busy timeout")]
     Busy,
+    /// The blob store (a directory or a bucket) failed a read or a write.
+    #[error("blob store: {0}")]
+    Blob(String),
     /// Anything else: the server's problem, not the client's.
     #[error(transparent)]
     Other(sqlx::Error),

@@ -4,8 +4,11 @@ use serde::Serialize;
 use sqlx::{Row, SqlitePool, sqlite::SqliteRow};
 use utoipa::ToSchema;
 
+use bytes::Bytes;
+
+use super::blobs::{Address, BlobStore, Blobs};
 use super::idempotency::AnswerWith;
-use super::{DbResult, Page, json_column, to_json};
+use super::{DbError, DbResult, Page, json_column, to_json};
 use crate::trace::meta::TraceMeta;
 use crate::trace::{SourceColumns, Trace, TraceKind};
 
@@ -72,6 +75,10 @@ pub struct TraceSummary {
     pub uploaded_at: crate::timestamp::Timestamp,
     /// The token name that uploaded it (audit trail).
     pub created_by: Option<String>,
+    /// The content address of the stored samples (internal: how to find them in the blob
+    /// store).
+    #[serde(skip)]
+    pub samples_sha256: Option<String>,
 }
 
 /// Everything stored for one upload.
@@ -81,7 +88,7 @@ pub struct NewTrace<'a> {
     /// Validated samples.
     pub trace: &'a Trace,
     /// The bytes as received.
-    pub raw: &'a [u8],
+    pub raw: &'a bytes::Bytes,
     /// Their SHA-256, hex.
     pub raw_sha256: &'a str,
     /// How they arrived.
@@ -128,17 +135,32 @@ fn from_row(row: &SqliteRow) -> Result<TraceSummary, sqlx::Error> {
         raw_bytes: row.try_get("raw_bytes")?,
         uploaded_at: row.try_get("uploaded_at")?,
         created_by: row.try_get("created_by")?,
+        samples_sha256: row.try_get("samples_sha256")?,
     })
 }
 
-/// Stores an upload — summary, raw bytes and samples — in one transaction: either all of it
-/// is there afterwards or none of it. With `answer`, the request's idempotent answer is
-/// written in that same transaction.
+/// Stores an upload: its raw bytes and samples in the blob store, then its summary (and, with
+/// `answer`, the request's idempotent answer) in one transaction. The blobs are durable before
+/// the record commits, so a stored trace never points at a missing blob; a failure in between
+/// leaves only blobs that no record refers to, which the sweeper removes.
 pub async fn insert(
     db: &SqlitePool,
+    blobs: &Blobs,
     new: NewTrace<'_>,
     answer: Option<AnswerWith<'_, TraceSummary>>,
 ) -> DbResult<TraceSummary> {
+    let raw_address = Address::parse(new.raw_sha256)
+        .ok_or_else(|| DbError::Blob(format!("{:?} is not a SHA-256", new.raw_sha256)))?;
+    let raw_parts = split(new.raw);
+    let sample_parts: Vec<Bytes> = new
+        .trace
+        .encoded_sample_chunks(1 << 16)
+        .map(Bytes::from)
+        .collect();
+    let samples_address = Address::of(&sample_parts);
+    blobs.put(&raw_address, &raw_parts).await?;
+    blobs.put(&samples_address, &sample_parts).await?;
+
     let raw_len = new.raw.len() as i64;
     let source = to_json(new.trace.source())?;
     let meta = new.meta;
@@ -147,8 +169,8 @@ pub async fn insert(
         "insert into trace (kind, tyre_id, rig_id, load_n, pressure_kpa, ambient_c, contact_patch_m,
              tyre_inertia_kg_m2, tyre_rolling_radius_m, t_since_warmup_s, direction, operator, notes,
              upload_format, content_type, file_name, source_columns, sample_count, t_start_s,
-             duration_s, sample_rate_hz, raw_sha256, raw_bytes, created_by)
-         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning *",
+             duration_s, sample_rate_hz, raw_sha256, raw_bytes, created_by, samples_sha256)
+         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning *",
     )
     .bind(meta.kind.as_str())
     .bind(&meta.tyre_id)
@@ -174,42 +196,51 @@ pub async fn insert(
     .bind(new.raw_sha256)
     .bind(raw_len)
     .bind(new.created_by)
+    .bind(samples_address.as_str())
     .fetch_one(&mut *tx)
     .await?;
     let summary = from_row(&row)?;
-    let samples_len = 16 * new.trace.len() as i64;
-    sqlx::query("insert into trace_raw (trace_id, bytes) values (?, zeroblob(?))")
-        .bind(summary.trace_id)
-        .bind(raw_len)
-        .execute(&mut *tx)
+    // After the first write: a transaction that read first could not take the write lock
+    // once another writer had committed (SQLite answers BUSY at once, without waiting).
+    if blobs.in_database() {
+        // Written moments ago and refreshed, so the sweeper cannot have removed them; checked
+        // all the same, because a record must never point at a missing blob.
+        let present: i64 = sqlx::query_scalar(
+            "select count(*) from blob where sha256 in (?, ?) and bytes is not null",
+        )
+        .bind(raw_address.as_str())
+        .bind(samples_address.as_str())
+        .fetch_one(&mut *tx)
         .await?;
-    super::blob::fill(
-        &mut tx,
-        c"trace_raw",
-        c"bytes",
-        summary.trace_id,
-        new.raw.chunks(1 << 20),
-    )
-    .await?;
-    sqlx::query("insert into trace_samples (trace_id, samples) values (?, zeroblob(?))")
-        .bind(summary.trace_id)
-        .bind(samples_len)
-        .execute(&mut *tx)
-        .await?;
-    let encoded = new.trace.encoded_sample_chunks(1 << 13);
-    super::blob::fill(
-        &mut tx,
-        c"trace_samples",
-        c"samples",
-        summary.trace_id,
-        encoded,
-    )
-    .await?;
+        let wanted = if raw_address == samples_address { 1 } else { 2 };
+        if present != wanted {
+            return Err(DbError::Blob(format!(
+                "the blobs {raw_address} and {samples_address} were removed before their record committed"
+            )));
+        }
+    } else {
+        super::blobs::index(&mut tx, &raw_address, new.raw.len()).await?;
+        let samples_len = sample_parts.iter().map(Bytes::len).sum();
+        super::blobs::index(&mut tx, &samples_address, samples_len).await?;
+    }
     if let Some(answer) = answer {
         answer.write(&mut tx, &summary).await?;
     }
     tx.commit().await?;
+    if !blobs.in_database() {
+        blobs.ensure(&raw_address, &raw_parts).await?;
+        blobs.ensure(&samples_address, &sample_parts).await?;
+    }
     Ok(summary)
+}
+
+/// `bytes` as slices of at most 1 MiB (no copy), so that no single blob write is huge.
+fn split(bytes: &Bytes) -> Vec<Bytes> {
+    const PART: usize = 1 << 20;
+    (0..bytes.len())
+        .step_by(PART)
+        .map(|start| bytes.slice(start..(start + PART).min(bytes.len())))
+        .collect()
 }
 
 /// One trace's summary.
@@ -221,18 +252,20 @@ pub async fn get(db: &SqlitePool, trace_id: i64) -> DbResult<Option<TraceSummary
     Ok(row.as_ref().map(from_row).transpose()?)
 }
 
-/// The stored samples of a trace, rebuilt as a [`Trace`].
-pub async fn samples(db: &SqlitePool, summary: &TraceSummary) -> DbResult<Option<Trace>> {
-    let row = sqlx::query("select samples from trace_samples where trace_id = ?")
-        .bind(summary.trace_id)
-        .fetch_optional(db)
-        .await?;
-    let Some(row) = row else { return Ok(None) };
-    let bytes: Vec<u8> = row.try_get("samples")?;
+/// The stored samples of a trace, rebuilt as a [`Trace`]; `None` when the blob store does not
+/// hold them.
+pub async fn samples(blobs: &Blobs, summary: &TraceSummary) -> DbResult<Option<Trace>> {
+    let Some(address) = summary.samples_sha256.as_deref().and_then(Address::parse) else {
+        return Ok(None);
+    };
+    let Some(bytes) = blobs.get(&address).await? else {
+        return Ok(None);
+    };
     let (time_s, signal) = crate::trace::decode_samples(&bytes).ok_or_else(|| {
-        sqlx::Error::Decode(
-            format!("samples of trace {} have a torn length", summary.trace_id).into(),
-        )
+        DbError::Blob(format!(
+            "samples of trace {} have a torn length",
+            summary.trace_id
+        ))
     })?;
     Ok(Some(Trace::from_stored(
         summary.meta.kind,
@@ -242,13 +275,12 @@ pub async fn samples(db: &SqlitePool, summary: &TraceSummary) -> DbResult<Option
     )))
 }
 
-/// The raw bytes of a trace as uploaded.
-pub async fn raw(db: &SqlitePool, trace_id: i64) -> DbResult<Option<Vec<u8>>> {
-    let row = sqlx::query("select bytes from trace_raw where trace_id = ?")
-        .bind(trace_id)
-        .fetch_optional(db)
-        .await?;
-    Ok(row.map(|row| row.try_get("bytes")).transpose()?)
+/// The raw bytes of a trace as uploaded; `None` when the blob store does not hold them.
+pub async fn raw(blobs: &Blobs, summary: &TraceSummary) -> DbResult<Option<Bytes>> {
+    match Address::parse(&summary.raw_sha256) {
+        Some(address) => blobs.get(&address).await,
+        None => Ok(None),
+    }
 }
 
 /// Filters of the trace list.
@@ -288,12 +320,4 @@ pub async fn list(
 /// false when there is no such trace, or it is deleted already.
 pub async fn soft_delete(db: &SqlitePool, trace_id: i64, by: &str) -> DbResult<bool> {
     super::soft_delete(db, super::SoftDeleted::Trace, trace_id, by).await
-}
-
-/// Whether the raw bytes can be read (the readiness check of the blob store).
-pub async fn raw_store_readable(db: &SqlitePool) -> DbResult<()> {
-    sqlx::query("select count(*) from (select 1 from trace_raw limit 1)")
-        .execute(db)
-        .await?;
-    Ok(())
 }

@@ -7,6 +7,7 @@ pub mod fits;
 pub mod health;
 pub mod history;
 pub mod idempotency;
+pub mod jobs;
 pub mod openapi;
 pub mod rigs;
 pub mod tokens;
@@ -119,6 +120,7 @@ pub fn routes() -> (OpenApiRouter<AppState>, OpenApiRouter<AppState>) {
         .routes(routes!(history::post_result))
         .routes(routes!(history::compare))
         .routes(routes!(fits::get, fits::delete_fit))
+        .routes(routes!(jobs::get))
         .routes(routes!(tokens::list, tokens::create))
         .routes(routes!(tokens::revoke))
         .routes(routes!(figures::fit_plot))
@@ -126,6 +128,7 @@ pub fn routes() -> (OpenApiRouter<AppState>, OpenApiRouter<AppState>) {
         .routes(routes!(figures::history_plot));
     let idempotent = OpenApiRouter::new()
         .routes(routes!(traces::list, traces::upload))
-        .routes(routes!(fits::list, fits::create));
+        .routes(routes!(fits::list, fits::create))
+        .routes(routes!(jobs::create));
     (plain, idempotent)
 }

@@ -32,6 +32,7 @@ use crate::{db, domain, error, issue, trace};
         (name = "rigs", description = "Test machines and their calibration values"),
         (name = "traces", description = "Uploaded runs, stored verbatim"),
         (name = "fits", description = "Estimations over stored traces"),
+        (name = "jobs", description = "Batches of fits, queued and carried out by any instance's workers"),
         (name = "history", description = "Tyre histories, external results and comparisons"),
         (name = "figures", description = "SVG figures of traces, fits and histories"),
         (name = "access", description = "Tokens (admin). Roles: reader reads everything; technician also uploads traces, runs fits, registers tyres and posts results; admin also registers rigs and calibrations, manages tokens and deletes. Every route but health and this document needs `Authorization: Bearer <token>`: 401 without a valid token, 403 without the role."),

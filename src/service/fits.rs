@@ -2,6 +2,7 @@
 
 use crate::db::fits::{Fit, NewFit};
 use crate::db::idempotency::{Answer, AnswerWith, Lease};
+use crate::db::jobs::JobStep;
 use crate::db::traces::TraceSummary;
 use crate::db::{self};
 use crate::domain::fit::{FitOptions, FitRefusal, Model};
@@ -64,7 +65,7 @@ pub async fn fit_and_store(
     answer: Option<AnswerWith<'_, Fit>>,
 ) -> ApiResult<Fit> {
     let worker = state.fit_worker().await?;
-    fit_and_store_on(state, worker, job, created_by, answer).await
+    fit_and_store_on(state, worker, job, created_by, answer, None).await
 }
 
 /// [`fit_and_store`] on a worker already held.
@@ -74,6 +75,7 @@ async fn fit_and_store_on(
     job: FitJob,
     created_by: &str,
     answer: Option<AnswerWith<'_, Fit>>,
+    step: Option<JobStep<'_>>,
 ) -> ApiResult<Fit> {
     let FitJob {
         traces,
@@ -130,6 +132,7 @@ async fn fit_and_store_on(
             created_by,
         },
         answer,
+        step,
     )
     .await?;
     tracing::info!(fit_id = fit.fit_id, model = model.as_str(), "fit stored");
@@ -221,7 +224,7 @@ async fn check_traces(
 async fn load_samples(state: &AppState, summaries: Vec<TraceSummary>) -> ApiResult<Vec<FitTrace>> {
     let mut traces = Vec::with_capacity(summaries.len());
     for summary in summaries {
-        let trace = db::traces::samples(&state.db, &summary)
+        let trace = db::traces::samples(&state.blobs, &summary)
             .await?
             .ok_or_else(|| anyhow::anyhow!("trace {} has no samples", summary.trace_id))?;
         traces.push(FitTrace { summary, trace });
@@ -255,6 +258,27 @@ pub async fn create(
     request: FitRequest,
     created_by: &str,
     lease: Option<&Lease>,
+) -> ApiResult<Fit> {
+    create_with(state, request, created_by, lease, None).await
+}
+
+/// [`create`] for the fit request at `step` of a queued job: the fit and the job's record of
+/// it commit together, and only while the worker holds the job.
+pub async fn create_in_job(
+    state: &AppState,
+    request: FitRequest,
+    created_by: &str,
+    step: JobStep<'_>,
+) -> ApiResult<Fit> {
+    create_with(state, request, created_by, None, Some(step)).await
+}
+
+async fn create_with(
+    state: &AppState,
+    request: FitRequest,
+    created_by: &str,
+    lease: Option<&Lease>,
+    step: Option<JobStep<'_>>,
 ) -> ApiResult<Fit> {
     let (summaries, rig, tyre) = check_traces(state, &request.trace_ids).await?;
     let kind = summaries[0].meta.kind;
@@ -291,7 +315,7 @@ pub async fn create(
         answer: &answer_for,
         is_final: true,
     });
-    fit_and_store_on(state, worker, job, created_by, answer).await
+    fit_and_store_on(state, worker, job, created_by, answer, step).await
 }
 
 /// Stored fits, newest first, one page.
@@ -323,7 +347,7 @@ pub async fn with_traces(
     for trace_id in &fit.trace_ids {
         let summary = db::traces::get(&state.db, *trace_id).await?;
         let Some(summary) = summary else { continue };
-        if let Some(trace) = db::traces::samples(&state.db, &summary).await? {
+        if let Some(trace) = db::traces::samples(&state.blobs, &summary).await? {
             traces.push(trace);
         }
     }

@@ -9,6 +9,7 @@ pub mod calibration;
 pub mod figures;
 pub mod fits;
 pub mod history;
+pub mod jobs;
 pub mod register;
 pub mod tokens;
 pub mod traces;
@@ -35,12 +36,15 @@ pub fn page_size(limit: Option<u32>) -> ApiResult<u32> {
 
 /// The database's engine version; asking for it proves the database answers.
 /// Whether the server can take requests: the database answers a query, and the blob store
-/// (the same SQLite file here) can be read.
+/// (the database, a directory or a bucket) answers.
 pub async fn readiness(state: &crate::state::AppState) -> ApiResult<()> {
     crate::db::engine_version(&state.db)
         .await
         .map_err(|err| ApiError::NotReady(format!("database: {err}")))?;
-    crate::db::traces::raw_store_readable(&state.db)
+    use crate::db::blobs::BlobStore;
+    state
+        .blobs
+        .check()
         .await
         .map_err(|err| ApiError::NotReady(format!("blob store: {err}")))?;
     Ok(())

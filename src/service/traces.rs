@@ -233,6 +233,7 @@ pub fn read_offline(
         raw_bytes: body.raw().len() as i64,
         uploaded_at: crate::timestamp::Timestamp::now(),
         created_by: None,
+        samples_sha256: None,
     };
     Ok((summary, trace))
 }
@@ -323,6 +324,7 @@ pub async fn ingest(
     };
     let summary = db::traces::insert(
         &state.db,
+        &state.blobs,
         NewTrace {
             meta: &meta,
             trace: &trace,
@@ -447,18 +449,28 @@ pub async fn summary(state: &AppState, trace_id: TraceId) -> ApiResult<TraceSumm
 /// A stored trace's summary and its samples in SI.
 pub async fn with_samples(state: &AppState, trace_id: TraceId) -> ApiResult<(TraceSummary, Trace)> {
     let summary = summary(state, trace_id).await?;
-    let trace = db::traces::samples(&state.db, &summary)
+    let trace = db::traces::samples(&state.blobs, &summary)
         .await?
-        .ok_or_else(|| anyhow::anyhow!("trace {} has no samples row", summary.trace_id))?;
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "the blob store has no samples for trace {}",
+                summary.trace_id
+            )
+        })?;
     Ok((summary, trace))
 }
 
 /// A stored trace's summary and its bytes exactly as uploaded.
-pub async fn raw(state: &AppState, trace_id: TraceId) -> ApiResult<(TraceSummary, Vec<u8>)> {
+pub async fn raw(state: &AppState, trace_id: TraceId) -> ApiResult<(TraceSummary, Bytes)> {
     let summary = summary(state, trace_id).await?;
-    let bytes = db::traces::raw(&state.db, summary.trace_id)
+    let bytes = db::traces::raw(&state.blobs, &summary)
         .await?
-        .ok_or_else(|| anyhow::anyhow!("trace {} has no raw row", summary.trace_id))?;
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "the blob store has no raw bytes for trace {}",
+                summary.trace_id
+            )
+        })?;
     Ok((summary, bytes))
 }
 

@@ -48,7 +48,7 @@ async fn backup_of_a_running_server_restores_identically() {
         .expect("check");
     assert_eq!(check, "ok");
     let digest = |pool: sqlx::SqlitePool| async move {
-        let rows = sqlx::query("select t.trace_id, t.raw_sha256, r.bytes from trace t join trace_raw r using (trace_id) order by trace_id")
+        let rows = sqlx::query("select t.trace_id, t.raw_sha256, b.bytes from trace t join blob b on b.sha256 = t.raw_sha256 order by trace_id")
             .fetch_all(&pool)
             .await
             .expect("rows");

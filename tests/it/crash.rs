@@ -132,14 +132,15 @@ async fn sigkill_during_uploads_loses_no_answered_trace() {
         .await
         .expect("open");
     let half: i64 = sqlx::query_scalar(
-        "select count(*) from trace t where not exists (select 1 from trace_raw r where r.trace_id = t.trace_id)
-            or not exists (select 1 from trace_samples s where s.trace_id = t.trace_id)",
+        "select count(*) from trace t
+          where not exists (select 1 from blob b where b.sha256 = t.raw_sha256 and b.bytes is not null)
+             or not exists (select 1 from blob b where b.sha256 = t.samples_sha256 and b.bytes is not null)",
     )
     .fetch_one(&pool)
     .await
     .expect("count");
     assert_eq!(half, 0, "no half-stored trace");
-    let torn: i64 = sqlx::query_scalar("select count(*) from trace t join trace_samples s using (trace_id) where length(s.samples) != 16 * t.sample_count")
+    let torn: i64 = sqlx::query_scalar("select count(*) from trace t join blob b on b.sha256 = t.samples_sha256 where length(b.bytes) != 16 * t.sample_count")
         .fetch_one(&pool)
         .await
         .expect("count");

@@ -10,11 +10,13 @@ mod harness;
 
 mod access;
 mod backup;
+mod blobs;
 mod browser;
 mod cli;
 mod coastdown;
 mod crash;
 mod history;
+mod jobs;
 mod layers;
 mod load;
 mod migrations;

@@ -18,7 +18,8 @@ async fn schema_at(path: &std::path::Path, version: i64) -> sqlx::SqlitePool {
         .connect_with(options)
         .await
         .expect("open");
-    let migrations = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/migrations/sqlite"));
+    let migrations =
+        std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/migrations/sqlite"));
     let migrator = Migrator::new(migrations).await.expect("migrations");
     migrator
         .run_to(version, &pool)

@@ -121,6 +121,10 @@ async fn readme_curl_examples_work_verbatim() {
         "the comparison gave its verdict"
     );
     assert!(
+        all.contains("HTTP 202") && all.contains("\"job_id\":1") && all.contains("\"items\":[{"),
+        "the batch example is queued, and its first outcome is there two seconds later"
+    );
+    assert!(
         all.contains("\"status\":\"ready\"")
             && all.contains("route=\"/api/v1/health/ready\",status=\"200\"} 1"),
         "readiness answered and /metrics counted it"

@@ -133,6 +133,21 @@ impl TestApp {
     pub async fn spawn_with(adjust: impl FnOnce(&mut Config)) -> Self {
         let dir = tempfile::tempdir().expect("temp dir");
         let database = dir.path().join("rrlab-test.sqlite");
+        Self::spawn_in(dir, database, adjust).await
+    }
+
+    /// Starts a server on the database file at `database` (which may hold data already),
+    /// with settings changed by `adjust`.
+    pub async fn spawn_on(database: PathBuf, adjust: impl FnOnce(&mut Config)) -> Self {
+        let dir = tempfile::tempdir().expect("temp dir");
+        Self::spawn_in(dir, database, adjust).await
+    }
+
+    async fn spawn_in(
+        dir: tempfile::TempDir,
+        database: PathBuf,
+        adjust: impl FnOnce(&mut Config),
+    ) -> Self {
         let mut config = Config::for_database(&database);
         adjust(&mut config);
         // Opening the database and writing the first-start token happen here, before serving,
@@ -297,7 +312,7 @@ impl TestApp {
         seed
     }
 
-    /// Rows in each trace table, read straight from the SQLite file. Only meaningful on a
+    /// Traces, and traces with their raw and sample blobs, read straight from the SQLite file. Only meaningful on a
     /// server of the test's own.
     pub async fn stored_rows(&self) -> [i64; 3] {
         assert!(
@@ -308,12 +323,17 @@ impl TestApp {
             .await
             .expect("open test database");
         let mut counts = [0; 3];
-        for (i, table) in ["trace", "trace_raw", "trace_samples"].iter().enumerate() {
-            counts[i] =
-                sqlx::query_scalar(sqlx::AssertSqlSafe(format!("select count(*) from {table}")))
-                    .fetch_one(&pool)
-                    .await
-                    .expect("count");
+        // Traces, and traces whose raw bytes and whose samples the blob table holds.
+        let queries = [
+            "select count(*) from trace",
+            "select count(*) from trace t join blob b on b.sha256 = t.raw_sha256 where b.bytes is not null",
+            "select count(*) from trace t join blob b on b.sha256 = t.samples_sha256 where b.bytes is not null",
+        ];
+        for (i, query) in queries.iter().enumerate() {
+            counts[i] = sqlx::query_scalar(*query)
+                .fetch_one(&pool)
+                .await
+                .expect("count");
         }
         pool.close().await;
         counts

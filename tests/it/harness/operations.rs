@@ -46,6 +46,8 @@ pub struct Fixture {
     pub fit: i64,
     /// A skim run of `T1` on the drum rig `D1`.
     pub skim: i64,
+    /// A queued job.
+    pub job: i64,
 }
 
 /// One operation and a request for it. In `path` and `body`, `{fresh_trace}`, `{fresh_fit}`,
@@ -90,7 +92,7 @@ fn with_json(
 
 /// Every operation the tests know of: the expected role and a request that succeeds with it.
 pub fn expected(f: &Fixture) -> Vec<Case> {
-    let (trace, fit, skim) = (f.trace, f.fit, f.skim);
+    let (trace, fit, skim, job) = (f.trace, f.fit, f.skim, f.job);
     let p = |s: &str| s.to_owned();
     vec![
         case("GET", "/api/v1/health", Need::Public, p("/api/v1/health")),
@@ -235,6 +237,19 @@ pub fn expected(f: &Fixture) -> Vec<Case> {
             "/api/v1/fits/{fit_id}",
             Need::Admin,
             p("/api/v1/fits/{fresh_fit}"),
+        ),
+        with_json(
+            "POST",
+            "/api/v1/jobs",
+            Need::Technician,
+            p("/api/v1/jobs"),
+            json!({"fits": [{"trace_ids": [trace], "options": {"contact_patch_m": 0.22}}]}),
+        ),
+        case(
+            "GET",
+            "/api/v1/jobs/{job_id}",
+            Need::Reader,
+            format!("/api/v1/jobs/{job}"),
         ),
         with_json(
             "POST",
@@ -396,10 +411,16 @@ async fn seed(app: &TestApp) -> Fixture {
     skim["rig_id"] = json!("D1");
     let (status, body) = app.post_json("/api/v1/traces", &skim).await;
     assert_eq!(status, 201, "{body}");
+    let skim = body["trace"]["trace_id"].as_i64().expect("trace id");
+    let (status, body) = app
+        .post_json("/api/v1/jobs", &json!({"fits": [{"trace_ids": [trace]}]}))
+        .await;
+    assert_eq!(status, 202, "{body}");
     Fixture {
         trace,
         fit,
-        skim: body["trace"]["trace_id"].as_i64().expect("trace id"),
+        skim,
+        job: body["job_id"].as_i64().expect("job id"),
     }
 }
 

@@ -1,0 +1,625 @@
+//! Blobs by content address: the raw bytes of every upload and its parsed samples, each stored
+//! once under the SHA-256 of its bytes.
+//!
+//! The bytes live in one of three places, chosen at start by `--blob-store`:
+//! - this database's `blob` table (the default: one file holds everything, and a backup of it
+//!   is complete);
+//! - a directory (`file:///path` or a plain path), through `object_store`'s local store with
+//!   fsync on every write;
+//! - an S3-compatible bucket (`s3://bucket/prefix`), through `object_store`'s S3 client, with
+//!   credentials, region and endpoint from the usual `AWS_*` environment variables.
+//!
+//! Whatever the store, every blob has a row in `blob` (its address, size and when it was last
+//! written), so that the records say what the store must hold.
+//!
+//! # Order of writes, and the sweeper
+//! A blob is written and durable before the record that refers to it commits ([`BlobStore::put`]
+//! returns only then), so a record never points at a missing blob. A failure between the two
+//! leaves a blob no record refers to; [`sweep`] removes those once they are older than
+//! `grace`, which must be longer than any request can run. Writing content that is stored
+//! already refreshes its time (the row's `created_at`, the object's last-modified), so the
+//! sweeper cannot remove a blob an upload is about to refer to. For an object store the one
+//! remaining window (the sweeper reads an old time, then an upload rewrites the object, then the
+//! sweeper deletes it) is closed by the upload: after its record commits it checks that the
+//! object is there and writes it again if not ([`BlobStore::ensure`]), before it answers.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use bytes::Bytes;
+use futures_util::TryStreamExt;
+use object_store::ObjectStoreExt;
+use object_store::path::Path as ObjectPath;
+use object_store::{ObjectStore, PutPayload};
+use sha2::{Digest, Sha256};
+use sqlx::{Row, SqlitePool};
+
+use super::{DbError, DbResult};
+pub use crate::config::BlobLocation;
+
+/// A blob's content address: the SHA-256 of its bytes as 64 lowercase hex digits.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Address(String);
+
+impl Address {
+    /// The address of `parts` concatenated.
+    pub fn of(parts: &[Bytes]) -> Self {
+        let mut hasher = Sha256::new();
+        for part in parts {
+            hasher.update(part);
+        }
+        Self(hex::encode(hasher.finalize()))
+    }
+
+    /// An address as stored (`raw_sha256`, `samples_sha256`); `None` unless it is 64 lowercase
+    /// hex digits, so that no stored text can name a path outside the store.
+    pub fn parse(text: &str) -> Option<Self> {
+        (text.len() == 64 && text.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f')))
+            .then(|| Self(text.to_owned()))
+    }
+
+    /// The hex digits.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::fmt::Display for Address {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// A blob as the store lists it.
+#[derive(Debug, Clone)]
+pub struct StoredBlob {
+    /// Its address.
+    pub address: Address,
+    /// Its size in bytes.
+    pub size: u64,
+    /// When it was last written.
+    pub written_at: jiff::Timestamp,
+}
+
+/// What every blob store does. Writes are idempotent (the address is the content), and a
+/// returned write is durable.
+pub trait BlobStore: Send + Sync {
+    /// Stores `parts`, concatenated, under `address` (their SHA-256), or refreshes the time of
+    /// the blob stored there already. Returns once the blob is durable.
+    fn put(&self, address: &Address, parts: &[Bytes]) -> impl Future<Output = DbResult<()>> + Send;
+
+    /// The blob at `address`, if stored.
+    fn get(&self, address: &Address) -> impl Future<Output = DbResult<Option<Bytes>>> + Send;
+
+    /// After a record referring to `address` committed: makes sure the blob is there, writing
+    /// `parts` again if it is not (see the module notes on the sweeper).
+    fn ensure(
+        &self,
+        address: &Address,
+        parts: &[Bytes],
+    ) -> impl Future<Output = DbResult<()>> + Send;
+
+    /// Every blob in the store.
+    fn list(&self) -> impl Future<Output = DbResult<Vec<StoredBlob>>> + Send;
+
+    /// Removes the blob at `address` if it was last written before `cutoff` and no record
+    /// refers to it; true when it was removed.
+    fn remove_unreferenced(
+        &self,
+        address: &Address,
+        cutoff: jiff::Timestamp,
+    ) -> impl Future<Output = DbResult<bool>> + Send;
+
+    /// Whether the store answers (the readiness check).
+    fn check(&self) -> impl Future<Output = DbResult<()>> + Send;
+}
+
+/// The blob store the server runs with.
+#[derive(Clone)]
+pub enum Blobs {
+    /// In the records database.
+    Database(DatabaseBlobs),
+    /// In a directory or a bucket.
+    Objects(ObjectBlobs),
+}
+
+impl Blobs {
+    /// Opens the store at `location` beside the records in `db`; a request to it gives up
+    /// after `request_timeout`.
+    pub fn open(
+        location: &BlobLocation,
+        db: SqlitePool,
+        request_timeout: Duration,
+    ) -> anyhow::Result<Self> {
+        Ok(match location {
+            BlobLocation::Database => Self::Database(DatabaseBlobs { db }),
+            BlobLocation::Directory(path) => {
+                std::fs::create_dir_all(path).map_err(|err| {
+                    anyhow::anyhow!("cannot create the blob directory {}: {err}", path.display())
+                })?;
+                let store = object_store::local::LocalFileSystem::new_with_prefix(path)?
+                    .with_fsync(true)
+                    .with_automatic_cleanup(false);
+                Self::Objects(ObjectBlobs {
+                    store: Arc::new(store),
+                    prefix: ObjectPath::default(),
+                    db,
+                })
+            }
+            BlobLocation::S3 { bucket, prefix } => {
+                // Credentials, region, endpoint and AWS_ALLOW_HTTP come from the environment,
+                // as every S3 tool reads them.
+                // A request may run for `request_timeout`; past that nobody waits for the
+                // answer. Retries are bounded well inside it, so that a bucket that does not
+                // answer is a 503 in seconds, not a request hanging for minutes.
+                let client = object_store::ClientOptions::new()
+                    .with_connect_timeout(Duration::from_secs(5))
+                    .with_timeout(request_timeout);
+                let retry = object_store::RetryConfig {
+                    max_retries: 3,
+                    retry_timeout: Duration::from_secs(15).min(request_timeout),
+                    ..object_store::RetryConfig::default()
+                };
+                let store = object_store::aws::AmazonS3Builder::from_env()
+                    .with_bucket_name(bucket)
+                    .with_client_options(client)
+                    .with_retry(retry)
+                    .build()?;
+                Self::Objects(ObjectBlobs {
+                    store: Arc::new(store),
+                    prefix: ObjectPath::from(prefix.as_str()),
+                    db,
+                })
+            }
+        })
+    }
+
+    /// Whether the bytes are in the records database (then a record's transaction need not
+    /// write the blob's row, and a backup of the database holds them).
+    pub fn in_database(&self) -> bool {
+        matches!(self, Self::Database(_))
+    }
+}
+
+impl BlobStore for Blobs {
+    async fn put(&self, address: &Address, parts: &[Bytes]) -> DbResult<()> {
+        match self {
+            Self::Database(store) => store.put(address, parts).await,
+            Self::Objects(store) => store.put(address, parts).await,
+        }
+    }
+
+    async fn get(&self, address: &Address) -> DbResult<Option<Bytes>> {
+        match self {
+            Self::Database(store) => store.get(address).await,
+            Self::Objects(store) => store.get(address).await,
+        }
+    }
+
+    async fn ensure(&self, address: &Address, parts: &[Bytes]) -> DbResult<()> {
+        match self {
+            Self::Database(store) => store.ensure(address, parts).await,
+            Self::Objects(store) => store.ensure(address, parts).await,
+        }
+    }
+
+    async fn list(&self) -> DbResult<Vec<StoredBlob>> {
+        match self {
+            Self::Database(store) => store.list().await,
+            Self::Objects(store) => store.list().await,
+        }
+    }
+
+    async fn remove_unreferenced(
+        &self,
+        address: &Address,
+        cutoff: jiff::Timestamp,
+    ) -> DbResult<bool> {
+        match self {
+            Self::Database(store) => store.remove_unreferenced(address, cutoff).await,
+            Self::Objects(store) => store.remove_unreferenced(address, cutoff).await,
+        }
+    }
+
+    async fn check(&self) -> DbResult<()> {
+        match self {
+            Self::Database(store) => store.check().await,
+            Self::Objects(store) => store.check().await,
+        }
+    }
+}
+
+/// No record refers to the blob `?1` (the trace columns that hold addresses).
+const UNREFERENCED: &str = "not exists (select 1 from trace where raw_sha256 = ?1)
+     and not exists (select 1 from trace where samples_sha256 = ?1)";
+
+/// Blobs in the records database's `blob` table.
+#[derive(Clone)]
+pub struct DatabaseBlobs {
+    db: SqlitePool,
+}
+
+impl BlobStore for DatabaseBlobs {
+    async fn put(&self, address: &Address, parts: &[Bytes]) -> DbResult<()> {
+        let size = parts.iter().map(Bytes::len).sum::<usize>() as i64;
+        let mut tx = self.db.begin().await?;
+        // The first statement writes, so the transaction holds the write lock from the start
+        // (a read first could not be upgraded once another writer has committed). A new blob
+        // is made as a zeroblob of its size and filled in place, with no copy of the bytes
+        // into a bound parameter.
+        let inserted = sqlx::query(
+            "insert into blob (sha256, size, bytes) values (?, ?, zeroblob(?))
+             on conflict (sha256) do nothing",
+        )
+        .bind(address.as_str())
+        .bind(size)
+        .bind(size)
+        .execute(&mut *tx)
+        .await?;
+        let rowid = if inserted.rows_affected() == 1 {
+            Some(inserted.last_insert_rowid())
+        } else {
+            // Stored already: its time is refreshed. A row without bytes (the store was a
+            // directory or a bucket before) or of another size is written afresh.
+            let row = sqlx::query(
+                "update blob set created_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
+                 where sha256 = ? returning rowid, size, bytes is null as empty",
+            )
+            .bind(address.as_str())
+            .fetch_one(&mut *tx)
+            .await?;
+            let empty: bool = row.try_get("empty")?;
+            let stored: i64 = row.try_get("size")?;
+            let rowid: i64 = row.try_get("rowid")?;
+            if empty || stored != size {
+                sqlx::query("update blob set size = ?, bytes = zeroblob(?) where rowid = ?")
+                    .bind(size)
+                    .bind(size)
+                    .bind(rowid)
+                    .execute(&mut *tx)
+                    .await?;
+                Some(rowid)
+            } else {
+                None
+            }
+        };
+        if let Some(rowid) = rowid {
+            super::blob::fill(&mut tx, c"blob", c"bytes", rowid, parts.iter()).await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn get(&self, address: &Address) -> DbResult<Option<Bytes>> {
+        let bytes: Option<Option<Vec<u8>>> =
+            sqlx::query_scalar("select bytes from blob where sha256 = ?")
+                .bind(address.as_str())
+                .fetch_optional(&self.db)
+                .await?;
+        Ok(bytes.flatten().map(Bytes::from))
+    }
+
+    async fn ensure(&self, address: &Address, parts: &[Bytes]) -> DbResult<()> {
+        let present: Option<i64> =
+            sqlx::query_scalar("select 1 from blob where sha256 = ? and bytes is not null")
+                .bind(address.as_str())
+                .fetch_optional(&self.db)
+                .await?;
+        if present.is_none() {
+            self.put(address, parts).await?;
+        }
+        Ok(())
+    }
+
+    async fn list(&self) -> DbResult<Vec<StoredBlob>> {
+        let rows = sqlx::query(
+            "select sha256, size, created_at from blob where bytes is not null order by sha256",
+        )
+        .fetch_all(&self.db)
+        .await?;
+        rows.iter()
+            .filter_map(|row| {
+                let address: String = row.try_get("sha256").ok()?;
+                Some((address, row))
+            })
+            .filter_map(|(address, row)| Some((Address::parse(&address)?, row)))
+            .map(|(address, row)| {
+                let size: i64 = row.try_get("size")?;
+                let written_at: crate::timestamp::Timestamp = row.try_get("created_at")?;
+                Ok(StoredBlob {
+                    address,
+                    size: u64::try_from(size).unwrap_or(0),
+                    written_at: written_at.as_jiff(),
+                })
+            })
+            .collect::<Result<_, sqlx::Error>>()
+            .map_err(DbError::from)
+    }
+
+    async fn remove_unreferenced(
+        &self,
+        address: &Address,
+        cutoff: jiff::Timestamp,
+    ) -> DbResult<bool> {
+        // One statement: the age and the references are checked in the same write that
+        // removes the row, so an upload that refreshed it or refers to it keeps it.
+        // Built from constants only.
+        let done = sqlx::query(sqlx::AssertSqlSafe(format!(
+            "delete from blob where sha256 = ?1 and created_at < ?2 and {UNREFERENCED}"
+        )))
+        .bind(address.as_str())
+        .bind(crate::timestamp::Timestamp::from_jiff(cutoff).to_string())
+        .execute(&self.db)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    async fn check(&self) -> DbResult<()> {
+        sqlx::query("select count(*) from (select 1 from blob limit 1)")
+            .execute(&self.db)
+            .await?;
+        Ok(())
+    }
+}
+
+/// Blobs larger than this go to an object store as a multipart upload.
+const MULTIPART_ABOVE: usize = 64 << 20;
+/// The part size of a multipart upload (S3 takes 5 MiB to 5 GiB).
+const MULTIPART_PART: usize = 16 << 20;
+
+/// Blobs in an object store (a directory or an S3 bucket), with their index rows in the
+/// records database.
+#[derive(Clone)]
+pub struct ObjectBlobs {
+    store: Arc<dyn ObjectStore>,
+    prefix: ObjectPath,
+    db: SqlitePool,
+}
+
+impl ObjectBlobs {
+    /// `prefix/sha256/ab/abcdef…`: two hex digits of fan-out keep a directory store's
+    /// directories small.
+    fn path(&self, address: &Address) -> ObjectPath {
+        let hex = address.as_str();
+        let mut path = self.prefix.clone();
+        for part in ["sha256", &hex[..2], hex] {
+            path = path.clone().join(part);
+        }
+        path
+    }
+
+    fn address_of(&self, path: &ObjectPath) -> Option<Address> {
+        Address::parse(path.filename()?)
+    }
+}
+
+impl BlobStore for ObjectBlobs {
+    async fn put(&self, address: &Address, parts: &[Bytes]) -> DbResult<()> {
+        // Always written, even when stored already: content-addressed, so rewriting is
+        // harmless, and it refreshes the last-modified time the sweeper reads.
+        let path = self.path(address);
+        let size: usize = parts.iter().map(Bytes::len).sum();
+        if size <= MULTIPART_ABOVE {
+            let payload: PutPayload = parts.iter().cloned().collect();
+            self.store.put(&path, payload).await.map_err(object_error)?;
+            return Ok(());
+        }
+        // A large blob goes up in parts, so that a failed part is retried alone and no single
+        // request carries hundreds of MB.
+        let upload = self
+            .store
+            .put_multipart(&path)
+            .await
+            .map_err(object_error)?;
+        let mut writer = object_store::WriteMultipart::new_with_chunk_size(upload, MULTIPART_PART);
+        for part in parts {
+            writer.wait_for_capacity(4).await.map_err(object_error)?;
+            writer.put(part.clone());
+        }
+        writer.finish().await.map_err(object_error)?;
+        Ok(())
+    }
+
+    async fn get(&self, address: &Address) -> DbResult<Option<Bytes>> {
+        match self.store.get(&self.path(address)).await {
+            Ok(found) => Ok(Some(found.bytes().await.map_err(object_error)?)),
+            Err(object_store::Error::NotFound { .. }) => Ok(None),
+            Err(err) => Err(object_error(err)),
+        }
+    }
+
+    async fn ensure(&self, address: &Address, parts: &[Bytes]) -> DbResult<()> {
+        match self.store.head(&self.path(address)).await {
+            Ok(_) => Ok(()),
+            Err(object_store::Error::NotFound { .. }) => self.put(address, parts).await,
+            Err(err) => Err(object_error(err)),
+        }
+    }
+
+    async fn list(&self) -> DbResult<Vec<StoredBlob>> {
+        let listed: Vec<object_store::ObjectMeta> = self
+            .store
+            .list(Some(&self.prefix.clone().join("sha256")))
+            .try_collect()
+            .await
+            .map_err(object_error)?;
+        Ok(listed
+            .into_iter()
+            .filter_map(|meta| {
+                Some(StoredBlob {
+                    address: self.address_of(&meta.location)?,
+                    size: meta.size,
+                    written_at: jiff::Timestamp::from_millisecond(
+                        meta.last_modified.timestamp_millis(),
+                    )
+                    .ok()?,
+                })
+            })
+            .collect())
+    }
+
+    async fn remove_unreferenced(
+        &self,
+        address: &Address,
+        cutoff: jiff::Timestamp,
+    ) -> DbResult<bool> {
+        let indexed: Option<i64> = sqlx::query_scalar("select 1 from blob where sha256 = ?")
+            .bind(address.as_str())
+            .fetch_optional(&self.db)
+            .await?;
+        if indexed.is_some() {
+            return Ok(false);
+        }
+        let path = self.path(address);
+        // Read the time again just before removing: a listing may be minutes old.
+        let meta = match self.store.head(&path).await {
+            Ok(meta) => meta,
+            Err(object_store::Error::NotFound { .. }) => return Ok(false),
+            Err(err) => return Err(object_error(err)),
+        };
+        if meta.last_modified.timestamp_millis() >= cutoff.as_millisecond() {
+            return Ok(false);
+        }
+        match self.store.delete(&path).await {
+            Ok(()) | Err(object_store::Error::NotFound { .. }) => Ok(true),
+            Err(err) => Err(object_error(err)),
+        }
+    }
+
+    async fn check(&self) -> DbResult<()> {
+        self.store
+            .list_with_delimiter(Some(&self.prefix))
+            .await
+            .map_err(object_error)?;
+        Ok(())
+    }
+}
+
+/// An object store's failure is the server's (or its operator's) problem, not the client's.
+fn object_error(err: object_store::Error) -> DbError {
+    DbError::Blob(err.to_string())
+}
+
+/// What one sweep did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Swept {
+    /// Blobs looked at.
+    pub listed: usize,
+    /// Blobs removed (no record referred to them and they were older than the grace time).
+    pub removed: usize,
+}
+
+/// Removes every blob that no record refers to and that was last written more than `grace`
+/// ago. `grace` must exceed the longest a request can run (see the module notes).
+pub async fn sweep(blobs: &Blobs, grace: Duration) -> DbResult<Swept> {
+    let cutoff = jiff::Timestamp::now()
+        .checked_sub(jiff::SignedDuration::try_from(grace).unwrap_or(jiff::SignedDuration::MAX))
+        .unwrap_or(jiff::Timestamp::MIN);
+    let listed = blobs.list().await?;
+    let mut swept = Swept {
+        listed: listed.len(),
+        removed: 0,
+    };
+    for blob in listed.iter().filter(|blob| blob.written_at < cutoff) {
+        if blobs.remove_unreferenced(&blob.address, cutoff).await? {
+            tracing::info!(address = %blob.address, size = blob.size, "removed a blob no record refers to");
+            swept.removed += 1;
+        }
+    }
+    Ok(swept)
+}
+
+/// Records, in the transaction of the record that refers to it, that the store holds the blob
+/// at `address` (an object store's index row; for the database store the row is the blob and
+/// exists already).
+pub(crate) async fn index(
+    tx: &mut sqlx::SqliteConnection,
+    address: &Address,
+    size: usize,
+) -> DbResult<()> {
+    sqlx::query("insert into blob (sha256, size) values (?, ?) on conflict (sha256) do nothing")
+        .bind(address.as_str())
+        .bind(size as i64)
+        .execute(&mut *tx)
+        .await?;
+    Ok(())
+}
+
+/// Moves the bytes of traces stored before blobs had addresses (the `trace_raw` and
+/// `trace_samples` tables) into `blobs`, a few traces per transaction, and returns how many
+/// traces were moved. Each trace is moved whole or not at all: its blobs are written first,
+/// then its `samples_sha256` is set and its old rows deleted in one transaction. Safe to stop
+/// at any point and to run again.
+///
+/// A trace whose raw bytes no longer match their stored SHA-256 is left where it is and logged:
+/// a damaged record is for a person to look at, not to paper over.
+pub async fn adopt_legacy(db: &SqlitePool, blobs: &Blobs) -> anyhow::Result<u64> {
+    let mut after = 0_i64;
+    let mut moved = 0_u64;
+    loop {
+        let rows = sqlx::query(
+            "select t.trace_id, t.raw_sha256, r.bytes, s.samples
+               from trace_raw r join trace t using (trace_id)
+               left join trace_samples s using (trace_id)
+              where r.trace_id > ? order by r.trace_id limit 16",
+        )
+        .bind(after)
+        .fetch_all(db)
+        .await?;
+        let Some(last) = rows.last() else { break };
+        after = last.try_get("trace_id")?;
+        for row in &rows {
+            let trace_id: i64 = row.try_get("trace_id")?;
+            let stored: String = row.try_get("raw_sha256")?;
+            let raw = vec![Bytes::from(row.try_get::<Vec<u8>, _>("bytes")?)];
+            let Some(samples) = row.try_get::<Option<Vec<u8>>, _>("samples")? else {
+                tracing::error!(
+                    trace_id,
+                    "trace has raw bytes but no samples row: left in place"
+                );
+                continue;
+            };
+            let samples = vec![Bytes::from(samples)];
+            let raw_address = Address::of(&raw);
+            if raw_address.as_str() != stored {
+                tracing::error!(trace_id, stored, actual = %raw_address, "raw bytes do not match their SHA-256: left in place");
+                continue;
+            }
+            let samples_address = Address::of(&samples);
+            blobs.put(&raw_address, &raw).await?;
+            blobs.put(&samples_address, &samples).await?;
+            let mut tx = db.begin().await?;
+            if !blobs.in_database() {
+                index(&mut tx, &raw_address, raw[0].len()).await?;
+                index(&mut tx, &samples_address, samples[0].len()).await?;
+            }
+            sqlx::query("update trace set samples_sha256 = ? where trace_id = ?")
+                .bind(samples_address.as_str())
+                .bind(trace_id)
+                .execute(&mut *tx)
+                .await?;
+            sqlx::query("delete from trace_samples where trace_id = ?")
+                .bind(trace_id)
+                .execute(&mut *tx)
+                .await?;
+            sqlx::query("delete from trace_raw where trace_id = ?")
+                .bind(trace_id)
+                .execute(&mut *tx)
+                .await?;
+            tx.commit().await?;
+            moved += 1;
+        }
+    }
+    if moved > 0 {
+        tracing::info!(traces = moved, store = %describe(blobs), "moved stored traces into the blob store");
+    }
+    Ok(moved)
+}
+
+/// The store's kind, for logs.
+fn describe(blobs: &Blobs) -> &'static str {
+    match blobs {
+        Blobs::Database(_) => "database",
+        Blobs::Objects(_) => "objects",
+    }
+}

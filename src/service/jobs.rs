@@ -1,0 +1,375 @@
+//! Batches of fits as queued jobs: a client queues many fit requests at once (a list, or every
+//! trace of a tyre), is answered 202 with the job's address, and polls it; any instance's
+//! workers take the job from the queue in the database and store each fit as it is made.
+//!
+//! A worker renews its lease while it works. If its instance dies, the lease runs out and
+//! another worker (on this instance or another) takes the job over and goes on from the first
+//! fit request without an outcome; each outcome commits with its fit, under the lease, so none
+//! is made twice.
+
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::db::idempotency::{Answer, AnswerWith, Lease};
+use crate::db::jobs::{Claimed, Job, JobItem, JobLease, JobState, JobStep};
+use crate::db::{self, Page, traces::TraceFilter};
+use crate::domain::fit::Model;
+use crate::error::{ApiError, ApiResult};
+use crate::issue::Issue;
+use crate::service::fits;
+use crate::state::AppState;
+
+/// Most fit requests one job may hold.
+pub const MAX_JOB_FITS: usize = 10_000;
+
+/// How often an idle worker looks at the queue for jobs another instance queued (a job queued
+/// on this instance wakes its workers at once).
+const IDLE_POLL: Duration = Duration::from_secs(1);
+
+/// Times a fit request is tried again after a failure of the server's (busy workers, a busy
+/// database, a blob store that did not answer) before its problem is recorded as its outcome.
+const TRANSIENT_RETRIES: u32 = 5;
+
+/// One fit request of a job, as queued.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct QueuedFit {
+    /// The traces to fit together, all of one tyre on one rig.
+    pub trace_ids: Vec<i64>,
+    /// The model; the traces' default when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<Model>,
+    /// The model's options, as for `POST /api/v1/fits`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub options: Option<serde_json::Value>,
+}
+
+/// What a job is to fit: a list of fit requests, or every stored trace of one tyre, each on
+/// its own.
+#[derive(Debug, Clone)]
+pub enum JobRequest {
+    /// These fit requests, in order.
+    Fits(Vec<QueuedFit>),
+    /// Every stored trace of the tyre, each fitted on its own with `model` (or its default)
+    /// and `options`.
+    Tyre {
+        /// The tyre.
+        tyre_id: String,
+        /// The model for every trace; each trace's default when absent.
+        model: Option<Model>,
+        /// The options for every fit.
+        options: Option<serde_json::Value>,
+    },
+}
+
+/// What is stored as a job's request.
+#[derive(Debug, Serialize, Deserialize)]
+struct Stored {
+    fits: Vec<QueuedFit>,
+}
+
+/// A job with its outcomes so far and an estimate of when it ends.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct JobView {
+    /// The job.
+    #[serde(flatten)]
+    pub job: Job,
+    /// Seconds until every fit request has its outcome, at the rate so far; absent before the
+    /// first outcome and once the job has ended.
+    pub eta_s: Option<f64>,
+    /// The outcome of each fit request done so far, in order.
+    pub items: Vec<JobItem>,
+}
+
+/// The job's address.
+pub fn job_location(job: &Job) -> String {
+    format!("/api/v1/jobs/{}", job.job_id)
+}
+
+/// Queues a job and wakes this instance's workers. Under an `Idempotency-Key` (`lease`) the
+/// answer is stored with the job, so a retry gets the same job.
+pub async fn enqueue(
+    state: &AppState,
+    request: JobRequest,
+    created_by: &str,
+    lease: Option<&Lease>,
+) -> ApiResult<Job> {
+    let fits = match request {
+        JobRequest::Fits(fits) => fits,
+        JobRequest::Tyre {
+            tyre_id,
+            model,
+            options,
+        } => tyre_fits(state, &tyre_id, model, options).await?,
+    };
+    check(&fits)?;
+    let total = fits.len();
+    let stored = serde_json::to_value(Stored { fits })
+        .map_err(|err| anyhow::anyhow!("job request as JSON: {err}"))?;
+    let answer_for = |job: &Job| Answer::accepted(job_location(job), job);
+    let answer = lease.map(|lease| AnswerWith {
+        lease,
+        answer: &answer_for,
+        is_final: true,
+    });
+    let job = db::jobs::enqueue(&state.db, &stored, total, created_by, answer).await?;
+    tracing::info!(job_id = job.job_id, fits = total, "job queued");
+    state.jobs_wake.notify_waiters();
+    Ok(job)
+}
+
+/// The fit requests of "every trace of this tyre".
+async fn tyre_fits(
+    state: &AppState,
+    tyre_id: &str,
+    model: Option<Model>,
+    options: Option<serde_json::Value>,
+) -> ApiResult<Vec<QueuedFit>> {
+    if db::tyres::get(&state.db, tyre_id).await?.is_none() {
+        return Err(ApiError::invalid(
+            "The job names a tyre that is not registered.",
+            Issue::field("tyre_id", format!("there is no tyre '{tyre_id}'")),
+        ));
+    }
+    let filter = TraceFilter {
+        tyre_id: Some(tyre_id.to_owned()),
+        ..TraceFilter::default()
+    };
+    let mut fits = Vec::new();
+    let mut after = None;
+    loop {
+        let page = db::traces::list(&state.db, &filter, &Page { after, limit: 500 }).await?;
+        let Some(last) = page.last() else { break };
+        after = Some(last.trace_id);
+        fits.extend(page.iter().map(|trace| QueuedFit {
+            trace_ids: vec![trace.trace_id],
+            model,
+            options: options.clone(),
+        }));
+        if fits.len() > MAX_JOB_FITS {
+            break;
+        }
+    }
+    // Oldest first, as the runs were made.
+    fits.reverse();
+    Ok(fits)
+}
+
+/// What can be checked before the job is queued; each fit request's own checks run when a
+/// worker takes it, and their problems become its outcome.
+fn check(fits: &[QueuedFit]) -> ApiResult<()> {
+    if fits.is_empty() {
+        return Err(ApiError::invalid(
+            "The job has nothing to fit.",
+            Issue::field(
+                "fits",
+                "give at least one fit request, or a tyre that has traces",
+            ),
+        ));
+    }
+    if fits.len() > MAX_JOB_FITS {
+        return Err(ApiError::invalid(
+            "The job holds too many fit requests.",
+            Issue::field(
+                "fits",
+                format!(
+                    "{} fit requests: a job holds at most {MAX_JOB_FITS}; split it",
+                    fits.len()
+                ),
+            ),
+        ));
+    }
+    let issues: Vec<Issue> = fits
+        .iter()
+        .enumerate()
+        .filter(|(_, fit)| fit.trace_ids.is_empty())
+        .map(|(i, _)| Issue::field(format!("fits[{i}].trace_ids"), "give at least one trace id"))
+        .collect();
+    if issues.is_empty() {
+        Ok(())
+    } else {
+        Err(ApiError::Validation {
+            detail: "Some fit requests of the job name no traces.".into(),
+            issues,
+        })
+    }
+}
+
+/// A job with its outcomes so far.
+pub async fn get(state: &AppState, job_id: i64) -> ApiResult<JobView> {
+    let job = db::jobs::get(&state.db, job_id)
+        .await?
+        .ok_or(ApiError::NotFound {
+            what: "job",
+            id: job_id.to_string(),
+        })?;
+    let items = db::jobs::items(&state.db, job_id).await?;
+    let eta_s = match (job.state, job.started_at) {
+        (JobState::Running, Some(started)) if job.done > 0 => {
+            let elapsed =
+                crate::timestamp::Timestamp::now().unix_seconds() - started.unix_seconds();
+            Some(elapsed.max(0.0) / job.done as f64 * (job.total - job.done) as f64)
+        }
+        _ => None,
+    };
+    Ok(JobView { job, eta_s, items })
+}
+
+/// The job queue's depth for `/metrics`; zeros (and a log line) when the database does not
+/// answer, so that a scrape still gets the other series.
+pub async fn queue_depth(state: &AppState) -> db::jobs::QueueDepth {
+    db::jobs::depth(&state.db, state.config.job_lease_s)
+        .await
+        .unwrap_or_else(|err| {
+            tracing::warn!(%err, "cannot read the job queue for /metrics");
+            db::jobs::QueueDepth::default()
+        })
+}
+
+/// Starts `--fit-workers` workers that take jobs from the queue until the process ends.
+pub fn spawn_workers(state: &AppState) {
+    let instance = format!("{}-{:08x}", std::process::id(), rand::random::<u32>());
+    for worker in 0..state.config.fit_workers {
+        let state = state.clone();
+        let holder = format!("{instance}-w{worker}");
+        tokio::spawn(async move { work(state, holder).await });
+    }
+}
+
+async fn work(state: AppState, holder: String) {
+    let lease_s = state.config.job_lease_s;
+    loop {
+        // Registered before the queue is read, so a job queued in between still wakes us.
+        let woken = state.jobs_wake.notified();
+        match db::jobs::claim(&state.db, &holder, lease_s).await {
+            Ok(Some(claimed)) => {
+                let job_id = claimed.job.job_id;
+                tracing::info!(
+                    job_id,
+                    holder,
+                    attempt = claimed.job.attempts,
+                    "job claimed"
+                );
+                run(&state, claimed).await;
+                continue;
+            }
+            Ok(None) => {}
+            Err(err) => tracing::warn!(%err, "cannot read the job queue; trying again"),
+        }
+        tokio::select! {
+            () = woken => {}
+            () = tokio::time::sleep(IDLE_POLL) => {}
+        }
+    }
+}
+
+/// Renews a job's lease every third of its length until dropped.
+struct Renewer(tokio::task::JoinHandle<()>);
+
+impl Renewer {
+    fn start(state: &AppState, lease: &JobLease) -> Self {
+        let (db, lease) = (state.db.clone(), lease.clone());
+        let every = Duration::from_secs(u64::from(lease.seconds).max(3) / 3);
+        Self(tokio::spawn(async move {
+            loop {
+                tokio::time::sleep(every).await;
+                match db::jobs::renew(&db, &lease).await {
+                    Ok(true) => {}
+                    Ok(false) => break,
+                    Err(err) => {
+                        tracing::warn!(%err, job_id = lease.job_id, "cannot renew a job's lease")
+                    }
+                }
+            }
+        }))
+    }
+}
+
+impl Drop for Renewer {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
+}
+
+async fn run(state: &AppState, claimed: Claimed) {
+    let Claimed {
+        job,
+        request,
+        lease,
+    } = claimed;
+    let _renewer = Renewer::start(state, &lease);
+    let fits = match serde_json::from_value::<Stored>(request) {
+        Ok(stored) => stored.fits,
+        Err(err) => {
+            let problem =
+                serde_json::json!({ "detail": format!("the stored job cannot be read: {err}") });
+            if let Err(err) = db::jobs::fail(&state.db, &lease, &problem).await {
+                tracing::error!(%err, job_id = job.job_id, "cannot mark a job failed");
+            }
+            return;
+        }
+    };
+    if fits.is_empty() {
+        if let Err(err) = db::jobs::finish_empty(&state.db, &lease).await {
+            tracing::error!(%err, job_id = job.job_id, "cannot close an empty job");
+        }
+        return;
+    }
+    let start = usize::try_from(job.done).unwrap_or(usize::MAX);
+    for (position, fit) in fits.into_iter().enumerate().skip(start) {
+        let step = JobStep {
+            lease: &lease,
+            position: position as i64,
+        };
+        if !run_one(state, &job, fit, step).await {
+            tracing::warn!(
+                job_id = job.job_id,
+                "job taken over by another worker; leaving it"
+            );
+            return;
+        }
+    }
+    tracing::info!(job_id = job.job_id, total = job.total, "job done");
+}
+
+/// Runs one fit request of a held job and records its outcome; false when the job is no
+/// longer this worker's.
+async fn run_one(state: &AppState, job: &Job, fit: QueuedFit, step: JobStep<'_>) -> bool {
+    let mut tries = 0;
+    loop {
+        let request = fits::FitRequest {
+            trace_ids: fit.trace_ids.clone(),
+            model: fit.model,
+            options: fit.options.clone(),
+        };
+        let err = match fits::create_in_job(state, request, &job.created_by, step).await {
+            Ok(_) => return true,
+            Err(ApiError::KeyInUse(_)) => return false,
+            Err(err) => err,
+        };
+        let transient = matches!(
+            err,
+            ApiError::Busy(_) | ApiError::DatabaseBusy | ApiError::BlobStore(_)
+        );
+        if transient && tries < TRANSIENT_RETRIES {
+            tries += 1;
+            tokio::time::sleep(Duration::from_secs(1 << tries.min(4))).await;
+            continue;
+        }
+        let problem = serde_json::to_value(err.problem())
+            .unwrap_or_else(|err| serde_json::json!({ "detail": err.to_string() }));
+        return match db::jobs::record_refusal(&state.db, step, &problem).await {
+            Ok(()) => true,
+            Err(db::DbError::LeaseLost) => false,
+            Err(err) => {
+                // The outcome could not be stored; the lease will run out and another worker
+                // will try this fit request again.
+                tracing::error!(%err, job_id = job.job_id, "cannot record a fit request's outcome");
+                false
+            }
+        };
+    }
+}

@@ -1,0 +1,367 @@
+//! Blobs by content address: where the bytes live (the database, a directory), that a record
+//! never points at a missing blob, that the same content is stored once, that the sweeper
+//! removes only what no record refers to, and that traces stored before blobs had addresses
+//! move into the store at start.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, SystemTime};
+
+use serde_json::json;
+use sha2::{Digest, Sha256};
+
+use crate::harness::{TestApp, pendulum_csv, wait_until};
+
+fn sha256(bytes: &[u8]) -> String {
+    hex::encode(Sha256::digest(bytes))
+}
+
+/// Where a directory store keeps the blob at `address`.
+fn blob_file(dir: &Path, address: &str) -> PathBuf {
+    dir.join("sha256").join(&address[..2]).join(address)
+}
+
+async fn open(database: &Path) -> sqlx::SqlitePool {
+    sqlx::SqlitePool::connect(&format!("sqlite://{}", database.display()))
+        .await
+        .expect("open the test database")
+}
+
+#[tokio::test]
+async fn a_directory_store_holds_the_bytes_and_the_database_only_their_index() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = dir.path().join("blobs");
+    let location = store.clone();
+    let app = TestApp::spawn_with(move |config| {
+        config.blob_store = rrlab::db::blobs::BlobLocation::Directory(location);
+    })
+    .await;
+    let seed = app.seed_register().await;
+    let csv = pendulum_csv(4000);
+    let (status, _, body) = app.upload_csv(&seed.pendulum_query(), csv.clone()).await;
+    assert_eq!(status, 201, "{body}");
+    let trace_id = body["trace"]["trace_id"].as_i64().expect("trace id");
+    let address = body["trace"]["raw_sha256"]
+        .as_str()
+        .expect("sha")
+        .to_owned();
+    assert_eq!(address, sha256(csv.as_bytes()));
+
+    // The raw bytes are a file named by their address, byte for byte as uploaded.
+    let on_disk = std::fs::read(blob_file(&store, &address)).expect("the raw blob's file");
+    assert_eq!(on_disk, csv.as_bytes());
+    // The database holds the index row, not the bytes.
+    let pool = open(&app.database).await;
+    let (size, has_bytes): (i64, bool) =
+        sqlx::query_as("select size, bytes is not null from blob where sha256 = ?")
+            .bind(&address)
+            .fetch_one(&pool)
+            .await
+            .expect("the blob's index row");
+    assert_eq!(size as usize, csv.len());
+    assert!(
+        !has_bytes,
+        "a directory store keeps no bytes in the database"
+    );
+    let samples: String = sqlx::query_scalar("select samples_sha256 from trace where trace_id = ?")
+        .bind(trace_id)
+        .fetch_one(&pool)
+        .await
+        .expect("the samples' address");
+    let samples_file = std::fs::read(blob_file(&store, &samples)).expect("the samples' file");
+    assert_eq!(
+        sha256(&samples_file),
+        samples,
+        "the samples' file is its address's content"
+    );
+
+    // Reads come from the store: the raw download, the samples and a fit.
+    let raw = app
+        .client
+        .get(app.url(&format!("/api/v1/traces/{trace_id}/raw")))
+        .send()
+        .await
+        .expect("raw");
+    assert_eq!(raw.status(), 200);
+    assert_eq!(raw.bytes().await.expect("bytes").as_ref(), csv.as_bytes());
+    let (status, fit) = app
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": [trace_id], "options": {"contact_patch_m": 0.22}}),
+        )
+        .await;
+    assert_eq!(status, 201, "{fit}");
+    let (status, ready) = app.get_json("/api/v1/health/ready").await;
+    assert_eq!(status, 200, "{ready}");
+    app.stop().await;
+}
+
+#[tokio::test]
+async fn the_same_content_uploaded_twice_is_stored_once_and_read_by_both() {
+    let app = TestApp::spawn().await;
+    let seed = app.seed_register().await;
+    let csv = pendulum_csv(3000);
+    let mut ids = Vec::new();
+    for _ in 0..2 {
+        let (status, _, body) = app.upload_csv(&seed.pendulum_query(), csv.clone()).await;
+        assert_eq!(status, 201, "{body}");
+        ids.push(body["trace"]["trace_id"].as_i64().expect("id"));
+    }
+    assert_ne!(ids[0], ids[1], "two uploads are two traces");
+    let pool = open(&app.database).await;
+    let blobs: i64 = sqlx::query_scalar("select count(*) from blob")
+        .fetch_one(&pool)
+        .await
+        .expect("count");
+    assert_eq!(
+        blobs, 2,
+        "one raw blob and one samples blob for both traces"
+    );
+    for id in ids {
+        let raw = app
+            .client
+            .get(app.url(&format!("/api/v1/traces/{id}/raw")))
+            .send()
+            .await
+            .expect("raw");
+        assert_eq!(raw.bytes().await.expect("bytes").as_ref(), csv.as_bytes());
+    }
+    app.stop().await;
+}
+
+/// Sets a file's modification time `age` into the past, as if written then.
+fn age_file(path: &Path, age: Duration) {
+    let file = std::fs::File::options()
+        .write(true)
+        .open(path)
+        .expect("open to age");
+    file.set_modified(SystemTime::now() - age)
+        .expect("set mtime");
+}
+
+/// Writes `bytes` into a directory store under their address, as an upload that failed
+/// before its record committed would leave them.
+fn plant(store: &Path, bytes: &[u8]) -> PathBuf {
+    let path = blob_file(store, &sha256(bytes));
+    std::fs::create_dir_all(path.parent().expect("parent")).expect("dirs");
+    std::fs::write(&path, bytes).expect("plant");
+    path
+}
+
+#[tokio::test]
+async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = dir.path().join("blobs");
+    std::fs::create_dir_all(&store).expect("store");
+    let old_orphan = plant(&store, b"an upload that failed after its blob was written");
+    age_file(&old_orphan, Duration::from_secs(3600));
+    let young_orphan = plant(&store, b"an upload still running");
+
+    let location = store.clone();
+    let app = TestApp::spawn_with(move |config| {
+        config.blob_store = rrlab::db::blobs::BlobLocation::Directory(location);
+        config.request_timeout_s = 2;
+        config.blob_grace_s = 60;
+        config.sweep_interval_s = 1;
+    })
+    .await;
+    let seed = app.seed_register().await;
+    let csv = pendulum_csv(3000);
+    let (status, _, body) = app.upload_csv(&seed.pendulum_query(), csv.clone()).await;
+    assert_eq!(status, 201, "{body}");
+    let referenced = blob_file(&store, body["trace"]["raw_sha256"].as_str().expect("sha"));
+    // A referenced blob is kept however old it is.
+    age_file(&referenced, Duration::from_secs(7200));
+
+    wait_until(
+        "the sweeper removes the old orphan",
+        Duration::from_secs(20),
+        || async { (!old_orphan.exists()).then_some(()) },
+    )
+    .await;
+    // Two more sweeps, to be sure the others are kept and not merely not reached yet.
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    assert!(
+        young_orphan.exists(),
+        "an orphan younger than the grace time is kept"
+    );
+    assert!(referenced.exists(), "a blob a record refers to is kept");
+    let raw = app
+        .client
+        .get(app.url(&format!("/api/v1/traces/{}/raw", body["trace"]["trace_id"])))
+        .send()
+        .await
+        .expect("raw");
+    assert_eq!(raw.bytes().await.expect("bytes").as_ref(), csv.as_bytes());
+    app.stop().await;
+}
+
+#[tokio::test]
+async fn the_sweeper_of_the_database_store_keeps_referenced_rows() {
+    let app = TestApp::spawn_with(|config| {
+        config.request_timeout_s = 2;
+        config.blob_grace_s = 60;
+        config.sweep_interval_s = 1;
+    })
+    .await;
+    let seed = app.seed_register().await;
+    let (status, _, body) = app
+        .upload_csv(&seed.pendulum_query(), pendulum_csv(3000))
+        .await;
+    assert_eq!(status, 201, "{body}");
+    let pool = open(&app.database).await;
+    // An old orphan row, a young one, and the upload's own rows made old.
+    for (content, age) in [("old orphan", "-2 hours"), ("young orphan", "-1 seconds")] {
+        sqlx::query(
+            "insert into blob (sha256, size, created_at, bytes)
+             values (?, ?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?), ?)",
+        )
+        .bind(sha256(content.as_bytes()))
+        .bind(content.len() as i64)
+        .bind(age)
+        .bind(content.as_bytes())
+        .execute(&pool)
+        .await
+        .expect("plant a row");
+    }
+    sqlx::query(
+        "update blob set created_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-3 hours')
+          where sha256 in (select raw_sha256 from trace union select samples_sha256 from trace)",
+    )
+    .execute(&pool)
+    .await
+    .expect("age the referenced rows");
+    let old = sha256(b"old orphan");
+    wait_until(
+        "the sweeper removes the old orphan row",
+        Duration::from_secs(20),
+        || {
+            let (pool, old) = (pool.clone(), old.clone());
+            async move {
+                let left: i64 = sqlx::query_scalar("select count(*) from blob where sha256 = ?")
+                    .bind(old)
+                    .fetch_one(&pool)
+                    .await
+                    .expect("count");
+                (left == 0).then_some(())
+            }
+        },
+    )
+    .await;
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    let left: Vec<String> = sqlx::query_scalar("select sha256 from blob order by sha256")
+        .fetch_all(&pool)
+        .await
+        .expect("rows");
+    assert_eq!(
+        left.len(),
+        3,
+        "the young orphan and the trace's two blobs are kept: {left:?}"
+    );
+    assert!(left.contains(&sha256(b"young orphan")));
+    let [traces, with_raw, with_samples] = app.stored_rows().await;
+    assert_eq!([traces, with_raw, with_samples], [1, 1, 1]);
+    app.stop().await;
+}
+
+#[tokio::test]
+async fn a_grace_time_within_the_request_limit_is_refused_at_start() {
+    let dir = tempfile::tempdir().expect("dir");
+    let mut config = rrlab::config::Config::for_database(dir.path().join("x.sqlite"));
+    config.request_timeout_s = 300;
+    config.blob_grace_s = 300;
+    let (db, _) = rrlab::app::prepare(&config).await.expect("prepare");
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("bind");
+    let err = rrlab::app::run(listener, db, config, async {})
+        .await
+        .expect_err("a grace time the sweeper could race with is refused");
+    assert!(err.to_string().contains("--blob-grace-s"), "{err}");
+}
+
+#[tokio::test]
+async fn traces_stored_before_blobs_had_addresses_move_into_the_store_at_start() {
+    // A database as schema 9 leaves one the previous version wrote: the trace's raw bytes and
+    // samples in `trace_raw` and `trace_samples`, no samples address, no blob rows. Made here
+    // from a real upload, whose bytes are put back where the previous version kept them.
+    let dir = tempfile::tempdir().expect("dir");
+    let database = dir.path().join("old.sqlite");
+    let app = TestApp::spawn_on(database.clone(), |_| {}).await;
+    let seed = app.seed_register().await;
+    let csv = pendulum_csv(3000);
+    let (status, _, body) = app.upload_csv(&seed.pendulum_query(), csv.clone()).await;
+    assert_eq!(status, 201, "{body}");
+    let trace_id = body["trace"]["trace_id"].as_i64().expect("id");
+    let (_, samples_before) = app
+        .get_json(&format!("/api/v1/traces/{trace_id}/samples"))
+        .await;
+    app.stop().await;
+    let pool = open(&database).await;
+    let samples_address: String =
+        sqlx::query_scalar("select samples_sha256 from trace where trace_id = ?")
+            .bind(trace_id)
+            .fetch_one(&pool)
+            .await
+            .expect("address");
+    for statement in [
+        "insert into trace_raw (trace_id, bytes)
+           select t.trace_id, b.bytes from trace t join blob b on b.sha256 = t.raw_sha256",
+        "insert into trace_samples (trace_id, samples)
+           select t.trace_id, b.bytes from trace t join blob b on b.sha256 = t.samples_sha256",
+        "update trace set samples_sha256 = null",
+        "delete from blob",
+    ] {
+        sqlx::query(statement)
+            .execute(&pool)
+            .await
+            .expect(statement);
+    }
+    pool.close().await;
+
+    let store = dir.path().join("blobs");
+    let location = store.clone();
+    let app = TestApp::spawn_on(database.clone(), move |config| {
+        config.blob_store = rrlab::db::blobs::BlobLocation::Directory(location);
+    })
+    .await;
+    let answer = app
+        .client
+        .get(app.url(&format!("/api/v1/traces/{trace_id}/raw")))
+        .send()
+        .await
+        .expect("raw");
+    assert_eq!(answer.status(), 200);
+    assert_eq!(
+        answer.bytes().await.expect("bytes").as_ref(),
+        csv.as_bytes()
+    );
+    let (status, samples_after) = app
+        .get_json(&format!("/api/v1/traces/{trace_id}/samples"))
+        .await;
+    assert_eq!(status, 200);
+    assert_eq!(
+        samples_after, samples_before,
+        "the same samples, from the store"
+    );
+    assert_eq!(
+        std::fs::read(blob_file(&store, &sha256(csv.as_bytes()))).expect("moved raw"),
+        csv.as_bytes()
+    );
+    assert!(
+        blob_file(&store, &samples_address).exists(),
+        "moved samples, under the same address"
+    );
+    let pool = open(&database).await;
+    let left: (i64, i64) = sqlx::query_as(
+        "select (select count(*) from trace_raw), (select count(*) from trace_samples)",
+    )
+    .fetch_one(&pool)
+    .await
+    .expect("counts");
+    assert_eq!(
+        left,
+        (0, 0),
+        "the old tables are emptied once their bytes moved"
+    );
+    app.stop().await;
+}
