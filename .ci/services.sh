@@ -101,17 +101,20 @@ rrlab_services_start() {
 
   # S3: moto's server, with the bucket the tests share (each test under a prefix of its own).
   rrlab_services_log "installing moto[server] (pip, quietly)"
+  local pip_quiet=(-q --disable-pip-version-check --root-user-action=ignore)
+  # moto's own path, for moto alone: the shell's PYTHONPATH stays as it was.
+  local pypath="${PYTHONPATH:-}"
   if python3 -m venv "$dir/venv" >/dev/null 2>&1; then
     python="$dir/venv/bin/python"
-    "$python" -m pip install -q --disable-pip-version-check 'moto[server]' || return 1
+    "$python" -m pip install "${pip_quiet[@]}" 'moto[server]' || return 1
   else
+    # No venv module (Debian without python3-venv): --target, which PEP 668 allows.
     python=python3
-    python3 -m pip install -q --disable-pip-version-check --target "$dir/pylib" 'moto[server]' ||
-      return 1
-    export PYTHONPATH="$dir/pylib${PYTHONPATH:+:$PYTHONPATH}"
+    python3 -m pip install "${pip_quiet[@]}" --target "$dir/pylib" 'moto[server]' || return 1
+    pypath="$dir/pylib${PYTHONPATH:+:$PYTHONPATH}"
   fi
   moto_port="$(rrlab_services_free_port)" || return 1
-  "$python" -m moto.server -H 127.0.0.1 -p "$moto_port" >"$dir/moto.log" 2>&1 &
+  PYTHONPATH="$pypath" "$python" -m moto.server -H 127.0.0.1 -p "$moto_port" >"$dir/moto.log" 2>&1 &
   RRLAB_SERVICES_MOTO_PID=$!
   export RRLAB_TEST_S3_ENDPOINT="http://127.0.0.1:$moto_port"
   export RRLAB_TEST_S3_BUCKET=rrlab-test
@@ -120,7 +123,7 @@ rrlab_services_start() {
   export AWS_REGION=us-east-1
   export AWS_ALLOW_HTTP=true
   # Waits for the server (60 s at most), then creates the bucket.
-  "$python" - "$RRLAB_TEST_S3_ENDPOINT" "$RRLAB_TEST_S3_BUCKET" <<'PY' || {
+  PYTHONPATH="$pypath" "$python" - "$RRLAB_TEST_S3_ENDPOINT" "$RRLAB_TEST_S3_BUCKET" <<'PY' || {
 import sys, time
 import boto3, botocore.exceptions
 endpoint, bucket = sys.argv[1], sys.argv[2]

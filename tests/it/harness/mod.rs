@@ -16,7 +16,9 @@
 
 pub mod browser;
 pub mod operations;
+pub mod postgres;
 pub mod process;
+pub mod s3;
 
 use std::future::Future;
 use std::net::SocketAddr;
