@@ -152,9 +152,10 @@ impl Blobs {
                 // A request may run for `request_timeout`; past that nobody waits for the
                 // answer. Retries are bounded well inside it, so that a bucket that does not
                 // answer is a 503 in seconds, not a request hanging for minutes.
-                let client = object_store::ClientOptions::new()
-                    .with_connect_timeout(Duration::from_secs(5))
-                    .with_timeout(request_timeout);
+                // Set key by key: replacing the client options whole would drop what the
+                // environment set in them (AWS_ALLOW_HTTP, proxies).
+                use object_store::ClientConfigKey;
+                use object_store::aws::AmazonS3ConfigKey;
                 let retry = object_store::RetryConfig {
                     max_retries: 3,
                     retry_timeout: Duration::from_secs(15).min(request_timeout),
@@ -162,7 +163,14 @@ impl Blobs {
                 };
                 let store = object_store::aws::AmazonS3Builder::from_env()
                     .with_bucket_name(bucket)
-                    .with_client_options(client)
+                    .with_config(
+                        AmazonS3ConfigKey::Client(ClientConfigKey::ConnectTimeout),
+                        "5s",
+                    )
+                    .with_config(
+                        AmazonS3ConfigKey::Client(ClientConfigKey::Timeout),
+                        format!("{}s", request_timeout.as_secs().max(1)),
+                    )
                     .with_retry(retry)
                     .build()?;
                 Self::Objects(ObjectBlobs {

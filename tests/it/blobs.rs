@@ -365,3 +365,156 @@ async fn traces_stored_before_blobs_had_addresses_move_into_the_store_at_start()
     );
     app.stop().await;
 }
+
+/// The server's environment for an S3 blob store at `s3`: the endpoint, plain HTTP and the
+/// credentials, as an operator sets them.
+fn s3_env(s3: &crate::harness::s3::S3Settings) -> Vec<(&'static str, String)> {
+    vec![
+        ("AWS_ENDPOINT", s3.endpoint.clone()),
+        ("AWS_ALLOW_HTTP", "true".to_owned()),
+        ("AWS_ACCESS_KEY_ID", s3.access_key_id.clone()),
+        ("AWS_SECRET_ACCESS_KEY", s3.secret_access_key.clone()),
+        ("AWS_REGION", s3.region.clone()),
+    ]
+}
+
+/// Two server processes on one database and one bucket: uploads to the first are objects in
+/// the bucket under their address, byte for byte, and the second reads and fits them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_s3_store_holds_uploads_that_another_instance_reads_and_fits() {
+    use object_store::ObjectStoreExt;
+    use crate::harness::process::{pendulum_register, start_with_env};
+    let Some(s3) = crate::harness::s3::s3_settings() else {
+        return;
+    };
+    let prefix = crate::harness::s3::unique_prefix("blobs");
+    let dir = tempfile::tempdir().expect("dir");
+    let database = dir.path().join("shared.sqlite");
+    let location = format!("s3://{}/{prefix}", s3.bucket);
+    let args = ["--blob-store", location.as_str()];
+    let env = s3_env(&s3);
+    let env: Vec<(&str, &str)> = env.iter().map(|(k, v)| (*k, v.as_str())).collect();
+    let binary = env!("CARGO_BIN_EXE_rrlab");
+    let first = start_with_env(binary, &database, &args, "warn", &env).await;
+    first.register(&pendulum_register()).await;
+    let second = start_with_env(binary, &database, &args, "warn", &env).await;
+
+    let mut uploads = Vec::new();
+    for rows in [2000, 3000, 4000] {
+        let csv = pendulum_csv(rows);
+        let answer: serde_json::Value = first
+            .client
+            .post(format!(
+                "{}/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1",
+                first.base
+            ))
+            .header("content-type", "text/csv")
+            .body(csv.clone())
+            .send()
+            .await
+            .expect("upload")
+            .json()
+            .await
+            .expect("json");
+        let id = answer["trace"]["trace_id"].as_i64().unwrap_or_else(|| panic!("{answer}"));
+        uploads.push((id, csv));
+    }
+    let bucket = s3.store();
+    for (id, csv) in &uploads {
+        let address = sha256(csv.as_bytes());
+        let key = object_store::path::Path::from(format!(
+            "{prefix}/sha256/{}/{address}",
+            &address[..2]
+        ));
+        let object = bucket.get(&key).await.expect("the raw blob in the bucket");
+        assert_eq!(object.bytes().await.expect("bytes").as_ref(), csv.as_bytes());
+        let raw = second
+            .client
+            .get(format!("{}/api/v1/traces/{id}/raw", second.base))
+            .send()
+            .await
+            .expect("raw from the other instance");
+        assert_eq!(raw.status(), 200);
+        assert_eq!(raw.bytes().await.expect("bytes").as_ref(), csv.as_bytes());
+    }
+    let fit = second
+        .client
+        .post(format!("{}/api/v1/fits", second.base))
+        .json(&json!({"trace_ids": [uploads[2].0], "options": {"contact_patch_m": 0.22}}))
+        .send()
+        .await
+        .expect("fit");
+    assert_eq!(fit.status(), 201, "the other instance fits from the bucket's samples");
+    let ready = second
+        .client
+        .get(format!("{}/api/v1/health/ready", second.base))
+        .send()
+        .await
+        .expect("ready");
+    assert_eq!(ready.status(), 200);
+    let pool = open(&database).await;
+    let in_database: i64 =
+        sqlx::query_scalar("select count(*) from blob where bytes is not null")
+            .fetch_one(&pool)
+            .await
+            .expect("count");
+    assert_eq!(in_database, 0, "no blob bytes in the database with an S3 store");
+}
+
+/// A bucket that does not answer: readiness says so, an upload is 503 `blob-store-unavailable`
+/// within seconds, and nothing is stored. Needs no S3 server: the endpoint is a closed port.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_unreachable_bucket_is_503_in_seconds_and_stores_nothing() {
+    use crate::harness::process::{pendulum_register, start_with_env};
+    let closed = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port();
+    let dir = tempfile::tempdir().expect("dir");
+    let database = dir.path().join("down.sqlite");
+    let endpoint = format!("http://127.0.0.1:{closed}");
+    let env = [
+        ("AWS_ENDPOINT", endpoint.as_str()),
+        ("AWS_ALLOW_HTTP", "true"),
+        ("AWS_ACCESS_KEY_ID", "test"),
+        ("AWS_SECRET_ACCESS_KEY", "test"),
+        ("AWS_REGION", "us-east-1"),
+    ];
+    let args = ["--blob-store", "s3://nowhere/rrlab"];
+    let server = start_with_env(env!("CARGO_BIN_EXE_rrlab"), &database, &args, "warn", &env).await;
+    server.register(&pendulum_register()).await;
+    let started = std::time::Instant::now();
+    let ready = server
+        .client
+        .get(format!("{}/api/v1/health/ready", server.base))
+        .send()
+        .await
+        .expect("ready");
+    assert_eq!(ready.status(), 503);
+    let upload = server
+        .client
+        .post(format!(
+            "{}/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1",
+            server.base
+        ))
+        .header("content-type", "text/csv")
+        .body(pendulum_csv(2000))
+        .send()
+        .await
+        .expect("upload");
+    assert_eq!(upload.status(), 503);
+    assert!(upload.headers().contains_key("retry-after"));
+    let problem: serde_json::Value = upload.json().await.expect("problem");
+    assert_eq!(problem["type"], "urn:rrlab:problem:blob-store-unavailable", "{problem}");
+    assert!(
+        started.elapsed() < Duration::from_secs(60),
+        "answered in {:?}: retries are bounded",
+        started.elapsed()
+    );
+    let pool = open(&database).await;
+    let traces: i64 = sqlx::query_scalar("select count(*) from trace")
+        .fetch_one(&pool)
+        .await
+        .expect("count");
+    assert_eq!(traces, 0, "nothing stored");
+}

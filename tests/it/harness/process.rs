@@ -41,6 +41,18 @@ pub async fn start_with(
     args: &[&str],
     log_filter: &str,
 ) -> ServerProcess {
+    start_with_env(binary, database, args, log_filter, &[]).await
+}
+
+/// [`start_with`] with environment variables for the server (the `AWS_*` settings of an S3
+/// blob store, say).
+pub async fn start_with_env(
+    binary: &str,
+    database: &std::path::Path,
+    args: &[&str],
+    log_filter: &str,
+    env: &[(&str, &str)],
+) -> ServerProcess {
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .map(|a| a.port())
@@ -58,6 +70,7 @@ pub async fn start_with(
         .arg(format!("127.0.0.1:{port}"))
         .args(args)
         .env("RUST_LOG", log_filter)
+        .envs(env.iter().copied())
         .stdout(Stdio::null())
         .stderr(log)
         .kill_on_drop(true)
