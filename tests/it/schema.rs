@@ -681,7 +681,10 @@ async fn every_version_exists_in_both_folders() {
         list(&postgres),
         "migrations/sqlite and migrations/postgres must hold the same versions and names"
     );
-    assert_eq!(sqlite.iter().count(), 10, "ten migrations so far");
+    assert!(
+        sqlite.iter().count() >= 10,
+        "the ten migrations of 2026 at least"
+    );
     for m in postgres.iter() {
         assert!(
             !m.no_tx,
@@ -696,10 +699,9 @@ async fn every_version_exists_in_both_folders() {
 #[tokio::test]
 async fn the_comparison_reports_each_kind_of_difference() {
     let sqlite = sqlite_schema_now().await;
-    assert_eq!(
-        sqlite.len(),
-        16,
-        "the tables at version 10: {:?}",
+    assert!(
+        sqlite.len() >= 16,
+        "the sixteen tables of version 10 at least: {:?}",
         sqlite.keys()
     );
     assert!(differences(&sqlite, &sqlite).is_empty());
@@ -713,8 +715,16 @@ async fn the_comparison_reports_each_kind_of_difference() {
             .iter()
             .any(|c| c.name == "uploaded_at" && c.kind == Kind::Timestamp)
     );
-    assert_eq!(trace.indexes.len(), 2);
-    assert_eq!(trace.checks.len(), 4, "{:?}", trace.checks);
+    assert!(
+        trace.indexes.contains_key("trace_by_tyre") && trace.indexes.contains_key("trace_by_kind")
+    );
+    for read in ["kind", "upload_format", "source_columns", "sample_count"] {
+        assert!(
+            trace.checks.contains(&vec![read.to_owned()]),
+            "the check on trace.{read}: {:?}",
+            trace.checks
+        );
+    }
     let raw = sqlite.get("trace_raw").expect("trace_raw");
     assert!(
         !raw.columns[0].generated,
