@@ -7,7 +7,11 @@ use sqlx::Row;
 #[tokio::test]
 async fn backup_of_a_running_server_restores_identically() {
     // A server of its own: the backup must hold exactly the traces stored before it.
-    let app = TestApp::spawn().await;
+    // A backup of the database file holds the bytes of traces when they are in it.
+    let app = TestApp::spawn_with(|config| {
+        config.blob_store = rrlab::config::BlobLocation::Database;
+    })
+    .await;
     app.seed_register().await;
     for rows in [100, 200, 300] {
         let (status, _, _) = app

@@ -198,6 +198,7 @@ async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
 #[tokio::test]
 async fn the_sweeper_of_the_database_store_keeps_referenced_rows() {
     let app = TestApp::spawn_with(|config| {
+        config.blob_store = rrlab::config::BlobLocation::Database;
         config.request_timeout_s = 2;
         config.blob_grace_s = 60;
         config.sweep_interval_s = 1;
@@ -286,7 +287,10 @@ async fn traces_stored_before_blobs_had_addresses_move_into_the_store_at_start()
     // from a real upload, whose bytes are put back where the previous version kept them.
     let dir = tempfile::tempdir().expect("dir");
     let database = dir.path().join("old.sqlite");
-    let app = TestApp::spawn_on(database.clone(), |_| {}).await;
+    let app = TestApp::spawn_on(database.clone(), |config| {
+        config.blob_store = rrlab::config::BlobLocation::Database;
+    })
+    .await;
     let seed = app.seed_register().await;
     let csv = pendulum_csv(3000);
     let (status, _, body) = app.upload_csv(&seed.pendulum_query(), csv.clone()).await;
@@ -382,8 +386,8 @@ fn s3_env(s3: &crate::harness::s3::S3Settings) -> Vec<(&'static str, String)> {
 /// the bucket under their address, byte for byte, and the second reads and fits them.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_s3_store_holds_uploads_that_another_instance_reads_and_fits() {
-    use object_store::ObjectStoreExt;
     use crate::harness::process::{pendulum_register, start_with_env};
+    use object_store::ObjectStoreExt;
     let Some(s3) = crate::harness::s3::s3_settings() else {
         return;
     };
@@ -416,18 +420,21 @@ async fn an_s3_store_holds_uploads_that_another_instance_reads_and_fits() {
             .json()
             .await
             .expect("json");
-        let id = answer["trace"]["trace_id"].as_i64().unwrap_or_else(|| panic!("{answer}"));
+        let id = answer["trace"]["trace_id"]
+            .as_i64()
+            .unwrap_or_else(|| panic!("{answer}"));
         uploads.push((id, csv));
     }
     let bucket = s3.store();
     for (id, csv) in &uploads {
         let address = sha256(csv.as_bytes());
-        let key = object_store::path::Path::from(format!(
-            "{prefix}/sha256/{}/{address}",
-            &address[..2]
-        ));
+        let key =
+            object_store::path::Path::from(format!("{prefix}/sha256/{}/{address}", &address[..2]));
         let object = bucket.get(&key).await.expect("the raw blob in the bucket");
-        assert_eq!(object.bytes().await.expect("bytes").as_ref(), csv.as_bytes());
+        assert_eq!(
+            object.bytes().await.expect("bytes").as_ref(),
+            csv.as_bytes()
+        );
         let raw = second
             .client
             .get(format!("{}/api/v1/traces/{id}/raw", second.base))
@@ -444,7 +451,11 @@ async fn an_s3_store_holds_uploads_that_another_instance_reads_and_fits() {
         .send()
         .await
         .expect("fit");
-    assert_eq!(fit.status(), 201, "the other instance fits from the bucket's samples");
+    assert_eq!(
+        fit.status(),
+        201,
+        "the other instance fits from the bucket's samples"
+    );
     let ready = second
         .client
         .get(format!("{}/api/v1/health/ready", second.base))
@@ -453,12 +464,14 @@ async fn an_s3_store_holds_uploads_that_another_instance_reads_and_fits() {
         .expect("ready");
     assert_eq!(ready.status(), 200);
     let pool = open(&database).await;
-    let in_database: i64 =
-        sqlx::query_scalar("select count(*) from blob where bytes is not null")
-            .fetch_one(&pool)
-            .await
-            .expect("count");
-    assert_eq!(in_database, 0, "no blob bytes in the database with an S3 store");
+    let in_database: i64 = sqlx::query_scalar("select count(*) from blob where bytes is not null")
+        .fetch_one(&pool)
+        .await
+        .expect("count");
+    assert_eq!(
+        in_database, 0,
+        "no blob bytes in the database with an S3 store"
+    );
 }
 
 /// A bucket that does not answer: readiness says so, an upload is 503 `blob-store-unavailable`
@@ -505,7 +518,10 @@ async fn an_unreachable_bucket_is_503_in_seconds_and_stores_nothing() {
     assert_eq!(upload.status(), 503);
     assert!(upload.headers().contains_key("retry-after"));
     let problem: serde_json::Value = upload.json().await.expect("problem");
-    assert_eq!(problem["type"], "urn:rrlab:problem:blob-store-unavailable", "{problem}");
+    assert_eq!(
+        problem["type"], "urn:rrlab:problem:blob-store-unavailable",
+        "{problem}"
+    );
     assert!(
         started.elapsed() < Duration::from_secs(60),
         "answered in {:?}: retries are bounded",

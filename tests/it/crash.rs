@@ -133,14 +133,14 @@ async fn sigkill_during_uploads_loses_no_answered_trace() {
         .expect("open");
     let half: i64 = sqlx::query_scalar(
         "select count(*) from trace t
-          where not exists (select 1 from blob b where b.sha256 = t.raw_sha256 and b.bytes is not null)
-             or not exists (select 1 from blob b where b.sha256 = t.samples_sha256 and b.bytes is not null)",
+          where not exists (select 1 from blob b where b.sha256 = t.raw_sha256)
+             or not exists (select 1 from blob b where b.sha256 = t.samples_sha256)",
     )
     .fetch_one(&pool)
     .await
     .expect("count");
     assert_eq!(half, 0, "no half-stored trace");
-    let torn: i64 = sqlx::query_scalar("select count(*) from trace t join blob b on b.sha256 = t.samples_sha256 where length(b.bytes) != 16 * t.sample_count")
+    let torn: i64 = sqlx::query_scalar("select count(*) from trace t join blob b on b.sha256 = t.samples_sha256 where coalesce(length(b.bytes), b.size) != 16 * t.sample_count")
         .fetch_one(&pool)
         .await
         .expect("count");

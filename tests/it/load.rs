@@ -107,7 +107,17 @@ async fn fifty_clients_mixing_writes_and_reads_get_no_server_errors() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_finishes_the_upload_in_flight_before_exit() {
     let dir = tempfile::tempdir().expect("dir");
-    let (mut child, base, client) = start(&dir.path().join("term.sqlite")).await;
+    // On the database blob store: the test sees that the server is reading the body from the
+    // process's read count (`rchar`), which with an object store was seen not to move until
+    // the whole body had arrived.
+    let server = process::start_with_args(
+        env!("CARGO_BIN_EXE_rrlab"),
+        &dir.path().join("term.sqlite"),
+        &["--blob-store", "database"],
+    )
+    .await;
+    server.register(&process::pendulum_register()).await;
+    let (mut child, base, client) = (server.child, server.base, server.client);
     let mut big = String::from("t_s,angle_rad\n");
     for i in 0..600_000 {
         big.push_str(&format!(

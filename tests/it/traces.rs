@@ -401,7 +401,12 @@ async fn pathological_bodies_get_clear_answers() {
 /// disk) answers 507 problem+json, stores nothing partial and keeps serving reads.
 #[tokio::test]
 async fn a_full_database_answers_507_and_keeps_every_trace_whole() {
-    let app = TestApp::spawn_with(|config| config.max_database_mb = Some(2)).await;
+    // The bytes of traces fill the database only when they are kept in it.
+    let app = TestApp::spawn_with(|config| {
+        config.max_database_mb = Some(2);
+        config.blob_store = rrlab::config::BlobLocation::Database;
+    })
+    .await;
     app.seed_register().await;
     let mut stored = 0;
     let mut full = None;

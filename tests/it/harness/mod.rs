@@ -151,6 +151,9 @@ impl TestApp {
         adjust: impl FnOnce(&mut Config),
     ) -> Self {
         let mut config = Config::for_database(&database);
+        if let Some(store) = blob_store_under_test(dir.path()) {
+            config.blob_store = store;
+        }
         adjust(&mut config);
         // Opening the database and writing the first-start token happen here, before serving,
         // so the token file exists when this returns.
@@ -328,8 +331,8 @@ impl TestApp {
         // Traces, and traces whose raw bytes and whose samples the blob table holds.
         let queries = [
             "select count(*) from trace",
-            "select count(*) from trace t join blob b on b.sha256 = t.raw_sha256 where b.bytes is not null",
-            "select count(*) from trace t join blob b on b.sha256 = t.samples_sha256 where b.bytes is not null",
+            "select count(*) from trace t join blob b on b.sha256 = t.raw_sha256",
+            "select count(*) from trace t join blob b on b.sha256 = t.samples_sha256",
         ];
         for (i, query) in queries.iter().enumerate() {
             counts[i] = sqlx::query_scalar(*query)
@@ -416,7 +419,10 @@ fn start_shared() -> SharedInfo {
     });
     let dir = tempfile::tempdir().expect("temp dir");
     let database = dir.path().join("rrlab-shared.sqlite");
-    let config = Config::for_database(&database);
+    let mut config = Config::for_database(&database);
+    if let Some(store) = blob_store_under_test(dir.path()) {
+        config.blob_store = store;
+    }
     let listener =
         std::net::TcpListener::bind(SocketAddr::from(([127, 0, 0, 1], 0))).expect("bind");
     listener
@@ -473,4 +479,35 @@ pub fn pendulum_csv(rows: usize) -> String {
         out.push_str(&format!("{t:.3},{angle:.6}\n"));
     }
     out
+}
+
+/// The variable that runs the suite on another blob store: `database` (the default),
+/// `directory` (a directory in each test's temporary folder) or `s3` (the bucket of
+/// [`s3::s3_settings`], under a prefix named by the server's folder; the server reads the endpoint from
+/// `AWS_ENDPOINT`, which `.ci/run` sets for that pass).
+pub const BLOB_STORE_VAR: &str = "RRLAB_TEST_BLOB_STORE";
+
+/// The blob store the suite runs on ([`BLOB_STORE_VAR`]), for a server whose files go in `dir`;
+/// `None` for the default. A test about one store sets it after this, and wins.
+pub fn blob_store_under_test(dir: &std::path::Path) -> Option<rrlab::config::BlobLocation> {
+    use rrlab::config::BlobLocation;
+    match std::env::var(BLOB_STORE_VAR).ok().as_deref() {
+        None | Some("" | "database") => None,
+        Some("directory") => Some(BlobLocation::Directory(dir.join("blobs"))),
+        Some("s3") => {
+            let s3 = s3::s3_settings().unwrap_or_else(|| {
+                panic!("{BLOB_STORE_VAR}=s3 needs RRLAB_TEST_S3_ENDPOINT (see README)")
+            });
+            // Named by the folder, so that a server restarted on the same database (the crash
+            // tests) finds its blobs again, and two servers on one database share them.
+            let folder = hex::encode(<sha2::Sha256 as sha2::Digest>::digest(
+                dir.as_os_str().as_encoded_bytes(),
+            ));
+            Some(BlobLocation::S3 {
+                bucket: s3.bucket,
+                prefix: format!("tests/suite-{}", &folder[..16]),
+            })
+        }
+        Some(other) => panic!("{BLOB_STORE_VAR}={other}: give database, directory or s3"),
+    }
 }

@@ -69,6 +69,7 @@ pub async fn start_with_env(
         .arg("--bind")
         .arg(format!("127.0.0.1:{port}"))
         .args(args)
+        .args(suite_blob_store(database, args))
         .env("RUST_LOG", log_filter)
         .envs(env.iter().copied())
         .stdout(Stdio::null())
@@ -125,6 +126,18 @@ pub async fn start_with_env(
         base,
         client,
     }
+}
+
+/// `--blob-store` for the suite's blob store ([`super::BLOB_STORE_VAR`]), unless the test
+/// names one itself.
+fn suite_blob_store(database: &std::path::Path, args: &[&str]) -> Vec<String> {
+    if args.contains(&"--blob-store") {
+        return Vec::new();
+    }
+    let dir = database.parent().unwrap_or(std::path::Path::new("."));
+    super::blob_store_under_test(dir)
+        .map(|store| vec!["--blob-store".to_owned(), store.to_string()])
+        .unwrap_or_default()
 }
 
 /// The file the server's stderr goes to.
