@@ -33,6 +33,12 @@ async fn main() -> anyhow::Result<()> {
         .arg(&database)
         .arg("--bind")
         .arg(format!("127.0.0.1:{port}"))
+        // Extra server flags, e.g. `RRLAB_BENCH_ARGS="--blob-store /tmp/blobs"`.
+        .args(
+            std::env::var("RRLAB_BENCH_ARGS")
+                .unwrap_or_default()
+                .split_whitespace(),
+        )
         .env("RUST_LOG", "warn")
         .stdout(Stdio::null())
         .stderr(Stdio::null())

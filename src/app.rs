@@ -356,15 +356,19 @@ fn spawn_sweeper(state: &AppState) {
         return;
     }
     let grace = Duration::from_secs(state.config.blob_grace_s);
-    let blobs = state.blobs.clone();
+    let (db, blobs) = (state.db.clone(), state.blobs.clone());
     tokio::spawn(async move {
         let mut ticks = tokio::time::interval(Duration::from_secs(interval));
         // The first tick is immediate: a sweep at start clears what a crash left.
         loop {
             ticks.tick().await;
-            match crate::db::blobs::sweep(&blobs, grace).await {
+            match crate::db::blobs::sweep(&db, &blobs, grace).await {
                 Ok(swept) => {
-                    tracing::debug!(listed = swept.listed, removed = swept.removed, "blob sweep")
+                    tracing::debug!(
+                        candidates = swept.candidates,
+                        removed = swept.removed,
+                        "blob sweep"
+                    )
                 }
                 Err(err) => {
                     tracing::warn!(%err, "blob sweep failed; next try in --sweep-interval-s")

@@ -15,7 +15,8 @@ create table blob (
     sha256     text primary key,
     size       integer not null,
     created_at text not null default (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
-    bytes      blob
+    bytes      blob,
+    sweeping_at text
 ) strict;
 
 -- The address of a trace's samples (`raw_sha256` is the raw bytes' address already). Null for a
@@ -23,3 +24,9 @@ create table blob (
 -- `trace_samples` into the blob store at start (those tables then stay empty).
 alter table trace add column samples_sha256 text;
 alter table trace add column samples_encoding text not null default 'f64le-time-then-signal';
+
+-- `sweeping_at` is set by the sweeper when it claims a blob of a directory or a bucket to remove
+-- it (object first, then the row); an upload of the same content waits for the removal to end.
+-- The sweeper finds the blobs no trace refers to through these indexes.
+create index trace_by_raw_blob on trace (raw_sha256);
+create index trace_by_samples_blob on trace (samples_sha256);

@@ -1,15 +1,19 @@
 -- rrlab schema, part 10: fits as jobs on a lease queue.
 
--- Every fit runs as a job, so that any instance's workers can take it. A worker claims the
--- oldest queued job (or a running one whose lease ran out: its instance died) by setting
--- `holder` and `lease_until`, renews the lease while it works, and stores the result together
--- with `state = 'done'` only while it still holds the lease. A synchronous fit request waits
--- for its job; a batch (several fits) is answered 202 with the job's URL and polled.
+-- A batch of fits (kind `batch`: a list of fit requests, or every trace of a tyre) is a job
+-- that any instance's workers can take; it is answered 202 with the job's URL and polled. A
+-- single fit request is answered by the instance that received it (kind `fit` is kept for
+-- queuing those too). A worker claims the oldest queued job (or a running one whose lease ran
+-- out: its instance died) by setting `holder` and `lease_until`, and renews the lease while it
+-- works.
 --
 -- `request` is the job's input as JSON: the fit requests, in order. `done`/`total` count them for
 -- its progress; each one's outcome is a row of `fit_job_item`, written in the same transaction
 -- as its fit (and only while the worker holds the lease), so a job taken over after its
--- worker died goes on from the first fit not done and never makes one twice. `result` is the
+-- worker died goes on from the first fit not done and never makes one twice. `stalls` counts
+-- the claims in a row that found `done` where the last claim left it (`claimed_done`): a fit
+-- request that keeps stopping its worker (a crash) is given up on the third such claim (after two runs that
+-- stopped their worker), with a problem as its outcome, so that one bad request cannot stop the job or every instance in turn. `result` is the
 -- job's own problem when it failed as a whole.
 create table fit_job (
     job_id       integer primary key,
@@ -20,6 +24,8 @@ create table fit_job (
     holder       text,
     lease_until  text,
     attempts     integer not null default 0,
+    claimed_done integer,
+    stalls       integer not null default 0,
     total        integer not null default 1,
     done         integer not null default 0,
     result       text,

@@ -13,21 +13,25 @@
 //! written), so that the records say what the store must hold.
 //!
 //! # Order of writes, and the sweeper
-//! A blob is written and durable before the record that refers to it commits ([`BlobStore::put`]
-//! returns only then), so a record never points at a missing blob. A failure between the two
-//! leaves a blob no record refers to; [`sweep`] removes those once they are older than
-//! `grace`, which must be longer than any request can run. Writing content that is stored
-//! already refreshes its time (the row's `created_at`, the object's last-modified), so the
-//! sweeper cannot remove a blob an upload is about to refer to. For an object store the one
-//! remaining window (the sweeper reads an old time, then an upload rewrites the object, then the
-//! sweeper deletes it) is closed by the upload: after its record commits it checks that the
-//! object is there and writes it again if not ([`BlobStore::ensure`]), before it answers.
+//! A blob is written and durable before the record that refers to it commits
+//! ([`Blobs::write`] returns only then), so a record never points at a missing blob. A failure
+//! in between leaves a blob no record refers to; [`sweep`] removes those once they are older
+//! than `grace`, which must be longer than any request can run.
+//!
+//! The blob's row is the lock between uploads and the sweeper. Writing content refreshes the
+//! row's time *before* the bytes are written (for an object store; for the database store the
+//! row is the bytes). The sweeper removes a blob only after it has claimed the row in one
+//! statement that checks its age and that no record refers to it: in the database store that
+//! statement is the delete; for an object store it marks the row (`sweeping_at`), then the
+//! object is deleted, then the row. An upload that finds the row claimed waits until the
+//! removal is done and writes the blob afresh; a claim left by a sweeper that died is cleared
+//! after a minute. The record's transaction checks that each blob's row is there and not
+//! claimed.
 
 use std::sync::Arc;
 use std::time::Duration;
 
 use bytes::Bytes;
-use futures_util::TryStreamExt;
 use object_store::ObjectStoreExt;
 use object_store::path::Path as ObjectPath;
 use object_store::{ObjectStore, PutPayload};
@@ -70,19 +74,9 @@ impl std::fmt::Display for Address {
     }
 }
 
-/// A blob as the store lists it.
-#[derive(Debug, Clone)]
-pub struct StoredBlob {
-    /// Its address.
-    pub address: Address,
-    /// Its size in bytes.
-    pub size: u64,
-    /// When it was last written.
-    pub written_at: jiff::Timestamp,
-}
-
-/// What every blob store does. Writes are idempotent (the address is the content), and a
-/// returned write is durable.
+/// What every blob store does with bytes. Writes are idempotent (the address is the content),
+/// and a returned write is durable. Which blobs exist, and which may be removed, is kept in the
+/// records' `blob` table whatever the store (see [`Blobs::write`] and [`sweep`]).
 pub trait BlobStore: Send + Sync {
     /// Stores `parts`, concatenated, under `address` (their SHA-256), or refreshes the time of
     /// the blob stored there already. Returns once the blob is durable.
@@ -90,25 +84,6 @@ pub trait BlobStore: Send + Sync {
 
     /// The blob at `address`, if stored.
     fn get(&self, address: &Address) -> impl Future<Output = DbResult<Option<Bytes>>> + Send;
-
-    /// After a record referring to `address` committed: makes sure the blob is there, writing
-    /// `parts` again if it is not (see the module notes on the sweeper).
-    fn ensure(
-        &self,
-        address: &Address,
-        parts: &[Bytes],
-    ) -> impl Future<Output = DbResult<()>> + Send;
-
-    /// Every blob in the store.
-    fn list(&self) -> impl Future<Output = DbResult<Vec<StoredBlob>>> + Send;
-
-    /// Removes the blob at `address` if it was last written before `cutoff` and no record
-    /// refers to it; true when it was removed.
-    fn remove_unreferenced(
-        &self,
-        address: &Address,
-        cutoff: jiff::Timestamp,
-    ) -> impl Future<Output = DbResult<bool>> + Send;
 
     /// Whether the store answers (the readiness check).
     fn check(&self) -> impl Future<Output = DbResult<()>> + Send;
@@ -189,43 +164,61 @@ impl Blobs {
     }
 }
 
-impl BlobStore for Blobs {
-    async fn put(&self, address: &Address, parts: &[Bytes]) -> DbResult<()> {
+impl Blobs {
+    /// Writes a blob for a record that is about to refer to it, and returns once it is
+    /// durable. For the database store that is the blob's row. For an object store the row is
+    /// written (or its time refreshed) first, and only then the object: the row is what the
+    /// sweeper claims before it removes anything, so a blob whose row an upload has just
+    /// refreshed cannot be removed under it, and a blob the sweeper has claimed is waited for
+    /// (its removal finishes, then the blob is written afresh).
+    pub async fn write(&self, address: &Address, parts: &[Bytes]) -> DbResult<()> {
         match self {
             Self::Database(store) => store.put(address, parts).await,
-            Self::Objects(store) => store.put(address, parts).await,
+            Self::Objects(store) => {
+                let size: usize = parts.iter().map(Bytes::len).sum();
+                store.reserve(address, size).await?;
+                store.put(address, parts).await
+            }
         }
+    }
+
+    /// In the transaction of the record that refers to `addresses`: fails unless each blob's
+    /// row is there and not being swept. Written moments ago with a fresh time, so this holds
+    /// unless something is badly wrong; checked because a record must never point at a
+    /// missing blob.
+    pub(crate) async fn check_rows(
+        &self,
+        tx: &mut sqlx::SqliteConnection,
+        addresses: &[&Address],
+    ) -> DbResult<()> {
+        for address in addresses {
+            let present: Option<i64> = sqlx::query_scalar(
+                "select 1 from blob where sha256 = ? and sweeping_at is null
+                    and (bytes is not null or ?)",
+            )
+            .bind(address.as_str())
+            .bind(!self.in_database())
+            .fetch_optional(&mut *tx)
+            .await?;
+            if present.is_none() {
+                return Err(DbError::Blob(format!(
+                    "the blob {address} was removed before its record committed"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl BlobStore for Blobs {
+    async fn put(&self, address: &Address, parts: &[Bytes]) -> DbResult<()> {
+        self.write(address, parts).await
     }
 
     async fn get(&self, address: &Address) -> DbResult<Option<Bytes>> {
         match self {
             Self::Database(store) => store.get(address).await,
             Self::Objects(store) => store.get(address).await,
-        }
-    }
-
-    async fn ensure(&self, address: &Address, parts: &[Bytes]) -> DbResult<()> {
-        match self {
-            Self::Database(store) => store.ensure(address, parts).await,
-            Self::Objects(store) => store.ensure(address, parts).await,
-        }
-    }
-
-    async fn list(&self) -> DbResult<Vec<StoredBlob>> {
-        match self {
-            Self::Database(store) => store.list().await,
-            Self::Objects(store) => store.list().await,
-        }
-    }
-
-    async fn remove_unreferenced(
-        &self,
-        address: &Address,
-        cutoff: jiff::Timestamp,
-    ) -> DbResult<bool> {
-        match self {
-            Self::Database(store) => store.remove_unreferenced(address, cutoff).await,
-            Self::Objects(store) => store.remove_unreferenced(address, cutoff).await,
         }
     }
 
@@ -237,7 +230,7 @@ impl BlobStore for Blobs {
     }
 }
 
-/// No record refers to the blob `?1` (the trace columns that hold addresses).
+/// No record refers to the blob `?1` (the trace columns that hold addresses, both indexed).
 const UNREFERENCED: &str = "not exists (select 1 from trace where raw_sha256 = ?1)
      and not exists (select 1 from trace where samples_sha256 = ?1)";
 
@@ -307,61 +300,6 @@ impl BlobStore for DatabaseBlobs {
         Ok(bytes.flatten().map(Bytes::from))
     }
 
-    async fn ensure(&self, address: &Address, parts: &[Bytes]) -> DbResult<()> {
-        let present: Option<i64> =
-            sqlx::query_scalar("select 1 from blob where sha256 = ? and bytes is not null")
-                .bind(address.as_str())
-                .fetch_optional(&self.db)
-                .await?;
-        if present.is_none() {
-            self.put(address, parts).await?;
-        }
-        Ok(())
-    }
-
-    async fn list(&self) -> DbResult<Vec<StoredBlob>> {
-        let rows = sqlx::query(
-            "select sha256, size, created_at from blob where bytes is not null order by sha256",
-        )
-        .fetch_all(&self.db)
-        .await?;
-        rows.iter()
-            .filter_map(|row| {
-                let address: String = row.try_get("sha256").ok()?;
-                Some((address, row))
-            })
-            .filter_map(|(address, row)| Some((Address::parse(&address)?, row)))
-            .map(|(address, row)| {
-                let size: i64 = row.try_get("size")?;
-                let written_at: crate::timestamp::Timestamp = row.try_get("created_at")?;
-                Ok(StoredBlob {
-                    address,
-                    size: u64::try_from(size).unwrap_or(0),
-                    written_at: written_at.as_jiff(),
-                })
-            })
-            .collect::<Result<_, sqlx::Error>>()
-            .map_err(DbError::from)
-    }
-
-    async fn remove_unreferenced(
-        &self,
-        address: &Address,
-        cutoff: jiff::Timestamp,
-    ) -> DbResult<bool> {
-        // One statement: the age and the references are checked in the same write that
-        // removes the row, so an upload that refreshed it or refers to it keeps it.
-        // Built from constants only.
-        let done = sqlx::query(sqlx::AssertSqlSafe(format!(
-            "delete from blob where sha256 = ?1 and created_at < ?2 and {UNREFERENCED}"
-        )))
-        .bind(address.as_str())
-        .bind(crate::timestamp::Timestamp::from_jiff(cutoff).to_string())
-        .execute(&self.db)
-        .await?;
-        Ok(done.rows_affected() == 1)
-    }
-
     async fn check(&self) -> DbResult<()> {
         sqlx::query("select count(*) from (select 1 from blob limit 1)")
             .execute(&self.db)
@@ -375,8 +313,13 @@ const MULTIPART_ABOVE: usize = 64 << 20;
 /// The part size of a multipart upload (S3 takes 5 MiB to 5 GiB).
 const MULTIPART_PART: usize = 16 << 20;
 
-/// Blobs in an object store (a directory or an S3 bucket), with their index rows in the
-/// records database.
+/// How long a sweeper's claim on a blob holds off an upload of the same content. Its removal
+/// of the object takes at most the store's retry time (15 s); a claim older than this was left
+/// by a sweeper that died, and is cleared.
+const SWEEP_CLAIM_S: i64 = 60;
+
+/// Blobs in an object store (a directory or an S3 bucket), with their rows in the records
+/// database.
 #[derive(Clone)]
 pub struct ObjectBlobs {
     store: Arc<dyn ObjectStore>,
@@ -396,8 +339,62 @@ impl ObjectBlobs {
         path
     }
 
-    fn address_of(&self, path: &ObjectPath) -> Option<Address> {
-        Address::parse(path.filename()?)
+    /// Writes the blob's row with a fresh time before its object is written; waits while a
+    /// sweeper holds a claim on it (and clears a claim whose sweeper died).
+    async fn reserve(&self, address: &Address, size: usize) -> DbResult<()> {
+        let deadline = std::time::Instant::now() + Duration::from_secs(SWEEP_CLAIM_S as u64 + 5);
+        loop {
+            let written = sqlx::query(
+                "insert into blob (sha256, size) values (?1, ?2)
+                 on conflict (sha256) do update
+                    set created_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), sweeping_at = null
+                  where sweeping_at is null
+                     or sweeping_at < strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?3)",
+            )
+            .bind(address.as_str())
+            .bind(size as i64)
+            .bind(format!("-{SWEEP_CLAIM_S} seconds"))
+            .execute(&self.db)
+            .await?;
+            if written.rows_affected() == 1 {
+                return Ok(());
+            }
+            if std::time::Instant::now() > deadline {
+                return Err(DbError::Blob(format!(
+                    "the blob {address} stayed claimed by the sweeper"
+                )));
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
+
+    /// Removes an unreferenced blob's object and then its row, after claiming the row (one
+    /// statement that checks the age and the references); false when the claim fails.
+    async fn remove(&self, address: &Address, cutoff: &str) -> DbResult<bool> {
+        // Built from constants only.
+        let claimed = sqlx::query(sqlx::AssertSqlSafe(format!(
+            "update blob set sweeping_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
+              where sha256 = ?1 and created_at < ?2 and sweeping_at is null and {UNREFERENCED}"
+        )))
+        .bind(address.as_str())
+        .bind(cutoff)
+        .execute(&self.db)
+        .await?;
+        if claimed.rows_affected() != 1 {
+            return Ok(false);
+        }
+        match self.store.delete(&self.path(address)).await {
+            Ok(()) | Err(object_store::Error::NotFound { .. }) => {}
+            Err(err) => {
+                // The claim stays and runs out; the next sweep tries again.
+                return Err(object_error(err));
+            }
+        }
+        sqlx::query("delete from blob where sha256 = ? and sweeping_at is not null")
+            .bind(address.as_str())
+            .execute(&self.db)
+            .await?;
+        Ok(true)
     }
 }
 
@@ -436,64 +433,6 @@ impl BlobStore for ObjectBlobs {
         }
     }
 
-    async fn ensure(&self, address: &Address, parts: &[Bytes]) -> DbResult<()> {
-        match self.store.head(&self.path(address)).await {
-            Ok(_) => Ok(()),
-            Err(object_store::Error::NotFound { .. }) => self.put(address, parts).await,
-            Err(err) => Err(object_error(err)),
-        }
-    }
-
-    async fn list(&self) -> DbResult<Vec<StoredBlob>> {
-        let listed: Vec<object_store::ObjectMeta> = self
-            .store
-            .list(Some(&self.prefix.clone().join("sha256")))
-            .try_collect()
-            .await
-            .map_err(object_error)?;
-        Ok(listed
-            .into_iter()
-            .filter_map(|meta| {
-                Some(StoredBlob {
-                    address: self.address_of(&meta.location)?,
-                    size: meta.size,
-                    written_at: jiff::Timestamp::from_millisecond(
-                        meta.last_modified.timestamp_millis(),
-                    )
-                    .ok()?,
-                })
-            })
-            .collect())
-    }
-
-    async fn remove_unreferenced(
-        &self,
-        address: &Address,
-        cutoff: jiff::Timestamp,
-    ) -> DbResult<bool> {
-        let indexed: Option<i64> = sqlx::query_scalar("select 1 from blob where sha256 = ?")
-            .bind(address.as_str())
-            .fetch_optional(&self.db)
-            .await?;
-        if indexed.is_some() {
-            return Ok(false);
-        }
-        let path = self.path(address);
-        // Read the time again just before removing: a listing may be minutes old.
-        let meta = match self.store.head(&path).await {
-            Ok(meta) => meta,
-            Err(object_store::Error::NotFound { .. }) => return Ok(false),
-            Err(err) => return Err(object_error(err)),
-        };
-        if meta.last_modified.timestamp_millis() >= cutoff.as_millisecond() {
-            return Ok(false);
-        }
-        match self.store.delete(&path).await {
-            Ok(()) | Err(object_store::Error::NotFound { .. }) => Ok(true),
-            Err(err) => Err(object_error(err)),
-        }
-    }
-
     async fn check(&self) -> DbResult<()> {
         self.store
             .list_with_delimiter(Some(&self.prefix))
@@ -511,53 +450,64 @@ fn object_error(err: object_store::Error) -> DbError {
 /// What one sweep did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct Swept {
-    /// Blobs looked at.
-    pub listed: usize,
-    /// Blobs removed (no record referred to them and they were older than the grace time).
+    /// Blobs older than the grace time that no record refers to.
+    pub candidates: usize,
+    /// Of those, removed.
     pub removed: usize,
 }
 
 /// Removes every blob that no record refers to and that was last written more than `grace`
-/// ago. `grace` must exceed the longest a request can run (see the module notes).
-pub async fn sweep(blobs: &Blobs, grace: Duration) -> DbResult<Swept> {
+/// ago. `grace` must exceed the longest a request can run (see the module notes). The blobs'
+/// rows say what exists: an object in the store without a row is not this database's and is
+/// left alone.
+pub async fn sweep(db: &SqlitePool, blobs: &Blobs, grace: Duration) -> DbResult<Swept> {
     let cutoff = jiff::Timestamp::now()
         .checked_sub(jiff::SignedDuration::try_from(grace).unwrap_or(jiff::SignedDuration::MAX))
         .unwrap_or(jiff::Timestamp::MIN);
-    let listed = blobs.list().await?;
+    let cutoff = crate::timestamp::Timestamp::from_jiff(cutoff).to_string();
+    let candidates: Vec<String> = sqlx::query_scalar(
+        "select sha256 from blob b where created_at < ? and sweeping_at is null
+            and not exists (select 1 from trace where raw_sha256 = b.sha256)
+            and not exists (select 1 from trace where samples_sha256 = b.sha256)",
+    )
+    .bind(&cutoff)
+    .fetch_all(db)
+    .await?;
     let mut swept = Swept {
-        listed: listed.len(),
+        candidates: candidates.len(),
         removed: 0,
     };
-    for blob in listed.iter().filter(|blob| blob.written_at < cutoff) {
-        if blobs.remove_unreferenced(&blob.address, cutoff).await? {
-            tracing::info!(address = %blob.address, size = blob.size, "removed a blob no record refers to");
+    for address in candidates.iter().filter_map(|text| Address::parse(text)) {
+        let removed = match blobs {
+            // One statement: the age and the references are checked in the write that
+            // removes the row (and with it the bytes), so an upload that refreshed it keeps it.
+            Blobs::Database(_) => {
+                // Built from constants only.
+                sqlx::query(sqlx::AssertSqlSafe(format!(
+                    "delete from blob where sha256 = ?1 and created_at < ?2 and {UNREFERENCED}"
+                )))
+                .bind(address.as_str())
+                .bind(&cutoff)
+                .execute(db)
+                .await?
+                .rows_affected()
+                    == 1
+            }
+            Blobs::Objects(store) => store.remove(&address, &cutoff).await?,
+        };
+        if removed {
+            tracing::info!(%address, "removed a blob no record refers to");
             swept.removed += 1;
         }
     }
     Ok(swept)
 }
 
-/// Records, in the transaction of the record that refers to it, that the store holds the blob
-/// at `address` (an object store's index row; for the database store the row is the blob and
-/// exists already).
-pub(crate) async fn index(
-    tx: &mut sqlx::SqliteConnection,
-    address: &Address,
-    size: usize,
-) -> DbResult<()> {
-    sqlx::query("insert into blob (sha256, size) values (?, ?) on conflict (sha256) do nothing")
-        .bind(address.as_str())
-        .bind(size as i64)
-        .execute(&mut *tx)
-        .await?;
-    Ok(())
-}
-
 /// Moves the bytes of traces stored before blobs had addresses (the `trace_raw` and
-/// `trace_samples` tables) into `blobs`, a few traces per transaction, and returns how many
-/// traces were moved. Each trace is moved whole or not at all: its blobs are written first,
-/// then its `samples_sha256` is set and its old rows deleted in one transaction. Safe to stop
-/// at any point and to run again.
+/// `trace_samples` tables) into `blobs`, one trace at a time, and returns how many traces were
+/// moved. Each trace is moved whole or not at all: its blobs are written first, then its
+/// `samples_sha256` is set and its old rows deleted in one transaction. Safe to stop at any
+/// point and to run again; one trace's bytes are in memory at a time.
 ///
 /// A trace whose raw bytes no longer match their stored SHA-256 is left where it is and logged:
 /// a damaged record is for a person to look at, not to paper over.
@@ -565,19 +515,24 @@ pub async fn adopt_legacy(db: &SqlitePool, blobs: &Blobs) -> anyhow::Result<u64>
     let mut after = 0_i64;
     let mut moved = 0_u64;
     loop {
-        let rows = sqlx::query(
-            "select t.trace_id, t.raw_sha256, r.bytes, s.samples
-               from trace_raw r join trace t using (trace_id)
-               left join trace_samples s using (trace_id)
-              where r.trace_id > ? order by r.trace_id limit 16",
+        let ids: Vec<i64> = sqlx::query_scalar(
+            "select trace_id from trace_raw where trace_id > ? order by trace_id limit 64",
         )
         .bind(after)
         .fetch_all(db)
         .await?;
-        let Some(last) = rows.last() else { break };
-        after = last.try_get("trace_id")?;
-        for row in &rows {
-            let trace_id: i64 = row.try_get("trace_id")?;
+        let Some(&last) = ids.last() else { break };
+        after = last;
+        for trace_id in ids {
+            let row = sqlx::query(
+                "select t.raw_sha256, r.bytes, s.samples
+                   from trace_raw r join trace t using (trace_id)
+                   left join trace_samples s using (trace_id)
+                  where r.trace_id = ?",
+            )
+            .bind(trace_id)
+            .fetch_one(db)
+            .await?;
             let stored: String = row.try_get("raw_sha256")?;
             let raw = vec![Bytes::from(row.try_get::<Vec<u8>, _>("bytes")?)];
             let Some(samples) = row.try_get::<Option<Vec<u8>>, _>("samples")? else {
@@ -587,6 +542,7 @@ pub async fn adopt_legacy(db: &SqlitePool, blobs: &Blobs) -> anyhow::Result<u64>
                 );
                 continue;
             };
+            drop(row);
             let samples = vec![Bytes::from(samples)];
             let raw_address = Address::of(&raw);
             if raw_address.as_str() != stored {
@@ -594,17 +550,16 @@ pub async fn adopt_legacy(db: &SqlitePool, blobs: &Blobs) -> anyhow::Result<u64>
                 continue;
             }
             let samples_address = Address::of(&samples);
-            blobs.put(&raw_address, &raw).await?;
-            blobs.put(&samples_address, &samples).await?;
+            blobs.write(&raw_address, &raw).await?;
+            blobs.write(&samples_address, &samples).await?;
             let mut tx = db.begin().await?;
-            if !blobs.in_database() {
-                index(&mut tx, &raw_address, raw[0].len()).await?;
-                index(&mut tx, &samples_address, samples[0].len()).await?;
-            }
             sqlx::query("update trace set samples_sha256 = ? where trace_id = ?")
                 .bind(samples_address.as_str())
                 .bind(trace_id)
                 .execute(&mut *tx)
+                .await?;
+            blobs
+                .check_rows(&mut tx, &[&raw_address, &samples_address])
                 .await?;
             sqlx::query("delete from trace_samples where trace_id = ?")
                 .bind(trace_id)

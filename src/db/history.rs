@@ -334,9 +334,12 @@ pub async fn totals(
              select max(fit_id) as fit_id, count(distinct trace_key) - 1 as repeats
                from live group by model, coalesce(content_key, trace_key)),
          runs as (
-             select method, 0 as external, steady_name as coefficient,
-                    {k} * cr_steady as x, {k} * cr_steady_se as s, rig_id, repeats
-               from live join newest using (fit_id)
+             -- `newest` drives and each of its fits is found by its key: joined the other
+             -- way, the materialised `live` has no index and the join was quadratic in the
+             -- tyre's fits (160 ms at 500 fits, minutes at 50,000).
+             select f.model as method, 0 as external, f.steady_name as coefficient,
+                    {k} * f.cr_steady as x, {k} * f.cr_steady_se as s, f.rig_id, n.repeats
+               from newest n cross join fit f on f.fit_id = n.fit_id
              union all
              select method, 1, 'cr', {k} * cr, {k} * cr_se, null, 0
                from result where tyre_id = ?1 and {filter} and ?9 is null)

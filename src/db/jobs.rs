@@ -56,6 +56,10 @@ pub struct Job {
     pub done: i64,
     /// Times a worker claimed it (more than 1: a worker died and another took over).
     pub attempts: i64,
+    /// Claims in a row that found no progress since the one before (its fit request keeps
+    /// stopping its worker).
+    #[serde(skip)]
+    pub stalls: i64,
     /// The token name that queued it.
     pub created_by: String,
     /// When it was queued.
@@ -90,6 +94,7 @@ fn from_row(row: &SqliteRow) -> Result<Job, sqlx::Error> {
         total: row.try_get("total")?,
         done: row.try_get("done")?,
         attempts: row.try_get("attempts")?,
+        stalls: row.try_get("stalls")?,
         created_by: row.try_get("created_by")?,
         created_at: row.try_get("created_at")?,
         started_at: row.try_get("started_at")?,
@@ -206,6 +211,9 @@ pub async fn claim(db: &SqlitePool, holder: &str, seconds: u32) -> DbResult<Opti
         "update fit_job set state = 'running', holder = ?1,
                 lease_until = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?2),
                 attempts = attempts + 1,
+                stalls = case when state = 'running' and claimed_done = done
+                              then stalls + 1 else 0 end,
+                claimed_done = done,
                 started_at = coalesce(started_at, strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
           where job_id = (select job_id from fit_job
                            where state = 'queued' or (state = 'running' and {LEASE_RAN_OUT})

@@ -158,8 +158,8 @@ pub async fn insert(
         .map(Bytes::from)
         .collect();
     let samples_address = Address::of(&sample_parts);
-    blobs.put(&raw_address, &raw_parts).await?;
-    blobs.put(&samples_address, &sample_parts).await?;
+    blobs.write(&raw_address, &raw_parts).await?;
+    blobs.write(&samples_address, &sample_parts).await?;
 
     let raw_len = new.raw.len() as i64;
     let source = to_json(new.trace.source())?;
@@ -202,35 +202,13 @@ pub async fn insert(
     let summary = from_row(&row)?;
     // After the first write: a transaction that read first could not take the write lock
     // once another writer had committed (SQLite answers BUSY at once, without waiting).
-    if blobs.in_database() {
-        // Written moments ago and refreshed, so the sweeper cannot have removed them; checked
-        // all the same, because a record must never point at a missing blob.
-        let present: i64 = sqlx::query_scalar(
-            "select count(*) from blob where sha256 in (?, ?) and bytes is not null",
-        )
-        .bind(raw_address.as_str())
-        .bind(samples_address.as_str())
-        .fetch_one(&mut *tx)
+    blobs
+        .check_rows(&mut tx, &[&raw_address, &samples_address])
         .await?;
-        let wanted = if raw_address == samples_address { 1 } else { 2 };
-        if present != wanted {
-            return Err(DbError::Blob(format!(
-                "the blobs {raw_address} and {samples_address} were removed before their record committed"
-            )));
-        }
-    } else {
-        super::blobs::index(&mut tx, &raw_address, new.raw.len()).await?;
-        let samples_len = sample_parts.iter().map(Bytes::len).sum();
-        super::blobs::index(&mut tx, &samples_address, samples_len).await?;
-    }
     if let Some(answer) = answer {
         answer.write(&mut tx, &summary).await?;
     }
     tx.commit().await?;
-    if !blobs.in_database() {
-        blobs.ensure(&raw_address, &raw_parts).await?;
-        blobs.ensure(&samples_address, &sample_parts).await?;
-    }
     Ok(summary)
 }
 
@@ -261,10 +239,10 @@ pub async fn samples(blobs: &Blobs, summary: &TraceSummary) -> DbResult<Option<T
     let Some(bytes) = blobs.get(&address).await? else {
         return Ok(None);
     };
+    // Damage, not an outage: a 500 (retrying cannot help), not the blob store's 503.
     let (time_s, signal) = crate::trace::decode_samples(&bytes).ok_or_else(|| {
-        DbError::Blob(format!(
-            "samples of trace {} have a torn length",
-            summary.trace_id
+        DbError::Other(sqlx::Error::Decode(
+            format!("samples of trace {} have a torn length", summary.trace_id).into(),
         ))
     })?;
     Ok(Some(Trace::from_stored(

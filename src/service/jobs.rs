@@ -28,6 +28,10 @@ pub const MAX_JOB_FITS: usize = 10_000;
 /// on this instance wakes its workers at once).
 const IDLE_POLL: Duration = Duration::from_secs(1);
 
+/// Claims in a row without progress after which the fit request the job is stuck at is given
+/// up (its outcome a problem) instead of being run again.
+const MAX_STALLS: i64 = 2;
+
 /// Times a fit request is tried again after a failure of the server's (busy workers, a busy
 /// database, a blob store that did not answer) before its problem is recorded as its outcome.
 const TRANSIENT_RETRIES: u32 = 5;
@@ -324,6 +328,31 @@ async fn run(state: &AppState, claimed: Claimed) {
             lease: &lease,
             position: position as i64,
         };
+        if position == start && job.stalls >= MAX_STALLS {
+            // Its workers died on it every time: given up, so that the job goes on.
+            let problem = serde_json::json!({
+                "type": "urn:rrlab:problem:fit-abandoned",
+                "title": "Fit request abandoned",
+                "status": 500,
+                "detail": format!(
+                    "the worker running this fit request stopped {} times in a row (its instance \
+                     crashed or was killed); it was given up so that the rest of the job could run",
+                    job.stalls + 1
+                ),
+            });
+            tracing::error!(
+                job_id = job.job_id,
+                position,
+                "fit request abandoned after repeated worker deaths"
+            );
+            match db::jobs::record_refusal(&state.db, step, &problem).await {
+                Ok(()) => continue,
+                Err(err) => {
+                    tracing::error!(%err, job_id = job.job_id, "cannot record an abandoned fit request");
+                    return;
+                }
+            }
+        }
         if !run_one(state, &job, fit, step).await {
             tracing::warn!(
                 job_id = job.job_id,
@@ -345,10 +374,18 @@ async fn run_one(state: &AppState, job: &Job, fit: QueuedFit, step: JobStep<'_>)
             model: fit.model,
             options: fit.options.clone(),
         };
-        let err = match fits::create_in_job(state, request, &job.created_by, step).await {
-            Ok(_) => return true,
-            Err(ApiError::KeyInUse(_)) => return false,
-            Err(err) => err,
+        // A fit that never ends would hold the job (its lease renewed) for ever.
+        let limit = Duration::from_secs(state.config.request_timeout_s.max(1));
+        let err = match tokio::time::timeout(
+            limit,
+            fits::create_in_job(state, request, &job.created_by, step),
+        )
+        .await
+        {
+            Ok(Ok(_)) => return true,
+            Ok(Err(ApiError::KeyInUse(_))) => return false,
+            Ok(Err(err)) => err,
+            Err(_) => ApiError::Timeout(limit.as_secs()),
         };
         let transient = matches!(
             err,

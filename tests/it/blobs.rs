@@ -139,11 +139,25 @@ fn age_file(path: &Path, age: Duration) {
 }
 
 /// Writes `bytes` into a directory store under their address, as an upload that failed
-/// before its record committed would leave them.
-fn plant(store: &Path, bytes: &[u8]) -> PathBuf {
+/// before its record committed would leave them (with their row, `age` old, when `row`).
+async fn plant(store: &Path, database: &Path, bytes: &[u8], row: Option<&str>) -> PathBuf {
     let path = blob_file(store, &sha256(bytes));
     std::fs::create_dir_all(path.parent().expect("parent")).expect("dirs");
     std::fs::write(&path, bytes).expect("plant");
+    if let Some(age) = row {
+        let pool = open(database).await;
+        sqlx::query(
+            "insert into blob (sha256, size, created_at)
+             values (?, ?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?))",
+        )
+        .bind(sha256(bytes))
+        .bind(bytes.len() as i64)
+        .bind(age)
+        .execute(&pool)
+        .await
+        .expect("plant a row");
+        pool.close().await;
+    }
     path
 }
 
@@ -151,11 +165,6 @@ fn plant(store: &Path, bytes: &[u8]) -> PathBuf {
 async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
     let dir = tempfile::tempdir().expect("dir");
     let store = dir.path().join("blobs");
-    std::fs::create_dir_all(&store).expect("store");
-    let old_orphan = plant(&store, b"an upload that failed after its blob was written");
-    age_file(&old_orphan, Duration::from_secs(3600));
-    let young_orphan = plant(&store, b"an upload still running");
-
     let location = store.clone();
     let app = TestApp::spawn_with(move |config| {
         config.blob_store = rrlab::db::blobs::BlobLocation::Directory(location);
@@ -164,13 +173,44 @@ async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
         config.sweep_interval_s = 1;
     })
     .await;
+    let database = app.database.clone();
+    let old_orphan = plant(
+        &store,
+        &database,
+        b"an upload that failed",
+        Some("-2 hours"),
+    )
+    .await;
+    let young_orphan = plant(
+        &store,
+        &database,
+        b"an upload still running",
+        Some("-1 seconds"),
+    )
+    .await;
+    // An object with no row is not this database's (another deployment's, or put there by
+    // hand): never removed.
+    let foreign = plant(&store, &database, b"not ours", None).await;
+    age_file(&foreign, Duration::from_secs(7200));
+
     let seed = app.seed_register().await;
     let csv = pendulum_csv(3000);
     let (status, _, body) = app.upload_csv(&seed.pendulum_query(), csv.clone()).await;
     assert_eq!(status, 201, "{body}");
-    let referenced = blob_file(&store, body["trace"]["raw_sha256"].as_str().expect("sha"));
-    // A referenced blob is kept however old it is.
-    age_file(&referenced, Duration::from_secs(7200));
+    let raw_address = body["trace"]["raw_sha256"]
+        .as_str()
+        .expect("sha")
+        .to_owned();
+    let referenced = blob_file(&store, &raw_address);
+    // A referenced blob is kept however old its row is.
+    let pool = open(&database).await;
+    sqlx::query(
+        "update blob set created_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-3 hours')
+          where sha256 in (select raw_sha256 from trace union select samples_sha256 from trace)",
+    )
+    .execute(&pool)
+    .await
+    .expect("age the referenced rows");
 
     wait_until(
         "the sweeper removes the old orphan",
@@ -178,6 +218,12 @@ async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
         || async { (!old_orphan.exists()).then_some(()) },
     )
     .await;
+    let old_row: i64 = sqlx::query_scalar("select count(*) from blob where sha256 = ?")
+        .bind(sha256(b"an upload that failed"))
+        .fetch_one(&pool)
+        .await
+        .expect("count");
+    assert_eq!(old_row, 0, "its row goes with it");
     // Two more sweeps, to be sure the others are kept and not merely not reached yet.
     tokio::time::sleep(Duration::from_millis(2500)).await;
     assert!(
@@ -185,6 +231,7 @@ async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
         "an orphan younger than the grace time is kept"
     );
     assert!(referenced.exists(), "a blob a record refers to is kept");
+    assert!(foreign.exists(), "an object without a row is left alone");
     let raw = app
         .client
         .get(app.url(&format!("/api/v1/traces/{}/raw", body["trace"]["trace_id"])))
@@ -192,6 +239,96 @@ async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
         .await
         .expect("raw");
     assert_eq!(raw.bytes().await.expect("bytes").as_ref(), csv.as_bytes());
+
+    app.stop().await;
+}
+
+/// A sweeper's claim on a blob (it is removing the object) holds off an upload of the same
+/// content until the claim is gone; a claim its sweeper left behind is cleared after a minute.
+#[tokio::test]
+async fn an_upload_waits_for_a_sweepers_claim_on_its_content() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = dir.path().join("blobs");
+    let location = store.clone();
+    let app = TestApp::spawn_with(move |config| {
+        config.blob_store = rrlab::db::blobs::BlobLocation::Directory(location);
+        config.sweep_interval_s = 0;
+    })
+    .await;
+    let seed = app.seed_register().await;
+    let csv = pendulum_csv(2500);
+    let address = sha256(csv.as_bytes());
+    let pool = open(&app.database).await;
+    // A claim made just now, as a sweeper removing this content would hold it.
+    sqlx::query(
+        "insert into blob (sha256, size, created_at, sweeping_at)
+         values (?, ?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-2 hours'), strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))",
+    )
+    .bind(&address)
+    .bind(csv.len() as i64)
+    .execute(&pool)
+    .await
+    .expect("a claim");
+    let upload = tokio::spawn({
+        let (client, url) = (
+            app.client.clone(),
+            app.url(&format!("/api/v1/traces?{}", seed.pendulum_query())),
+        );
+        let csv = csv.clone();
+        async move {
+            client
+                .post(url)
+                .header("content-type", "text/csv")
+                .body(csv)
+                .send()
+                .await
+                .expect("upload")
+                .status()
+        }
+    });
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    assert!(
+        !upload.is_finished(),
+        "the upload waits while the blob is claimed"
+    );
+    assert!(
+        !blob_file(&store, &address).exists(),
+        "and has not written it"
+    );
+    // The sweeper finishes: its row goes. The upload then writes the blob afresh.
+    sqlx::query("delete from blob where sha256 = ?")
+        .bind(&address)
+        .execute(&pool)
+        .await
+        .expect("the sweeper's delete");
+    let status = tokio::time::timeout(Duration::from_secs(20), upload)
+        .await
+        .expect("answered once the claim is gone")
+        .expect("task");
+    assert_eq!(status, 201);
+    assert_eq!(
+        std::fs::read(blob_file(&store, &address)).expect("written"),
+        csv.as_bytes()
+    );
+
+    // A claim older than a minute was left by a sweeper that died: cleared, not waited for.
+    let csv = pendulum_csv(2600);
+    sqlx::query(
+        "insert into blob (sha256, size, created_at, sweeping_at)
+         values (?, ?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-2 hours'), strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-5 minutes'))",
+    )
+    .bind(sha256(csv.as_bytes()))
+    .bind(csv.len() as i64)
+    .execute(&pool)
+    .await
+    .expect("a stale claim");
+    let started = std::time::Instant::now();
+    let (status, _, body) = app.upload_csv(&seed.pendulum_query(), csv).await;
+    assert_eq!(status, 201, "{body}");
+    assert!(
+        started.elapsed() < Duration::from_secs(10),
+        "not held by a dead sweeper's claim"
+    );
     app.stop().await;
 }
 

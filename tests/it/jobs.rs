@@ -267,3 +267,99 @@ async fn a_job_whose_instance_is_killed_is_finished_by_the_other_without_a_fit_t
     .expect("per trace");
     assert_eq!(per_trace, 1, "each trace fitted once by the job");
 }
+
+#[tokio::test]
+async fn a_retried_job_request_with_its_key_is_queued_once() {
+    let app = TestApp::spawn_with(|config| config.fit_workers = 0).await;
+    let seed = app.seed_register().await;
+    let (status, _, body) = app
+        .upload_csv(&seed.pendulum_query(), pendulum_csv(3, 200.0))
+        .await;
+    assert_eq!(status, 201, "{body}");
+    let body = json!({"tyre_id": seed.tyre, "options": {"contact_patch_m": 0.22}});
+    let mut answers = Vec::new();
+    for _ in 0..2 {
+        let answer = app
+            .client
+            .post(app.url("/api/v1/jobs"))
+            .header("idempotency-key", "nightly-refit-1")
+            .json(&body)
+            .send()
+            .await
+            .expect("queue");
+        assert_eq!(answer.status(), 202);
+        let location = answer.headers().get("location").cloned();
+        answers.push((location, answer.json::<Value>().await.expect("json")));
+    }
+    assert_eq!(
+        answers[0].1["job_id"], answers[1].1["job_id"],
+        "the same job"
+    );
+    assert_eq!(answers[0].0, answers[1].0, "the same Location");
+    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", app.database.display()))
+        .await
+        .expect("open");
+    let jobs: i64 = sqlx::query_scalar("select count(*) from fit_job")
+        .fetch_one(&pool)
+        .await
+        .expect("count");
+    assert_eq!(jobs, 1, "queued once");
+    // With no workers on this instance the job waits, queued, for another instance's.
+    let (_, job) = app
+        .get_json(&format!("/api/v1/jobs/{}", answers[0].1["job_id"]))
+        .await;
+    assert_eq!(job["state"], "queued", "{job}");
+    app.stop().await;
+}
+
+/// A fit request whose worker died on it twice in a row is given up with a problem as its
+/// outcome, and the rest of the job runs.
+#[tokio::test]
+async fn a_fit_request_that_keeps_killing_its_worker_is_given_up_and_the_job_goes_on() {
+    let dir = tempfile::tempdir().expect("dir");
+    let database = dir.path().join("stalled.sqlite");
+    let app = TestApp::spawn_on(database.clone(), |config| config.fit_workers = 0).await;
+    let seed = app.seed_register().await;
+    for run in 0..2 {
+        let (status, _, body) = app
+            .upload_csv(
+                &format!("{}&contact_patch_m=0.22", seed.pendulum_query()),
+                pendulum_csv(60 + run, 200.0),
+            )
+            .await;
+        assert_eq!(status, 201, "{body}");
+    }
+    let (status, job) = app
+        .post_json("/api/v1/jobs", &json!({"tyre_id": seed.tyre}))
+        .await;
+    assert_eq!(status, 202, "{job}");
+    let job_id = job["job_id"].as_i64().expect("id");
+    // As two workers that died on its first fit request left it: claimed twice at done = 0,
+    // the last lease run out.
+    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", database.display()))
+        .await
+        .expect("open");
+    sqlx::query(
+        "update fit_job set state = 'running', holder = 'dead-w0', attempts = 2,
+                lease_until = '2000-01-01T00:00:00.000Z', claimed_done = 0, stalls = 1
+          where job_id = ?",
+    )
+    .bind(job_id)
+    .execute(&pool)
+    .await
+    .expect("stall the job");
+    app.stop().await;
+
+    let app = TestApp::spawn_on(database, |_| {}).await;
+    let url = app.url(&format!("/api/v1/jobs/{job_id}"));
+    let job = until_ended(&app.client, &url, Duration::from_secs(60)).await;
+    assert_eq!(job["state"], "done", "{job}");
+    let items = job["items"].as_array().expect("items");
+    assert_eq!(
+        items[0]["problem"]["type"], "urn:rrlab:problem:fit-abandoned",
+        "{}",
+        items[0]
+    );
+    assert!(items[1]["fit_id"].is_i64(), "the rest runs: {}", items[1]);
+    app.stop().await;
+}

@@ -221,3 +221,21 @@ def test_reader_token_gets_403_on_upload(server: Server, admin: Client, new_tyre
     with server.client("rrlab_" + "0" * 64) as stranger, pytest.raises(RrlabError) as unknown:
         stranger.history(tyre_id)
     assert unknown.value.status == 401 and unknown.value.kind == "unauthorized"
+
+
+def test_a_queued_batch_fits_every_trace_of_the_tyre(
+    admin: Client, new_tyre: Callable[[], str]
+) -> None:
+    tyre_id = new_tyre()
+    traces = [upload_pendulum(admin, tyre_id)["trace"]["trace_id"] for _ in range(2)]
+    key = str(uuid.uuid4())
+    job = admin.queue_fits(tyre_id=tyre_id, options={"viscous": True}, idempotency_key=key)
+    assert job["total"] == 2
+    again = admin.queue_fits(tyre_id=tyre_id, options={"viscous": True}, idempotency_key=key)
+    assert again["job_id"] == job["job_id"], "the same key queues one job"
+    done = admin.wait_for_job(job["job_id"], timeout_s=120)
+    assert done["state"] == "done", done
+    fitted = [admin.get_fit(item["fit_id"])["trace_ids"] for item in done["items"]]
+    assert fitted == [[t] for t in traces]
+    with pytest.raises(ValueError):
+        admin.queue_fits()

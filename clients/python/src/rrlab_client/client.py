@@ -333,6 +333,57 @@ class Client:
         result: dict[str, Any] = self._create("fits", idempotency_key=idempotency_key, json=body)
         return result
 
+    def queue_fits(
+        self,
+        *,
+        tyre_id: str | None = None,
+        fits: Sequence[Mapping[str, Any]] | None = None,
+        model: str | None = None,
+        options: Mapping[str, Any] | None = None,
+        idempotency_key: str | None = None,
+    ) -> dict[str, Any]:
+        """Queue a batch of fits as a job and answer the job at once (``202``).
+
+        Give either ``tyre_id`` (every stored trace of the tyre, each fitted on its own with
+        ``model`` and ``options``) or ``fits`` (fit requests, each ``{"trace_ids": […],
+        "model": …, "options": {…}}``). Follow it with :meth:`get_job` or
+        :meth:`wait_for_job`. Sent with one ``Idempotency-Key`` on every attempt, so a retry
+        never queues a second job.
+        """
+        if (tyre_id is None) == (fits is None):
+            raise ValueError("give either tyre_id or fits")
+        body: dict[str, Any]
+        if fits is not None:
+            body = {"fits": [dict(f) for f in fits]}
+        else:
+            body = {"tyre_id": tyre_id}
+            if model is not None:
+                body["model"] = model
+            if options is not None:
+                body["options"] = dict(options)
+        result: dict[str, Any] = self._create("jobs", idempotency_key=idempotency_key, json=body)
+        return result
+
+    def get_job(self, job_id: int) -> dict[str, Any]:
+        """A queued job: ``state``, ``done`` of ``total``, ``eta_s``, and each fit request's
+        outcome in ``items`` (its ``fit_id``, or the ``problem`` that refused it)."""
+        result: dict[str, Any] = self._get(f"jobs/{int(job_id)}")
+        return result
+
+    def wait_for_job(
+        self, job_id: int, *, timeout_s: float = 600.0, poll_s: float = 0.5
+    ) -> dict[str, Any]:
+        """Poll a job until it is ``done`` or ``failed`` and answer it; ``TimeoutError``
+        after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            job = self.get_job(job_id)
+            if job["state"] in ("done", "failed"):
+                return job
+            if time.monotonic() >= deadline:
+                raise TimeoutError(f"job {job_id} is {job['state']} after {timeout_s} s")
+            time.sleep(poll_s)
+
     def get_fit(self, fit_id: int) -> dict[str, Any]:
         """A stored fit by id: parameters with SE and intervals, diagnostics, warnings, standards."""
         result: dict[str, Any] = self._get(f"fits/{int(fit_id)}")
