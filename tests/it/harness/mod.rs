@@ -151,7 +151,10 @@ impl TestApp {
         adjust: impl FnOnce(&mut Config),
     ) -> Self {
         let mut config = Config::for_database(&database);
-        if let Some(store) = blob_store_under_test(dir.path()) {
+        // By the database's folder: a server started again on the same database finds the
+        // blobs of the one before.
+        let folder = database.parent().unwrap_or(dir.path()).to_owned();
+        if let Some(store) = blob_store_under_test(&folder) {
             config.blob_store = store;
         }
         adjust(&mut config);
