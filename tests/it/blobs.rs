@@ -26,15 +26,37 @@ async fn open(database: &Path) -> sqlx::SqlitePool {
         .expect("open the test database")
 }
 
-#[tokio::test]
-async fn a_directory_store_holds_the_bytes_and_the_database_only_their_index() {
+/// A server on a directory blob store of its own (`<temp>/blobs`), with settings changed by
+/// `adjust`; returns the folder (kept while the test runs), the store and the server.
+async fn on_directory(
+    adjust: impl FnOnce(&mut rrlab::config::Config) + Send + 'static,
+) -> (tempfile::TempDir, PathBuf, TestApp) {
     let dir = tempfile::tempdir().expect("dir");
     let store = dir.path().join("blobs");
     let location = store.clone();
     let app = TestApp::spawn_with(move |config| {
         config.blob_store = rrlab::db::blobs::BlobLocation::Directory(location);
+        adjust(config);
     })
     .await;
+    (dir, store, app)
+}
+
+/// A trace's raw bytes as the server serves them (asserting a 200).
+async fn raw_bytes(app: &TestApp, trace_id: impl std::fmt::Display) -> Vec<u8> {
+    let answer = app
+        .client
+        .get(app.url(&format!("/api/v1/traces/{trace_id}/raw")))
+        .send()
+        .await
+        .expect("raw");
+    assert_eq!(answer.status(), 200, "raw bytes of trace {trace_id}");
+    answer.bytes().await.expect("bytes").to_vec()
+}
+
+#[tokio::test]
+async fn a_directory_store_holds_the_bytes_and_the_database_only_their_index() {
+    let (_dir, store, app) = on_directory(|_| {}).await;
     let seed = app.seed_register().await;
     let csv = pendulum_csv(4000);
     let (status, _, body) = app.upload_csv(&seed.pendulum_query(), csv.clone()).await;
@@ -75,14 +97,7 @@ async fn a_directory_store_holds_the_bytes_and_the_database_only_their_index() {
     );
 
     // Reads come from the store: the raw download, the samples and a fit.
-    let raw = app
-        .client
-        .get(app.url(&format!("/api/v1/traces/{trace_id}/raw")))
-        .send()
-        .await
-        .expect("raw");
-    assert_eq!(raw.status(), 200);
-    assert_eq!(raw.bytes().await.expect("bytes").as_ref(), csv.as_bytes());
+    assert_eq!(raw_bytes(&app, trace_id).await, csv.as_bytes());
     let (status, fit) = app
         .post_json(
             "/api/v1/fits",
@@ -117,13 +132,7 @@ async fn the_same_content_uploaded_twice_is_stored_once_and_read_by_both() {
         "one raw blob and one samples blob for both traces"
     );
     for id in ids {
-        let raw = app
-            .client
-            .get(app.url(&format!("/api/v1/traces/{id}/raw")))
-            .send()
-            .await
-            .expect("raw");
-        assert_eq!(raw.bytes().await.expect("bytes").as_ref(), csv.as_bytes());
+        assert_eq!(raw_bytes(&app, id).await, csv.as_bytes());
     }
     app.stop().await;
 }
@@ -163,11 +172,7 @@ async fn plant(store: &Path, database: &Path, bytes: &[u8], row: Option<&str>) -
 
 #[tokio::test]
 async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
-    let dir = tempfile::tempdir().expect("dir");
-    let store = dir.path().join("blobs");
-    let location = store.clone();
-    let app = TestApp::spawn_with(move |config| {
-        config.blob_store = rrlab::db::blobs::BlobLocation::Directory(location);
+    let (_dir, store, app) = on_directory(|config| {
         config.request_timeout_s = 2;
         config.blob_grace_s = 60;
         config.sweep_interval_s = 1;
@@ -232,14 +237,10 @@ async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
     );
     assert!(referenced.exists(), "a blob a record refers to is kept");
     assert!(foreign.exists(), "an object without a row is left alone");
-    let raw = app
-        .client
-        .get(app.url(&format!("/api/v1/traces/{}/raw", body["trace"]["trace_id"])))
-        .send()
-        .await
-        .expect("raw");
-    assert_eq!(raw.bytes().await.expect("bytes").as_ref(), csv.as_bytes());
-
+    assert_eq!(
+        raw_bytes(&app, &body["trace"]["trace_id"]).await,
+        csv.as_bytes()
+    );
     app.stop().await;
 }
 
@@ -247,11 +248,7 @@ async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
 /// content until the claim is gone; a claim its sweeper left behind is cleared after a minute.
 #[tokio::test]
 async fn an_upload_waits_for_a_sweepers_claim_on_its_content() {
-    let dir = tempfile::tempdir().expect("dir");
-    let store = dir.path().join("blobs");
-    let location = store.clone();
-    let app = TestApp::spawn_with(move |config| {
-        config.blob_store = rrlab::db::blobs::BlobLocation::Directory(location);
+    let (_dir, store, app) = on_directory(|config| {
         config.sweep_interval_s = 0;
     })
     .await;
@@ -465,17 +462,7 @@ async fn traces_stored_before_blobs_had_addresses_move_into_the_store_at_start()
         config.blob_store = rrlab::db::blobs::BlobLocation::Directory(location);
     })
     .await;
-    let answer = app
-        .client
-        .get(app.url(&format!("/api/v1/traces/{trace_id}/raw")))
-        .send()
-        .await
-        .expect("raw");
-    assert_eq!(answer.status(), 200);
-    assert_eq!(
-        answer.bytes().await.expect("bytes").as_ref(),
-        csv.as_bytes()
-    );
+    assert_eq!(raw_bytes(&app, trace_id).await, csv.as_bytes());
     let (status, samples_after) = app
         .get_json(&format!("/api/v1/traces/{trace_id}/samples"))
         .await;
