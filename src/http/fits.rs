@@ -40,7 +40,7 @@ pub struct FitRequest {
 /// 95 % intervals and covariance, diagnostics, warnings with reason codes, per-swing details
 /// and the steady-state value against the standards. A fit the data cannot support answers
 /// 422 with the reasons.
-#[utoipa::path(post, path = "/api/v1/fits", tag = "fits", request_body = FitRequest,
+#[utoipa::path(operation_id = "create_fit", post, path = "/api/v1/fits", tag = "fits", request_body = FitRequest,
     responses(
         (status = 201, description = "The fit", body = Fit),
         (status = 415, description = "Body is not JSON", body = Problem, content_type = "application/problem+json"),
@@ -93,7 +93,7 @@ pub struct FitList {
 }
 
 /// Stored fits (not deleted), newest first, filtered by tyre, rig, model or trace.
-#[utoipa::path(get, path = "/api/v1/fits", tag = "fits", params(FitListParams),
+#[utoipa::path(operation_id = "list_fits", get, path = "/api/v1/fits", tag = "fits", params(FitListParams),
     responses(
         (status = 200, description = "One page of fits", body = FitList),
         (status = 422, description = "Bad filter or page parameters", body = Problem, content_type = "application/problem+json"),
@@ -133,7 +133,7 @@ pub async fn list(
 }
 
 /// A stored fit.
-#[utoipa::path(get, path = "/api/v1/fits/{fit_id}", tag = "fits",
+#[utoipa::path(operation_id = "get_fit", get, path = "/api/v1/fits/{fit_id}", tag = "fits",
     params(("fit_id" = i64, Path, description = "Fit identifier")),
     responses(
         (status = 200, description = "The fit", body = Fit),

@@ -46,7 +46,7 @@ pub struct NewJob {
 /// problem that refused it. The workers of every instance sharing the database take jobs from
 /// one queue; a job whose instance stops is taken over by another worker and goes on where it
 /// stopped, without making any fit twice.
-#[utoipa::path(post, path = "/api/v1/jobs", tag = "jobs", request_body = NewJob, security(("bearer" = [])),
+#[utoipa::path(operation_id = "create_job", post, path = "/api/v1/jobs", tag = "jobs", request_body = NewJob, security(("bearer" = [])),
     responses(
         (status = 202, description = "The job, queued", body = Job),
         (status = 415, description = "Body is not JSON", body = Problem, content_type = "application/problem+json"),
@@ -99,7 +99,7 @@ pub async fn create(
 }
 
 /// A queued job: its progress and the outcome of each fit request done so far.
-#[utoipa::path(get, path = "/api/v1/jobs/{job_id}", tag = "jobs", security(("bearer" = [])),
+#[utoipa::path(operation_id = "get_job", get, path = "/api/v1/jobs/{job_id}", tag = "jobs", security(("bearer" = [])),
     params(("job_id" = i64, Path, description = "Job identifier")),
     responses(
         (status = 200, description = "The job", body = JobView),

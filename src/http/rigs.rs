@@ -26,7 +26,7 @@ pub struct RigList {
 }
 
 /// Register a rig.
-#[utoipa::path(post, path = "/api/v1/rigs", tag = "rigs", request_body = NewRig,
+#[utoipa::path(operation_id = "create_rig", post, path = "/api/v1/rigs", tag = "rigs", request_body = NewRig,
     responses(
         (status = 201, description = "Registered", body = Rig),
         (status = 409, description = "The rig_id is taken", body = Problem, content_type = "application/problem+json"),
@@ -43,7 +43,7 @@ pub async fn create(
 }
 
 /// A registered rig with its calibration values.
-#[utoipa::path(get, path = "/api/v1/rigs/{rig_id}", tag = "rigs",
+#[utoipa::path(operation_id = "get_rig", get, path = "/api/v1/rigs/{rig_id}", tag = "rigs",
     params(("rig_id" = String, Path, description = "The lab's rig identifier")),
     responses(
         (status = 200, description = "The rig", body = Rig),
@@ -57,7 +57,7 @@ pub async fn get(
 }
 
 /// Registered rigs, paginated by id.
-#[utoipa::path(get, path = "/api/v1/rigs", tag = "rigs", params(PageParams),
+#[utoipa::path(operation_id = "list_rigs", get, path = "/api/v1/rigs", tag = "rigs", params(PageParams),
     responses(
         (status = 200, description = "One page of rigs", body = RigList),
         (status = 422, description = "Bad page parameters", body = Problem, content_type = "application/problem+json"),

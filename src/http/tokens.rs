@@ -36,7 +36,7 @@ pub struct CreatedToken {
 }
 
 /// Create a token.
-#[utoipa::path(post, path = "/api/v1/tokens", tag = "access", request_body = NewToken,
+#[utoipa::path(operation_id = "create_token", post, path = "/api/v1/tokens", tag = "access", request_body = NewToken,
     security(("bearer" = [])),
     responses(
         (status = 201, description = "Created; the value is shown only this once", body = CreatedToken),
@@ -57,7 +57,7 @@ pub async fn create(
 }
 
 /// Every token (never their values).
-#[utoipa::path(get, path = "/api/v1/tokens", tag = "access", security(("bearer" = [])),
+#[utoipa::path(operation_id = "list_tokens", get, path = "/api/v1/tokens", tag = "access", security(("bearer" = [])),
     responses(
         (status = 200, description = "The tokens, newest first", body = Vec<TokenInfo>),
         (status = 401, description = "No valid token", body = Problem, content_type = "application/problem+json"),

@@ -158,7 +158,7 @@ pub struct MultipartUpload {
 }
 
 /// A stored trace's summary: kind, tyre, rig, conditions, sample count, duration, rate, SHA-256.
-#[utoipa::path(get, path = "/api/v1/traces/{trace_id}", tag = "traces",
+#[utoipa::path(operation_id = "get_trace", get, path = "/api/v1/traces/{trace_id}", tag = "traces",
     params(("trace_id" = i64, Path, description = "Trace identifier")),
     responses(
         (status = 200, description = "The trace summary", body = TraceSummary),
@@ -284,7 +284,7 @@ pub struct TraceList {
 }
 
 /// Stored traces, newest first, filtered by tyre and kind.
-#[utoipa::path(get, path = "/api/v1/traces", tag = "traces", params(TraceListParams),
+#[utoipa::path(operation_id = "list_traces", get, path = "/api/v1/traces", tag = "traces", params(TraceListParams),
     responses(
         (status = 200, description = "One page of traces", body = TraceList),
         (status = 422, description = "Bad filter or page parameters", body = Problem, content_type = "application/problem+json"),

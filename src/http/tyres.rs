@@ -26,7 +26,7 @@ pub struct TyreList {
 }
 
 /// Register a tyre.
-#[utoipa::path(post, path = "/api/v1/tyres", tag = "tyres", request_body = NewTyre,
+#[utoipa::path(operation_id = "create_tyre", post, path = "/api/v1/tyres", tag = "tyres", request_body = NewTyre,
     responses(
         (status = 201, description = "Registered", body = Tyre),
         (status = 409, description = "The tyre_id is taken", body = Problem, content_type = "application/problem+json"),
@@ -43,7 +43,7 @@ pub async fn create(
 }
 
 /// A registered tyre.
-#[utoipa::path(get, path = "/api/v1/tyres/{tyre_id}", tag = "tyres",
+#[utoipa::path(operation_id = "get_tyre", get, path = "/api/v1/tyres/{tyre_id}", tag = "tyres",
     params(("tyre_id" = String, Path, description = "The lab's tyre identifier")),
     responses(
         (status = 200, description = "The tyre", body = Tyre),
@@ -57,7 +57,7 @@ pub async fn get(
 }
 
 /// Registered tyres, paginated by id.
-#[utoipa::path(get, path = "/api/v1/tyres", tag = "tyres", params(PageParams),
+#[utoipa::path(operation_id = "list_tyres", get, path = "/api/v1/tyres", tag = "tyres", params(PageParams),
     responses(
         (status = 200, description = "One page of tyres", body = TyreList),
         (status = 422, description = "Bad page parameters", body = Problem, content_type = "application/problem+json"),

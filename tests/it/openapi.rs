@@ -21,6 +21,28 @@ fn committed_openapi_document_matches_the_code() {
     );
 }
 
+/// Operation ids are unique, as OpenAPI requires: a client generator names its methods by
+/// them, and a contract tester resolves the links it infers (a `Location` to the operation
+/// that reads it) by them, so two operations called `get` send it to the wrong one.
+#[test]
+fn operation_ids_are_unique() {
+    let document: serde_json::Value =
+        serde_json::from_str(&rrlab::openapi::document()).expect("the document is JSON");
+    let mut seen = std::collections::BTreeMap::new();
+    for (path, operations) in document["paths"].as_object().expect("paths") {
+        for (method, operation) in operations.as_object().expect("operations") {
+            let id = operation["operationId"]
+                .as_str()
+                .unwrap_or_default()
+                .to_owned();
+            assert!(!id.is_empty(), "{method} {path} has no operationId");
+            if let Some(other) = seen.insert(id.clone(), format!("{method} {path}")) {
+                panic!("operationId {id} is both {other} and {method} {path}");
+            }
+        }
+    }
+}
+
 /// Every operation the document lists has an expected role and a request in the tests'
 /// operation table (which the role matrix in `access` runs), the table has nothing the
 /// document lacks, and the role each operation's description states is the expected one.
