@@ -13,9 +13,10 @@
 //! written), so that the records say what the store must hold.
 //!
 //! # Order of writes, and the sweeper
-//! A blob is written and durable before the record that refers to it commits
-//! ([`Blobs::write`] returns only then), so a record never points at a missing blob. A failure
-//! in between leaves a blob no record refers to; [`sweep`] removes those once they are older
+//! In the database store an upload's blobs are written in its record's own transaction
+//! ([`write_in`]). In an object store a blob is written and durable before the record that
+//! refers to it commits ([`Blobs::write`] returns only then), so a record never points at a
+//! missing blob. A failure in between leaves a blob no record refers to; [`sweep`] removes those once they are older
 //! than `grace`, which must be longer than any request can run.
 //!
 //! The blob's row is the lock between uploads and the sweeper. Writing content refreshes the
@@ -242,51 +243,8 @@ pub struct DatabaseBlobs {
 
 impl BlobStore for DatabaseBlobs {
     async fn put(&self, address: &Address, parts: &[Bytes]) -> DbResult<()> {
-        let size = parts.iter().map(Bytes::len).sum::<usize>() as i64;
         let mut tx = self.db.begin().await?;
-        // The first statement writes, so the transaction holds the write lock from the start
-        // (a read first could not be upgraded once another writer has committed). A new blob
-        // is made as a zeroblob of its size and filled in place, with no copy of the bytes
-        // into a bound parameter.
-        let inserted = sqlx::query(
-            "insert into blob (sha256, size, bytes) values (?, ?, zeroblob(?))
-             on conflict (sha256) do nothing",
-        )
-        .bind(address.as_str())
-        .bind(size)
-        .bind(size)
-        .execute(&mut *tx)
-        .await?;
-        let rowid = if inserted.rows_affected() == 1 {
-            Some(inserted.last_insert_rowid())
-        } else {
-            // Stored already: its time is refreshed. A row without bytes (the store was a
-            // directory or a bucket before) or of another size is written afresh.
-            let row = sqlx::query(
-                "update blob set created_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
-                 where sha256 = ? returning rowid, size, bytes is null as empty",
-            )
-            .bind(address.as_str())
-            .fetch_one(&mut *tx)
-            .await?;
-            let empty: bool = row.try_get("empty")?;
-            let stored: i64 = row.try_get("size")?;
-            let rowid: i64 = row.try_get("rowid")?;
-            if empty || stored != size {
-                sqlx::query("update blob set size = ?, bytes = zeroblob(?) where rowid = ?")
-                    .bind(size)
-                    .bind(size)
-                    .bind(rowid)
-                    .execute(&mut *tx)
-                    .await?;
-                Some(rowid)
-            } else {
-                None
-            }
-        };
-        if let Some(rowid) = rowid {
-            super::blob::fill(&mut tx, c"blob", c"bytes", rowid, parts.iter()).await?;
-        }
+        write_in(&mut tx, address, parts).await?;
         tx.commit().await?;
         Ok(())
     }
@@ -306,6 +264,61 @@ impl BlobStore for DatabaseBlobs {
             .await?;
         Ok(())
     }
+}
+
+/// Writes a blob into the database store within `conn`'s transaction (the record's own, for an
+/// upload: the blobs and the record then commit together, once). A blob stored already only
+/// has its time refreshed.
+pub(crate) async fn write_in(
+    conn: &mut sqlx::SqliteConnection,
+    address: &Address,
+    parts: &[Bytes],
+) -> DbResult<()> {
+    let size = parts.iter().map(Bytes::len).sum::<usize>() as i64;
+    // The first statement writes, so the transaction holds the write lock from the start
+    // (a read first could not be upgraded once another writer has committed). A new blob
+    // is made as a zeroblob of its size and filled in place, with no copy of the bytes
+    // into a bound parameter.
+    let inserted = sqlx::query(
+        "insert into blob (sha256, size, bytes) values (?, ?, zeroblob(?))
+         on conflict (sha256) do nothing",
+    )
+    .bind(address.as_str())
+    .bind(size)
+    .bind(size)
+    .execute(&mut *conn)
+    .await?;
+    let rowid = if inserted.rows_affected() == 1 {
+        Some(inserted.last_insert_rowid())
+    } else {
+        // Stored already: its time is refreshed. A row without bytes (the store was a
+        // directory or a bucket before) or of another size is written afresh.
+        let row = sqlx::query(
+            "update blob set created_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
+         where sha256 = ? returning rowid, size, bytes is null as empty",
+        )
+        .bind(address.as_str())
+        .fetch_one(&mut *conn)
+        .await?;
+        let empty: bool = row.try_get("empty")?;
+        let stored: i64 = row.try_get("size")?;
+        let rowid: i64 = row.try_get("rowid")?;
+        if empty || stored != size {
+            sqlx::query("update blob set size = ?, bytes = zeroblob(?) where rowid = ?")
+                .bind(size)
+                .bind(size)
+                .bind(rowid)
+                .execute(&mut *conn)
+                .await?;
+            Some(rowid)
+        } else {
+            None
+        }
+    };
+    if let Some(rowid) = rowid {
+        super::blob::fill(&mut *conn, c"blob", c"bytes", rowid, parts.iter()).await?;
+    }
+    Ok(())
 }
 
 /// Blobs larger than this go to an object store as a multipart upload.

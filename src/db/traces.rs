@@ -139,9 +139,10 @@ fn from_row(row: &SqliteRow) -> Result<TraceSummary, sqlx::Error> {
     })
 }
 
-/// Stores an upload: its raw bytes and samples in the blob store, then its summary (and, with
-/// `answer`, the request's idempotent answer) in one transaction. The blobs are durable before
-/// the record commits, so a stored trace never points at a missing blob; a failure in between
+/// Stores an upload: its raw bytes and samples in the blob store, and its summary (and, with
+/// `answer`, the request's idempotent answer) in one transaction. With the database store the
+/// blobs are written in that same transaction; with a directory or a bucket they are durable
+/// before it begins, so a stored trace never points at a missing blob, and a failure in between
 /// leaves only blobs that no record refers to, which the sweeper removes.
 pub async fn insert(
     db: &SqlitePool,
@@ -158,13 +159,22 @@ pub async fn insert(
         .map(Bytes::from)
         .collect();
     let samples_address = Address::of(&sample_parts);
-    blobs.write(&raw_address, &raw_parts).await?;
-    blobs.write(&samples_address, &sample_parts).await?;
+    // A directory or a bucket: the blobs are written, and durable, before the record's
+    // transaction begins. The database store writes them in that transaction instead, so the
+    // blobs and the record commit together, once.
+    if !blobs.in_database() {
+        blobs.write(&raw_address, &raw_parts).await?;
+        blobs.write(&samples_address, &sample_parts).await?;
+    }
 
     let raw_len = new.raw.len() as i64;
     let source = to_json(new.trace.source())?;
     let meta = new.meta;
     let mut tx = db.begin().await?;
+    if blobs.in_database() {
+        super::blobs::write_in(&mut tx, &raw_address, &raw_parts).await?;
+        super::blobs::write_in(&mut tx, &samples_address, &sample_parts).await?;
+    }
     let row = sqlx::query(
         "insert into trace (kind, tyre_id, rig_id, load_n, pressure_kpa, ambient_c, contact_patch_m,
              tyre_inertia_kg_m2, tyre_rolling_radius_m, t_since_warmup_s, direction, operator, notes,
