@@ -14,7 +14,7 @@
 //!
 //! # Order of writes, and the sweeper
 //! In the database store an upload's blobs are written in its record's own transaction
-//! ([`write_in`]). In an object store a blob is written and durable before the record that
+//! (`write_in`). In an object store a blob is written and durable before the record that
 //! refers to it commits ([`Blobs::write`] returns only then), so a record never points at a
 //! missing blob. A failure in between leaves a blob no record refers to; [`sweep`] removes those once they are older
 //! than `grace`, which must be longer than any request can run.
