@@ -461,7 +461,7 @@ fn object_error(err: object_store::Error) -> DbError {
 }
 
 /// What one sweep did.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Swept {
     /// Blobs older than the grace time that no record refers to.
     pub candidates: usize,

@@ -42,6 +42,17 @@ async fn on_directory(
     (dir, store, app)
 }
 
+/// Makes the rows of every blob a trace refers to three hours old, older than any grace time.
+async fn age_referenced_rows(pool: &sqlx::SqlitePool) {
+    sqlx::query(
+        "update blob set created_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-3 hours')
+          where sha256 in (select raw_sha256 from trace union select samples_sha256 from trace)",
+    )
+    .execute(pool)
+    .await
+    .expect("age the referenced rows");
+}
+
 /// A trace's raw bytes as the server serves them (asserting a 200).
 async fn raw_bytes(app: &TestApp, trace_id: impl std::fmt::Display) -> Vec<u8> {
     let answer = app
@@ -209,13 +220,7 @@ async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
     let referenced = blob_file(&store, &raw_address);
     // A referenced blob is kept however old its row is.
     let pool = open(&database).await;
-    sqlx::query(
-        "update blob set created_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-3 hours')
-          where sha256 in (select raw_sha256 from trace union select samples_sha256 from trace)",
-    )
-    .execute(&pool)
-    .await
-    .expect("age the referenced rows");
+    age_referenced_rows(&pool).await;
 
     wait_until(
         "the sweeper removes the old orphan",
@@ -244,6 +249,22 @@ async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
     app.stop().await;
 }
 
+/// A row for the blob of `bytes`, two hours old, claimed by a sweeper `claimed` ago (an SQLite
+/// time modifier), as a sweeper removing it leaves the row.
+async fn claim(pool: &sqlx::SqlitePool, bytes: &[u8], claimed: &str) {
+    sqlx::query(
+        "insert into blob (sha256, size, created_at, sweeping_at)
+         values (?, ?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-2 hours'),
+                 strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?))",
+    )
+    .bind(sha256(bytes))
+    .bind(bytes.len() as i64)
+    .bind(claimed)
+    .execute(pool)
+    .await
+    .expect("a sweeper's claim");
+}
+
 /// A sweeper's claim on a blob (it is removing the object) holds off an upload of the same
 /// content until the claim is gone; a claim its sweeper left behind is cleared after a minute.
 #[tokio::test]
@@ -257,15 +278,7 @@ async fn an_upload_waits_for_a_sweepers_claim_on_its_content() {
     let address = sha256(csv.as_bytes());
     let pool = open(&app.database).await;
     // A claim made just now, as a sweeper removing this content would hold it.
-    sqlx::query(
-        "insert into blob (sha256, size, created_at, sweeping_at)
-         values (?, ?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-2 hours'), strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))",
-    )
-    .bind(&address)
-    .bind(csv.len() as i64)
-    .execute(&pool)
-    .await
-    .expect("a claim");
+    claim(&pool, csv.as_bytes(), "-0 seconds").await;
     let upload = tokio::spawn({
         let (client, url) = (
             app.client.clone(),
@@ -310,21 +323,19 @@ async fn an_upload_waits_for_a_sweepers_claim_on_its_content() {
 
     // A claim older than a minute was left by a sweeper that died: cleared, not waited for.
     let csv = pendulum_csv(2600);
-    sqlx::query(
-        "insert into blob (sha256, size, created_at, sweeping_at)
-         values (?, ?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-2 hours'), strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-5 minutes'))",
-    )
-    .bind(sha256(csv.as_bytes()))
-    .bind(csv.len() as i64)
-    .execute(&pool)
-    .await
-    .expect("a stale claim");
-    let started = std::time::Instant::now();
-    let (status, _, body) = app.upload_csv(&seed.pendulum_query(), csv).await;
+    claim(&pool, csv.as_bytes(), "-5 minutes").await;
+    let (status, _, body) = app.upload_csv(&seed.pendulum_query(), csv.clone()).await;
+    // Held by a live claim, the upload would have given up with a 503 instead.
     assert_eq!(status, 201, "{body}");
-    assert!(
-        started.elapsed() < Duration::from_secs(10),
-        "not held by a dead sweeper's claim"
+    let claim: Option<String> = sqlx::query_scalar("select sweeping_at from blob where sha256 = ?")
+        .bind(sha256(csv.as_bytes()))
+        .fetch_one(&pool)
+        .await
+        .expect("the row");
+    assert_eq!(claim, None, "the dead sweeper's claim is cleared");
+    assert_eq!(
+        raw_bytes(&app, &body["trace"]["trace_id"]).await,
+        csv.as_bytes()
     );
     app.stop().await;
 }
@@ -358,13 +369,7 @@ async fn the_sweeper_of_the_database_store_keeps_referenced_rows() {
         .await
         .expect("plant a row");
     }
-    sqlx::query(
-        "update blob set created_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-3 hours')
-          where sha256 in (select raw_sha256 from trace union select samples_sha256 from trace)",
-    )
-    .execute(&pool)
-    .await
-    .expect("age the referenced rows");
+    age_referenced_rows(&pool).await;
     let old = sha256(b"old orphan");
     wait_until(
         "the sweeper removes the old orphan row",
@@ -599,9 +604,9 @@ async fn an_s3_store_holds_uploads_that_another_instance_reads_and_fits() {
 }
 
 /// A bucket that does not answer: readiness says so, an upload is 503 `blob-store-unavailable`
-/// within seconds, and nothing is stored. Needs no S3 server: the endpoint is a closed port.
+/// (the retries are bounded), and nothing is stored. Needs no S3 server: the endpoint is a closed port.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_unreachable_bucket_is_503_in_seconds_and_stores_nothing() {
+async fn an_unreachable_bucket_is_503_and_stores_nothing() {
     use crate::harness::process::{pendulum_register, start_with_env};
     let closed = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
@@ -620,7 +625,8 @@ async fn an_unreachable_bucket_is_503_in_seconds_and_stores_nothing() {
     let args = ["--blob-store", "s3://nowhere/rrlab"];
     let server = start_with_env(env!("CARGO_BIN_EXE_rrlab"), &database, &args, "warn", &env).await;
     server.register(&pendulum_register()).await;
-    let started = std::time::Instant::now();
+    // Bounded retries are what let both requests answer: the test client gives up after 60 s,
+    // and the `expect`s below would fail.
     let ready = server
         .client
         .get(format!("{}/api/v1/health/ready", server.base))
@@ -645,11 +651,6 @@ async fn an_unreachable_bucket_is_503_in_seconds_and_stores_nothing() {
     assert_eq!(
         problem["type"], "urn:rrlab:problem:blob-store-unavailable",
         "{problem}"
-    );
-    assert!(
-        started.elapsed() < Duration::from_secs(60),
-        "answered in {:?}: retries are bounded",
-        started.elapsed()
     );
     let pool = open(&database).await;
     let traces: i64 = sqlx::query_scalar("select count(*) from trace")
