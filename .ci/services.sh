@@ -66,6 +66,12 @@ rrlab_services_start() {
   chmod 0755 "$dir" || return 1
 
   # PostgreSQL: trust auth (local TCP only), no fsync: a throwaway server.
+  # RRLAB_SERVICES_PG_DURABLE=1 keeps PostgreSQL's durable defaults (fsync, synchronous
+  # commit), for benchmarks that compare it with SQLite's synchronous=FULL.
+  pg_speed="-c fsync=off -c synchronous_commit=off -c full_page_writes=off"
+  if [ "${RRLAB_SERVICES_PG_DURABLE:-0}" = 1 ]; then
+    pg_speed=""
+  fi
   pgdata="$dir/pg/data"
   mkdir -p "$dir/pg" || return 1
   if [ "$(id -u)" = 0 ]; then
@@ -80,7 +86,7 @@ rrlab_services_start() {
   RRLAB_SERVICES_PGDATA="$pgdata"
   pg_port="$(rrlab_services_free_port)" || return 1
   rrlab_services_as_pg "$pg_bin/pg_ctl" -D "$pgdata" -l "$dir/pg/server.log" -w -t 60 \
-    -o "-c listen_addresses=127.0.0.1 -p $pg_port -c unix_socket_directories=$dir/pg -c fsync=off -c synchronous_commit=off -c full_page_writes=off" \
+    -o "-c listen_addresses=127.0.0.1 -p $pg_port -c unix_socket_directories=$dir/pg $pg_speed" \
     start >/dev/null || {
     cat "$dir/pg/server.log" >&2
     return 1

@@ -8,7 +8,7 @@ use axum::Router;
 use axum::extract::{DefaultBodyLimit, State};
 use axum::http::Uri;
 use axum::http::{HeaderValue, header};
-use sqlx::SqlitePool;
+
 use tokio::net::TcpListener;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
 use tower_http::set_header::SetResponseHeaderLayer;
@@ -225,8 +225,15 @@ pub struct Bootstrap {
     pub file: std::path::PathBuf,
 }
 
-/// The file beside the database that holds the first-start admin token.
+/// The file that holds the first-start admin token: `--admin-token-file`, or beside the
+/// SQLite file, or `rrlab.admin-token` in the working directory for PostgreSQL.
 pub fn admin_token_file(config: &Config) -> std::path::PathBuf {
+    if let Some(file) = &config.admin_token_file {
+        return file.clone();
+    }
+    if config.postgres_url().is_some() {
+        return std::path::PathBuf::from("rrlab.admin-token");
+    }
     let mut name = config.database.as_os_str().to_owned();
     name.push(".admin-token");
     std::path::PathBuf::from(name)
@@ -235,7 +242,7 @@ pub fn admin_token_file(config: &Config) -> std::path::PathBuf {
 /// Opens the database; on a first start with no tokens, makes an admin token and writes it
 /// to [`admin_token_file`] with owner-only permissions. Refuses to go on when the server would
 /// listen beyond loopback without any token.
-pub async fn prepare(config: &Config) -> anyhow::Result<(SqlitePool, Option<Bootstrap>)> {
+pub async fn prepare(config: &Config) -> anyhow::Result<(crate::db::Db, Option<Bootstrap>)> {
     check_token_file_permissions(config)?;
     let db = crate::db::open(config).await?;
     if crate::db::tokens::count(&db).await? > 0 {
@@ -246,7 +253,7 @@ pub async fn prepare(config: &Config) -> anyhow::Result<(SqlitePool, Option<Boot
             "refusing to listen on {} without any access token: create one first with \
              `rrlab --database {} token create --role admin --name \"lab admin\"`, or bind to 127.0.0.1",
             config.bind,
-            config.database.display()
+            config.database_display()
         );
     }
     let token = crate::auth::new_token();
@@ -326,7 +333,7 @@ pub fn check_token_file_permissions(config: &Config) -> anyhow::Result<()> {
 /// in-flight requests finish before it returns.
 pub async fn run(
     listener: TcpListener,
-    db: SqlitePool,
+    db: crate::db::Db,
     config: Config,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {

@@ -51,6 +51,16 @@ pub enum Command {
         /// The file to write (must not exist).
         file: PathBuf,
     },
+    /// Copy this SQLite deployment (records, and the blobs its traces refer to, from
+    /// `--blob-store`) into an empty PostgreSQL database, then check counts and hashes.
+    MigrateTo {
+        /// The PostgreSQL database to fill: `postgres://user:password@host:5432/rrlab`.
+        url: String,
+        /// Where the PostgreSQL deployment keeps its blobs (`database`, a directory, or
+        /// `s3://bucket/prefix`); what its servers will be given as `--blob-store`.
+        #[arg(long, default_value = "database")]
+        to_blob_store: BlobLocation,
+    },
     /// Manage access tokens (stored in the database as hashes).
     Token {
         /// What to do.
@@ -166,7 +176,9 @@ pub struct Config {
         global = true
     )]
     pub bind: SocketAddr,
-    /// SQLite database file; created (with its schema) if missing.
+    /// The records database: a SQLite file (created, with its schema, if missing), or a
+    /// PostgreSQL URL (`postgres://user:password@host:5432/rrlab`) whose schema is brought up
+    /// to date at start.
     #[arg(
         long,
         env = "RRLAB_DATABASE",
@@ -174,6 +186,14 @@ pub struct Config {
         global = true
     )]
     pub database: PathBuf,
+    /// Most connections to the records database this instance opens.
+    #[arg(long, env = "RRLAB_DATABASE_POOL", default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..), global = true)]
+    pub database_pool: u32,
+    /// Where a first start writes the admin token it makes: by default beside the SQLite
+    /// file (`rrlab.sqlite.admin-token`); with PostgreSQL, `rrlab.admin-token` in the working
+    /// directory.
+    #[arg(long, env = "RRLAB_ADMIN_TOKEN_FILE", global = true)]
+    pub admin_token_file: Option<PathBuf>,
     /// Largest accepted request body, in bytes (uploads of long traces are big).
     #[arg(long, env = "RRLAB_MAX_UPLOAD_BYTES", default_value_t = 256 * 1024 * 1024, global = true)]
     pub max_upload_bytes: usize,
@@ -345,12 +365,36 @@ fn default_fit_workers() -> usize {
 }
 
 impl Config {
+    /// The PostgreSQL URL, when `--database` names one rather than a SQLite file.
+    pub fn postgres_url(&self) -> Option<&str> {
+        let text = self.database.to_str()?;
+        (text.starts_with("postgres://") || text.starts_with("postgresql://")).then_some(text)
+    }
+
+    /// The database as logs and messages show it: a PostgreSQL URL without its password.
+    pub fn database_display(&self) -> String {
+        match self.postgres_url() {
+            Some(url) => match url::Url::parse(url) {
+                Ok(mut parsed) => {
+                    if parsed.password().is_some() {
+                        let _ = parsed.set_password(Some("***"));
+                    }
+                    parsed.to_string()
+                }
+                Err(_) => "postgres://…".to_owned(),
+            },
+            None => self.database.display().to_string(),
+        }
+    }
+
     /// A configuration for a database file with every other value at its default; used by tests
     /// and tools that embed the server.
     pub fn for_database(database: impl Into<PathBuf>) -> Self {
         Self {
             bind: SocketAddr::from(([127, 0, 0, 1], 0)),
             database: database.into(),
+            database_pool: 8,
+            admin_token_file: None,
             max_upload_bytes: 256 * 1024 * 1024,
             busy_timeout_ms: 10_000,
             request_timeout_s: 300,

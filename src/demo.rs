@@ -79,9 +79,7 @@ async fn post_json(state: &Target, path: &str, body: serde_json::Value) -> anyho
 
 /// Seeds the demo data unless the database already has tyres.
 pub async fn seed(state: &Target) -> anyhow::Result<()> {
-    let existing: i64 = sqlx::query_scalar("select count(*) from tyre")
-        .fetch_one(&state.db)
-        .await?;
+    let existing = crate::db::tyres::count(&state.db).await?;
     if existing > 0 {
         tracing::info!("demo: the database already has tyres; nothing seeded");
         return Ok(());
@@ -156,32 +154,16 @@ const RUN_SPACING_MIN: f64 = 20.0;
 /// days or weeks would need a measurement time on the upload (see the report on this branch);
 /// until then the runs look like one bench session, which upload times can honestly be.
 async fn spread_run_times(state: &Target) -> anyhow::Result<()> {
-    let ids: Vec<i64> =
-        sqlx::query_scalar("select trace_id from trace where operator = 'demo' order by trace_id")
-            .fetch_all(&state.db)
-            .await?;
+    let ids = crate::db::traces::ids_by_operator(&state.db, "demo").await?;
     let now = crate::timestamp::Timestamp::now().unix_seconds();
-    let mut tx = state.db.begin().await?;
-    for (k, id) in ids.iter().enumerate() {
+    let mut times = Vec::with_capacity(ids.len());
+    for (k, &id) in ids.iter().enumerate() {
         let back_s = (ids.len() - 1 - k) as f64 * RUN_SPACING_MIN * 60.0;
         let at = crate::timestamp::Timestamp::from_unix_seconds(now - back_s)
             .ok_or_else(|| anyhow::anyhow!("demo: no time {back_s} s before now"))?;
-        sqlx::query("update trace set uploaded_at = ? where trace_id = ?")
-            .bind(at)
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
+        times.push((id, at));
     }
-    // As the fit service sets it: the latest upload time of the fit's traces.
-    sqlx::query(
-        "update fit set measured_at = (select max(t.uploaded_at) from fit_trace ft \
-         join trace t on t.trace_id = ft.trace_id where ft.fit_id = fit.fit_id) \
-         where fit_id in (select ft.fit_id from fit_trace ft join trace t \
-         on t.trace_id = ft.trace_id where t.operator = 'demo')",
-    )
-    .execute(&mut *tx)
-    .await?;
-    tx.commit().await?;
+    crate::db::traces::set_upload_times(&state.db, &times).await?;
     Ok(())
 }
 
@@ -237,6 +219,7 @@ mod tests {
         let dir = tempfile::tempdir().expect("a temporary directory");
         let config = crate::config::Config::for_database(dir.path().join("demo.db"));
         let db = crate::db::open(&config).await.expect("a database");
+        let pool = db.as_sqlite().expect("a SQLite file").clone();
         let state = AppState::new(db.clone(), config).expect("state");
         let target = Target {
             router: crate::app::router(state.clone()),
@@ -245,7 +228,7 @@ mod tests {
         seed(&target).await.expect("seeded");
         let times: Vec<String> =
             sqlx::query_scalar("select uploaded_at from trace order by trace_id")
-                .fetch_all(&db)
+                .fetch_all(&pool)
                 .await
                 .expect("times");
         assert_eq!(times.len(), 13);
@@ -264,7 +247,7 @@ mod tests {
         // (the joint drum fit shares its last run's).
         let fits: Vec<String> =
             sqlx::query_scalar("select distinct measured_at from fit order by measured_at")
-                .fetch_all(&db)
+                .fetch_all(&pool)
                 .await
                 .expect("fit times");
         assert_eq!(fits, times);
@@ -294,7 +277,7 @@ mod tests {
         // The joint drum fit has a residuals figure at its own URL, drawn from its traces.
         let joint: i64 =
             sqlx::query_scalar("select fit_id from fit_trace group by fit_id having count(*) = 4")
-                .fetch_one(&db)
+                .fetch_one(&pool)
                 .await
                 .expect("the joint fit");
         let fit_id = crate::ids::FitId::parse(&joint.to_string()).expect("an id");

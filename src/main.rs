@@ -91,10 +91,13 @@ async fn run() -> anyhow::Result<()> {
             db.close().await;
             eprintln!(
                 "backup of {} written to {}",
-                cli.config.database.display(),
+                cli.config.database_display(),
                 file.display()
             );
             return Ok(());
+        }
+        Some(Command::MigrateTo { url, to_blob_store }) => {
+            return migrate_to(&cli.config, &url, &to_blob_store).await;
         }
         Some(Command::Serve) | None => {}
     }
@@ -122,7 +125,7 @@ async fn run() -> anyhow::Result<()> {
         .map_err(|err| anyhow::anyhow!("cannot listen on {}: {err}", config.bind))?;
     tracing::info!(
         address = %listener.local_addr()?,
-        database = %config.database.display(),
+        database = %config.database_display(),
         "rrlab listening; API under /api/v1"
     );
     let (db, bootstrap) = rrlab::app::prepare(&config).await?;
@@ -215,5 +218,51 @@ async fn token_command(config: &rrlab::config::Config, action: TokenAction) -> a
         }
     }
     db.close().await;
+    Ok(())
+}
+
+/// `rrlab migrate-to`: the SQLite deployment of `config` into the PostgreSQL one at `url`.
+async fn migrate_to(
+    config: &rrlab::config::Config,
+    url: &str,
+    to_blob_store: &rrlab::config::BlobLocation,
+) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        config.postgres_url().is_none(),
+        "--database names the SQLite file to copy from; the PostgreSQL URL goes after migrate-to"
+    );
+    anyhow::ensure!(
+        config.database.exists(),
+        "{} does not exist: nothing to migrate",
+        config.database.display()
+    );
+    let timeout = std::time::Duration::from_secs(config.request_timeout_s.max(1));
+    let source = rrlab::db::open(config).await?;
+    let source_blobs = rrlab::db::blobs::Blobs::open(&config.blob_store, source.clone(), timeout)?;
+    let mut target_config = config.clone();
+    target_config.database = std::path::PathBuf::from(url);
+    anyhow::ensure!(
+        target_config.postgres_url().is_some(),
+        "{url:?} is not a PostgreSQL URL (postgres://user:password@host:5432/database)"
+    );
+    let target = rrlab::db::open(&target_config).await?;
+    let target_blobs = rrlab::db::blobs::Blobs::open(to_blob_store, target.clone(), timeout)?;
+    let migrated =
+        rrlab::db::migrate::migrate_to(&source, &source_blobs, &target, &target_blobs).await?;
+    for (table, rows) in &migrated.tables {
+        println!("{table:>14}  {rows} rows");
+    }
+    println!(
+        "{:>14}  {} blobs, {} bytes, each read back and its SHA-256 checked",
+        "blobs", migrated.blobs, migrated.blob_bytes
+    );
+    eprintln!(
+        "copied {} into {}; start its servers with --database {} --blob-store {to_blob_store}",
+        config.database.display(),
+        target_config.database_display(),
+        target_config.database_display(),
+    );
+    source.close().await;
+    target.close().await;
     Ok(())
 }

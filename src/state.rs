@@ -4,8 +4,6 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use sqlx::SqlitePool;
-
 use crate::config::Config;
 use crate::error::{ApiError, ApiResult};
 
@@ -16,7 +14,7 @@ const FIT_QUEUE_WAIT: Duration = Duration::from_secs(10);
 #[derive(Clone)]
 pub struct AppState {
     /// The database pool.
-    pub db: SqlitePool,
+    pub db: crate::db::Db,
     /// The configuration the server started with.
     pub config: Arc<Config>,
     /// Bounds the fits running at once: a fit is CPU-bound, so more than the cores only queue.
@@ -33,7 +31,7 @@ pub struct AppState {
 
 impl AppState {
     /// State over an open database, with the blob store the configuration names.
-    pub fn new(db: SqlitePool, config: Config) -> anyhow::Result<Self> {
+    pub fn new(db: crate::db::Db, config: Config) -> anyhow::Result<Self> {
         let workers = std::thread::available_parallelism().map_or(2, std::num::NonZeroUsize::get);
         anyhow::ensure!(
             config.blob_grace_s > config.request_timeout_s,

@@ -74,6 +74,19 @@ impl Timestamp {
             .map(Self)
     }
 
+    /// This instant moved by `seconds` (earlier when negative), saturating at jiff's range.
+    pub fn plus_seconds(self, seconds: i64) -> Self {
+        let moved = self
+            .0
+            .checked_add(jiff::SignedDuration::from_secs(seconds))
+            .unwrap_or(if seconds < 0 {
+                jiff::Timestamp::MIN
+            } else {
+                jiff::Timestamp::MAX
+            });
+        Self::from_jiff(moved)
+    }
+
     /// jiff's value, for calendar arithmetic.
     pub fn as_jiff(self) -> jiff::Timestamp {
         self.0
@@ -139,6 +152,61 @@ impl<'q> sqlx::Encode<'q, sqlx::Sqlite> for Timestamp {
         buf: &mut <sqlx::Sqlite as sqlx::Database>::ArgumentBuffer,
     ) -> Result<sqlx::encode::IsNull, sqlx::error::BoxDynError> {
         <String as sqlx::Encode<sqlx::Sqlite>>::encode(self.to_string(), buf)
+    }
+}
+
+/// Microseconds from 1970-01-01 to PostgreSQL's epoch, 2000-01-01T00:00:00Z.
+const PG_EPOCH_UNIX_MICROS: i64 = 946_684_800_000_000;
+
+/// PostgreSQL's `timestamptz` (type oid 1184): in the binary protocol, microseconds since
+/// 2000-01-01 UTC as a big-endian i64.
+impl sqlx::Type<sqlx::Postgres> for Timestamp {
+    fn type_info() -> sqlx::postgres::PgTypeInfo {
+        sqlx::postgres::PgTypeInfo::with_oid(sqlx::postgres::types::Oid(1184))
+    }
+}
+
+impl<'r> sqlx::Decode<'r, sqlx::Postgres> for Timestamp {
+    fn decode(value: sqlx::postgres::PgValueRef<'r>) -> Result<Self, sqlx::error::BoxDynError> {
+        match value.format() {
+            sqlx::postgres::PgValueFormat::Binary => {
+                let micros = <i64 as sqlx::Decode<sqlx::Postgres>>::decode(value)?;
+                let unix = micros
+                    .checked_add(PG_EPOCH_UNIX_MICROS)
+                    .ok_or("timestamptz out of range")?;
+                Ok(Self::from_jiff(jiff::Timestamp::from_microsecond(unix)?))
+            }
+            // The text form (`2026-12-01 10:30:00.5+00`) only comes from simple queries.
+            sqlx::postgres::PgValueFormat::Text => {
+                let text = value.as_str()?;
+                let iso = text.replacen(' ', "T", 1);
+                let iso = match iso.rfind(['+', '-']) {
+                    // A bare `+00` offset: jiff wants `+00:00`.
+                    Some(at) if at > 10 && iso[at..].len() == 3 => format!("{iso}:00"),
+                    _ => iso,
+                };
+                Self::parse(&iso)
+                    .ok_or_else(|| format!("stored time '{text}' does not parse").into())
+            }
+        }
+    }
+}
+
+impl<'q> sqlx::Encode<'q, sqlx::Postgres> for Timestamp {
+    fn encode_by_ref(
+        &self,
+        buf: &mut sqlx::postgres::PgArgumentBuffer,
+    ) -> Result<sqlx::encode::IsNull, sqlx::error::BoxDynError> {
+        let micros = self
+            .0
+            .as_microsecond()
+            .checked_sub(PG_EPOCH_UNIX_MICROS)
+            .ok_or("time out of timestamptz's range")?;
+        <i64 as sqlx::Encode<sqlx::Postgres>>::encode(micros, buf)
+    }
+
+    fn size_hint(&self) -> usize {
+        8
     }
 }
 

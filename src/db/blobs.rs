@@ -32,12 +32,13 @@
 use std::sync::Arc;
 use std::time::Duration;
 
+use super::{Db, DbRow, Tx, on_db, on_tx};
+use crate::timestamp::Timestamp;
 use bytes::Bytes;
 use object_store::ObjectStoreExt;
 use object_store::path::Path as ObjectPath;
 use object_store::{ObjectStore, PutPayload};
 use sha2::{Digest, Sha256};
-use sqlx::{Row, SqlitePool};
 
 use super::{DbError, DbResult};
 pub use crate::config::BlobLocation;
@@ -104,7 +105,7 @@ impl Blobs {
     /// after `request_timeout`.
     pub fn open(
         location: &BlobLocation,
-        db: SqlitePool,
+        db: Db,
         request_timeout: Duration,
     ) -> anyhow::Result<Self> {
         Ok(match location {
@@ -187,20 +188,24 @@ impl Blobs {
     /// row is there and not being swept. Written moments ago with a fresh time, so this holds
     /// unless something is badly wrong; checked because a record must never point at a
     /// missing blob.
-    pub(crate) async fn check_rows(
-        &self,
-        tx: &mut sqlx::SqliteConnection,
-        addresses: &[&Address],
-    ) -> DbResult<()> {
+    pub(crate) async fn check_rows(&self, tx: &mut Tx, addresses: &[&Address]) -> DbResult<()> {
+        let object_store = !self.in_database();
         for address in addresses {
-            let present: Option<i64> = sqlx::query_scalar(
-                "select 1 from blob where sha256 = ? and sweeping_at is null
-                    and (bytes is not null or ?)",
-            )
-            .bind(address.as_str())
-            .bind(!self.in_database())
-            .fetch_optional(&mut *tx)
-            .await?;
+            // On PostgreSQL the row is also locked against a sweeper's claim until the record
+            // commits (SQLite's one writer already keeps the sweeper out).
+            let present: Option<i32> = on_tx!(&mut *tx, conn, backend => {
+                let sql = backend.pick(
+                    "select 1 from blob where sha256 = $1 and sweeping_at is null
+                        and (bytes is not null or $2)",
+                    "select 1 from blob where sha256 = $1 and sweeping_at is null
+                        and (bytes is not null or $2) for share",
+                );
+                sqlx::query_scalar(sql)
+                    .bind(address.as_str())
+                    .bind(object_store)
+                    .fetch_optional(&mut *conn)
+                    .await?
+            });
             if present.is_none() {
                 return Err(DbError::Blob(format!(
                     "the blob {address} was removed before its record committed"
@@ -231,14 +236,14 @@ impl BlobStore for Blobs {
     }
 }
 
-/// No record refers to the blob `?1` (the trace columns that hold addresses, both indexed).
-const UNREFERENCED: &str = "not exists (select 1 from trace where raw_sha256 = ?1)
-     and not exists (select 1 from trace where samples_sha256 = ?1)";
+/// No record refers to the blob `$1` (the trace columns that hold addresses, both indexed).
+const UNREFERENCED: &str = "not exists (select 1 from trace where raw_sha256 = $1)
+     and not exists (select 1 from trace where samples_sha256 = $1)";
 
 /// Blobs in the records database's `blob` table.
 #[derive(Clone)]
 pub struct DatabaseBlobs {
-    db: SqlitePool,
+    db: Db,
 }
 
 impl BlobStore for DatabaseBlobs {
@@ -250,41 +255,52 @@ impl BlobStore for DatabaseBlobs {
     }
 
     async fn get(&self, address: &Address) -> DbResult<Option<Bytes>> {
-        let bytes: Option<Option<Vec<u8>>> =
-            sqlx::query_scalar("select bytes from blob where sha256 = ?")
+        let bytes: Option<Option<Vec<u8>>> = on_db!(&self.db, pool => {
+            sqlx::query_scalar("select bytes from blob where sha256 = $1")
                 .bind(address.as_str())
-                .fetch_optional(&self.db)
-                .await?;
+                .fetch_optional(pool)
+                .await?
+        });
         Ok(bytes.flatten().map(Bytes::from))
     }
 
     async fn check(&self) -> DbResult<()> {
-        sqlx::query("select count(*) from (select 1 from blob limit 1)")
-            .execute(&self.db)
-            .await?;
+        on_db!(&self.db, pool => {
+            sqlx::query("select count(*) from (select 1 from blob limit 1) as b")
+                .execute(pool)
+                .await?;
+        });
         Ok(())
     }
 }
 
-/// Writes a blob into the database store within `conn`'s transaction (the record's own, for an
+/// Writes a blob into the database store within `tx` (the record's own transaction, for an
 /// upload: the blobs and the record then commit together, once). A blob stored already only
 /// has its time refreshed.
-pub(crate) async fn write_in(
+pub(crate) async fn write_in(tx: &mut Tx, address: &Address, parts: &[Bytes]) -> DbResult<()> {
+    match tx {
+        Tx::Sqlite(tx) => write_in_sqlite(tx, address, parts).await,
+        Tx::Postgres(tx) => write_in_postgres(tx, address, parts).await,
+    }
+}
+
+/// [`write_in`] on SQLite, with no copy of the bytes.
+async fn write_in_sqlite(
     conn: &mut sqlx::SqliteConnection,
     address: &Address,
     parts: &[Bytes],
 ) -> DbResult<()> {
+    use sqlx::Row;
     let size = parts.iter().map(Bytes::len).sum::<usize>() as i64;
     // The first statement writes, so the transaction holds the write lock from the start
     // (a read first could not be upgraded once another writer has committed). A new blob
     // is made as a zeroblob of its size and filled in place, with no copy of the bytes
     // into a bound parameter.
     let inserted = sqlx::query(
-        "insert into blob (sha256, size, bytes) values (?, ?, zeroblob(?))
+        "insert into blob (sha256, size, bytes) values ($1, $2, zeroblob($2))
          on conflict (sha256) do nothing",
     )
     .bind(address.as_str())
-    .bind(size)
     .bind(size)
     .execute(&mut *conn)
     .await?;
@@ -294,18 +310,18 @@ pub(crate) async fn write_in(
         // Stored already: its time is refreshed. A row without bytes (the store was a
         // directory or a bucket before) or of another size is written afresh.
         let row = sqlx::query(
-            "update blob set created_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
-         where sha256 = ? returning rowid, size, bytes is null as empty",
+            "update blob set created_at = $2
+         where sha256 = $1 returning rowid, size, bytes is null as empty",
         )
         .bind(address.as_str())
+        .bind(Timestamp::now())
         .fetch_one(&mut *conn)
         .await?;
         let empty: bool = row.try_get("empty")?;
         let stored: i64 = row.try_get("size")?;
         let rowid: i64 = row.try_get("rowid")?;
         if empty || stored != size {
-            sqlx::query("update blob set size = ?, bytes = zeroblob(?) where rowid = ?")
-                .bind(size)
+            sqlx::query("update blob set size = $1, bytes = zeroblob($1) where rowid = $2")
                 .bind(size)
                 .bind(rowid)
                 .execute(&mut *conn)
@@ -318,6 +334,45 @@ pub(crate) async fn write_in(
     if let Some(rowid) = rowid {
         super::blob::fill(&mut *conn, c"blob", c"bytes", rowid, parts.iter()).await?;
     }
+    Ok(())
+}
+
+/// [`write_in`] on PostgreSQL: one `bytea` value (PostgreSQL has no incremental writes into
+/// a value). A deployment whose raw traces run to hundreds of MB keeps them in a bucket.
+async fn write_in_postgres(
+    conn: &mut sqlx::PgConnection,
+    address: &Address,
+    parts: &[Bytes],
+) -> DbResult<()> {
+    let size = parts.iter().map(Bytes::len).sum::<usize>();
+    // Stored already with its bytes: only the time is refreshed, and the bytes are not sent.
+    let refreshed = sqlx::query(
+        "update blob set created_at = $2 where sha256 = $1 and bytes is not null and size = $3",
+    )
+    .bind(address.as_str())
+    .bind(Timestamp::now())
+    .bind(size as i64)
+    .execute(&mut *conn)
+    .await?;
+    if refreshed.rows_affected() == 1 {
+        return Ok(());
+    }
+    let mut bytes = Vec::with_capacity(size);
+    for part in parts {
+        bytes.extend_from_slice(part);
+    }
+    sqlx::query(
+        "insert into blob (sha256, size, bytes, created_at) values ($1, $2, $3, $4)
+         on conflict (sha256) do update
+            set size = excluded.size, bytes = excluded.bytes, created_at = excluded.created_at,
+                sweeping_at = null",
+    )
+    .bind(address.as_str())
+    .bind(size as i64)
+    .bind(bytes)
+    .bind(Timestamp::now())
+    .execute(&mut *conn)
+    .await?;
     Ok(())
 }
 
@@ -337,7 +392,7 @@ const SWEEP_CLAIM_S: i64 = 60;
 pub struct ObjectBlobs {
     store: Arc<dyn ObjectStore>,
     prefix: ObjectPath,
-    db: SqlitePool,
+    db: Db,
 }
 
 impl ObjectBlobs {
@@ -357,19 +412,21 @@ impl ObjectBlobs {
     async fn reserve(&self, address: &Address, size: usize) -> DbResult<()> {
         let deadline = std::time::Instant::now() + Duration::from_secs(SWEEP_CLAIM_S as u64 + 5);
         loop {
-            let written = sqlx::query(
-                "insert into blob (sha256, size) values (?1, ?2)
+            let now = Timestamp::now();
+            let written = on_db!(&self.db, pool => sqlx::query(
+                "insert into blob (sha256, size, created_at) values ($1, $2, $4)
                  on conflict (sha256) do update
-                    set created_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), sweeping_at = null
-                  where sweeping_at is null
-                     or sweeping_at < strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?3)",
+                    set created_at = excluded.created_at, sweeping_at = null
+                  where blob.sweeping_at is null or blob.sweeping_at < $3",
             )
             .bind(address.as_str())
             .bind(size as i64)
-            .bind(format!("-{SWEEP_CLAIM_S} seconds"))
-            .execute(&self.db)
-            .await?;
-            if written.rows_affected() == 1 {
+            .bind(now.plus_seconds(-SWEEP_CLAIM_S))
+            .bind(now)
+            .execute(pool)
+            .await?
+            .rows_affected());
+            if written == 1 {
                 return Ok(());
             }
             if std::time::Instant::now() > deadline {
@@ -383,17 +440,19 @@ impl ObjectBlobs {
 
     /// Removes an unreferenced blob's object and then its row, after claiming the row (one
     /// statement that checks the age and the references); false when the claim fails.
-    async fn remove(&self, address: &Address, cutoff: &str) -> DbResult<bool> {
+    async fn remove(&self, address: &Address, cutoff: Timestamp) -> DbResult<bool> {
         // Built from constants only.
-        let claimed = sqlx::query(sqlx::AssertSqlSafe(format!(
-            "update blob set sweeping_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
-              where sha256 = ?1 and created_at < ?2 and sweeping_at is null and {UNREFERENCED}"
+        let claimed = on_db!(&self.db, pool => sqlx::query(sqlx::AssertSqlSafe(format!(
+            "update blob set sweeping_at = $3
+              where sha256 = $1 and created_at < $2 and sweeping_at is null and {UNREFERENCED}"
         )))
         .bind(address.as_str())
         .bind(cutoff)
-        .execute(&self.db)
-        .await?;
-        if claimed.rows_affected() != 1 {
+        .bind(Timestamp::now())
+        .execute(pool)
+        .await?
+        .rows_affected());
+        if claimed != 1 {
             return Ok(false);
         }
         match self.store.delete(&self.path(address)).await {
@@ -403,10 +462,12 @@ impl ObjectBlobs {
                 return Err(object_error(err));
             }
         }
-        sqlx::query("delete from blob where sha256 = ? and sweeping_at is not null")
-            .bind(address.as_str())
-            .execute(&self.db)
-            .await?;
+        on_db!(&self.db, pool => {
+            sqlx::query("delete from blob where sha256 = $1 and sweeping_at is not null")
+                .bind(address.as_str())
+                .execute(pool)
+                .await?;
+        });
         Ok(true)
     }
 }
@@ -473,19 +534,19 @@ pub struct Swept {
 /// ago. `grace` must exceed the longest a request can run (see the module notes). The blobs'
 /// rows say what exists: an object in the store without a row is not this database's and is
 /// left alone.
-pub async fn sweep(db: &SqlitePool, blobs: &Blobs, grace: Duration) -> DbResult<Swept> {
+pub async fn sweep(db: &Db, blobs: &Blobs, grace: Duration) -> DbResult<Swept> {
     let cutoff = jiff::Timestamp::now()
         .checked_sub(jiff::SignedDuration::try_from(grace).unwrap_or(jiff::SignedDuration::MAX))
         .unwrap_or(jiff::Timestamp::MIN);
-    let cutoff = crate::timestamp::Timestamp::from_jiff(cutoff).to_string();
-    let candidates: Vec<String> = sqlx::query_scalar(
-        "select sha256 from blob b where created_at < ? and sweeping_at is null
+    let cutoff = Timestamp::from_jiff(cutoff);
+    let candidates: Vec<String> = on_db!(db, pool => sqlx::query_scalar(
+        "select sha256 from blob b where created_at < $1 and sweeping_at is null
             and not exists (select 1 from trace where raw_sha256 = b.sha256)
             and not exists (select 1 from trace where samples_sha256 = b.sha256)",
     )
-    .bind(&cutoff)
-    .fetch_all(db)
-    .await?;
+    .bind(cutoff)
+    .fetch_all(pool)
+    .await?);
     let mut swept = Swept {
         candidates: candidates.len(),
         removed: 0,
@@ -496,17 +557,17 @@ pub async fn sweep(db: &SqlitePool, blobs: &Blobs, grace: Duration) -> DbResult<
             // removes the row (and with it the bytes), so an upload that refreshed it keeps it.
             Blobs::Database(_) => {
                 // Built from constants only.
-                sqlx::query(sqlx::AssertSqlSafe(format!(
-                    "delete from blob where sha256 = ?1 and created_at < ?2 and {UNREFERENCED}"
+                on_db!(db, pool => sqlx::query(sqlx::AssertSqlSafe(format!(
+                    "delete from blob where sha256 = $1 and created_at < $2 and {UNREFERENCED}"
                 )))
                 .bind(address.as_str())
-                .bind(&cutoff)
-                .execute(db)
+                .bind(cutoff)
+                .execute(pool)
                 .await?
-                .rows_affected()
+                .rows_affected())
                     == 1
             }
-            Blobs::Objects(store) => store.remove(&address, &cutoff).await?,
+            Blobs::Objects(store) => store.remove(&address, cutoff).await?,
         };
         if removed {
             tracing::info!(%address, "removed a blob no record refers to");
@@ -524,38 +585,40 @@ pub async fn sweep(db: &SqlitePool, blobs: &Blobs, grace: Duration) -> DbResult<
 ///
 /// A trace whose raw bytes no longer match their stored SHA-256 is left where it is and logged:
 /// a damaged record is for a person to look at, not to paper over.
-pub async fn adopt_legacy(db: &SqlitePool, blobs: &Blobs) -> anyhow::Result<u64> {
+pub async fn adopt_legacy(db: &Db, blobs: &Blobs) -> anyhow::Result<u64> {
     let mut after = 0_i64;
     let mut moved = 0_u64;
     loop {
-        let ids: Vec<i64> = sqlx::query_scalar(
-            "select trace_id from trace_raw where trace_id > ? order by trace_id limit 64",
+        let ids: Vec<i64> = on_db!(db, pool => sqlx::query_scalar(
+            "select trace_id from trace_raw where trace_id > $1 order by trace_id limit 64",
         )
         .bind(after)
-        .fetch_all(db)
-        .await?;
+        .fetch_all(pool)
+        .await?);
         let Some(&last) = ids.last() else { break };
         after = last;
         for trace_id in ids {
-            let row = sqlx::query(
-                "select t.raw_sha256, r.bytes, s.samples
-                   from trace_raw r join trace t using (trace_id)
-                   left join trace_samples s using (trace_id)
-                  where r.trace_id = ?",
-            )
-            .bind(trace_id)
-            .fetch_one(db)
-            .await?;
-            let stored: String = row.try_get("raw_sha256")?;
-            let raw = vec![Bytes::from(row.try_get::<Vec<u8>, _>("bytes")?)];
-            let Some(samples) = row.try_get::<Option<Vec<u8>>, _>("samples")? else {
+            let (stored, raw, samples): (String, Vec<u8>, Option<Vec<u8>>) = on_db!(db, pool => {
+                let row = sqlx::query(
+                    "select t.raw_sha256, r.bytes, s.samples
+                       from trace_raw r join trace t using (trace_id)
+                       left join trace_samples s using (trace_id)
+                      where r.trace_id = $1",
+                )
+                .bind(trace_id)
+                .fetch_one(pool)
+                .await?;
+                (row.col("raw_sha256")?, row.col("bytes")?, row.col("samples")?)
+            });
+            let raw = vec![Bytes::from(raw)];
+            let Some(samples) = samples else {
                 tracing::error!(
                     trace_id,
                     "trace has raw bytes but no samples row: left in place"
                 );
                 continue;
             };
-            drop(row);
+
             let samples = vec![Bytes::from(samples)];
             let raw_address = Address::of(&raw);
             if raw_address.as_str() != stored {
@@ -566,22 +629,26 @@ pub async fn adopt_legacy(db: &SqlitePool, blobs: &Blobs) -> anyhow::Result<u64>
             blobs.write(&raw_address, &raw).await?;
             blobs.write(&samples_address, &samples).await?;
             let mut tx = db.begin().await?;
-            sqlx::query("update trace set samples_sha256 = ? where trace_id = ?")
-                .bind(samples_address.as_str())
-                .bind(trace_id)
-                .execute(&mut *tx)
-                .await?;
+            on_tx!(&mut tx, conn => {
+                sqlx::query("update trace set samples_sha256 = $1 where trace_id = $2")
+                    .bind(samples_address.as_str())
+                    .bind(trace_id)
+                    .execute(&mut *conn)
+                    .await?;
+            });
             blobs
                 .check_rows(&mut tx, &[&raw_address, &samples_address])
                 .await?;
-            sqlx::query("delete from trace_samples where trace_id = ?")
-                .bind(trace_id)
-                .execute(&mut *tx)
-                .await?;
-            sqlx::query("delete from trace_raw where trace_id = ?")
-                .bind(trace_id)
-                .execute(&mut *tx)
-                .await?;
+            on_tx!(&mut tx, conn => {
+                sqlx::query("delete from trace_samples where trace_id = $1")
+                    .bind(trace_id)
+                    .execute(&mut *conn)
+                    .await?;
+                sqlx::query("delete from trace_raw where trace_id = $1")
+                    .bind(trace_id)
+                    .execute(&mut *conn)
+                    .await?;
+            });
             tx.commit().await?;
             moved += 1;
         }

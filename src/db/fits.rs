@@ -1,7 +1,7 @@
 //! Queries on `fit` and `fit_trace`.
 
+use super::{Db, DbRow, on_db, on_tx};
 use serde::Serialize;
-use sqlx::{Row, SqliteConnection, SqlitePool, sqlite::SqliteRow};
 use utoipa::ToSchema;
 
 use super::idempotency::AnswerWith;
@@ -57,6 +57,8 @@ pub struct NewFit<'a> {
     pub rig_snapshot: &'a RigCalibration,
     /// The traces fitted.
     pub trace_ids: &'a [i64],
+    /// The window each trace was cut to, in trace order (empty: all whole).
+    pub windows: &'a [Option<[f64; 2]>],
     /// Test conditions of the first trace: load N, pressure kPa, ambient °C.
     pub conditions: [Option<f64>; 3],
     /// When the runs were made (the newest trace's upload time).
@@ -66,27 +68,75 @@ pub struct NewFit<'a> {
 }
 
 fn from_row(
-    row: &SqliteRow,
+    row: &impl DbRow,
     trace_ids: Vec<i64>,
     deleted_trace_ids: Vec<i64>,
 ) -> Result<Fit, sqlx::Error> {
-    let model: String = row.try_get("model")?;
+    let model: String = row.col("model")?;
     Ok(Fit {
-        fit_id: row.try_get("fit_id")?,
+        fit_id: row.col("fit_id")?,
         model: Model::parse(&model)
             .ok_or_else(|| sqlx::Error::Decode(format!("model {model}").into()))?,
-        model_version: row.try_get("model_version")?,
-        tyre_id: row.try_get("tyre_id")?,
-        rig_id: row.try_get("rig_id")?,
+        model_version: row.col("model_version")?,
+        tyre_id: row.col("tyre_id")?,
+        rig_id: row.col("rig_id")?,
         trace_ids,
         deleted_trace_ids,
         options: json_column(row, "options")?,
         rig_snapshot: json_column(row, "rig_snapshot")?,
         report: json_column(row, "report")?,
         standards: json_column(row, "standards")?,
-        created_at: row.try_get("created_at")?,
-        created_by: row.try_get("created_by")?,
+        created_at: row.col("created_at")?,
+        created_by: row.col("created_by")?,
     })
+}
+
+/// The fit `$fit_id` read on the connection `$conn` (inside a transaction, the fit it is
+/// storing), as a `DbResult<Option<Fit>>`. A macro, so that it is compiled for each engine's
+/// connection.
+macro_rules! fetch_fit {
+    ($conn:ident, $fit_id:expr) => {
+        async {
+            let fit_id: i64 = $fit_id;
+            let Some(row) = sqlx::query(
+                "select * from fit join fit_detail using (fit_id) where fit_id = $1 and deleted_at is null",
+            )
+            .bind(fit_id)
+            .fetch_optional(&mut *$conn)
+            .await?
+            else {
+                return Ok(None);
+            };
+            let traces: Vec<(i64, bool)> = sqlx::query_as(
+                "select trace_id, deleted_at is not null from fit_trace join trace using (trace_id)
+                  where fit_id = $1 order by position",
+            )
+            .bind(fit_id)
+            .fetch_all(&mut *$conn)
+            .await?;
+            let deleted = traces.iter().filter(|t| t.1).map(|t| t.0).collect();
+            let trace_ids = traces.into_iter().map(|t| t.0).collect();
+            DbResult::Ok(Some(from_row(&row, trace_ids, deleted)?))
+        }
+        .await
+    };
+}
+
+/// The options stored with a fit: those used, and `window_s` (by trace id) when traces were
+/// cut to windows.
+fn stored_options(new: &NewFit<'_>) -> super::DbResult<serde_json::Value> {
+    let mut options = serde_json::to_value(&new.outcome.options)
+        .map_err(|err| super::DbError::Other(sqlx::Error::Encode(err.into())))?;
+    let windows: serde_json::Map<String, serde_json::Value> = new
+        .trace_ids
+        .iter()
+        .zip(new.windows)
+        .filter_map(|(id, window)| Some((id.to_string(), serde_json::json!(window.as_ref()?))))
+        .collect();
+    if let (false, Some(object)) = (windows.is_empty(), options.as_object_mut()) {
+        object.insert("window_s".into(), windows.into());
+    }
+    Ok(options)
 }
 
 /// The sorted trace ids as text, `1,4,7`: the identity of a set of runs.
@@ -100,23 +150,25 @@ pub fn trace_key(trace_ids: &[i64]) -> String {
 /// idempotent answer is written in that same transaction, and with `step`, the outcome of a
 /// queued job's fit request (which fails the whole write unless the worker still holds the job).
 pub async fn insert(
-    db: &SqlitePool,
+    db: &Db,
     new: NewFit<'_>,
     answer: Option<AnswerWith<'_, Fit>>,
     step: Option<super::jobs::JobStep<'_>>,
 ) -> DbResult<Fit> {
     let report = to_json(&new.outcome.report)?;
     let standards = new.outcome.standards.as_ref().map(to_json).transpose()?;
-    let options = to_json(&new.outcome.options)?;
+    let options = to_json(&stored_options(&new)?)?;
     let snapshot = to_json(new.rig_snapshot)?;
     let steady = new.outcome.steady.as_ref();
     let transient = new.outcome.transient.as_ref();
+    let warnings = to_json(&new.outcome.report.warnings)?;
     let mut tx = db.begin().await?;
+    let fit = on_tx!(&mut tx, conn => {
     let row = sqlx::query(
         "insert into fit (model, model_version, tyre_id, rig_id, trace_key, load_n, pressure_kpa, ambient_c, measured_at,
              steady_name, cr_steady, cr_steady_se, cr_steady_lo, cr_steady_hi,
              transient_name, transient, transient_se, transient_lo, transient_hi, warnings, created_by)
-         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning fit_id",
+         values ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20, $21) returning fit_id",
     )
     .bind(new.model.as_str())
     .bind(&new.outcome.report.model_version)
@@ -137,76 +189,58 @@ pub async fn insert(
     .bind(transient.map(|p| p.std_error))
     .bind(transient.map(|p| p.ci95[0]))
     .bind(transient.map(|p| p.ci95[1]))
-    .bind(to_json(&new.outcome.report.warnings)?)
+    .bind(&warnings)
     .bind(new.created_by)
-    .fetch_one(&mut *tx)
+    .fetch_one(&mut *conn)
     .await?;
-    let fit_id: i64 = row.try_get("fit_id")?;
-    sqlx::query("insert into fit_detail (fit_id, options, rig_snapshot, report, standards) values (?, ?, ?, ?, ?)")
+    let fit_id: i64 = row.col("fit_id")?;
+    sqlx::query("insert into fit_detail (fit_id, options, rig_snapshot, report, standards) values ($1, $2, $3, $4, $5)")
         .bind(fit_id)
         .bind(options)
         .bind(snapshot)
         .bind(report)
         .bind(standards)
-        .execute(&mut *tx)
+        .execute(&mut *conn)
         .await?;
     for (position, trace_id) in new.trace_ids.iter().enumerate() {
-        sqlx::query("insert into fit_trace (fit_id, trace_id, position) values (?, ?, ?)")
+        sqlx::query("insert into fit_trace (fit_id, trace_id, position) values ($1, $2, $3)")
             .bind(fit_id)
             .bind(trace_id)
             .bind(position as i64)
-            .execute(&mut *tx)
+            .execute(&mut *conn)
             .await?;
     }
     // The runs by content, so the same file uploaded twice counts once in a summary.
     sqlx::query(
         "update fit set content_key = (
-             select group_concat(t.raw_sha256, ',' order by t.raw_sha256)
-               from fit_trace ft join trace t using (trace_id) where ft.fit_id = ?1)
-          where fit_id = ?1",
+             select string_agg(t.raw_sha256, ',' order by t.raw_sha256)
+               from fit_trace ft join trace t using (trace_id) where ft.fit_id = $1)
+          where fit_id = $1",
     )
     .bind(fit_id)
-    .execute(&mut *tx)
+    .execute(&mut *conn)
     .await?;
-    let fit = get_on(&mut tx, fit_id)
-        .await?
-        .ok_or_else(|| super::DbError::Other(sqlx::Error::RowNotFound))?;
+    fetch_fit!(conn, fit_id)?
+        .ok_or_else(|| super::DbError::Other(sqlx::Error::RowNotFound))?
+        });
+    super::summary::fit_added(&mut tx, fit.fit_id).await?;
     if let Some(answer) = answer {
         answer.write(&mut tx, &fit).await?;
     }
     if let Some(step) = step {
-        super::jobs::record_in(&mut tx, step, Some(fit_id), None).await?;
+        super::jobs::record_in(&mut tx, step, Some(fit.fit_id), None).await?;
     }
     tx.commit().await?;
     Ok(fit)
 }
 
 /// One fit by id.
-pub async fn get(db: &SqlitePool, fit_id: i64) -> DbResult<Option<Fit>> {
-    get_on(&mut *db.acquire().await?, fit_id).await
-}
-
-/// [`get`] on one connection (inside a transaction, the fit it is storing).
-async fn get_on(conn: &mut SqliteConnection, fit_id: i64) -> DbResult<Option<Fit>> {
-    let Some(row) = sqlx::query(
-        "select * from fit join fit_detail using (fit_id) where fit_id = ? and deleted_at is null",
-    )
-    .bind(fit_id)
-    .fetch_optional(&mut *conn)
-    .await?
-    else {
-        return Ok(None);
-    };
-    let traces: Vec<(i64, bool)> = sqlx::query_as(
-        "select trace_id, deleted_at is not null from fit_trace join trace using (trace_id)
-          where fit_id = ? order by position",
-    )
-    .bind(fit_id)
-    .fetch_all(&mut *conn)
-    .await?;
-    let deleted = traces.iter().filter(|t| t.1).map(|t| t.0).collect();
-    let trace_ids = traces.into_iter().map(|t| t.0).collect();
-    Ok(Some(from_row(&row, trace_ids, deleted)?))
+pub async fn get(db: &Db, fit_id: i64) -> DbResult<Option<Fit>> {
+    on_db!(db, pool => {
+        let mut conn = pool.acquire().await?;
+        let conn = &mut *conn;
+        fetch_fit!(conn, fit_id)
+    })
 }
 
 /// A fit as listed: its headline values, not its report.
@@ -255,70 +289,70 @@ pub struct FitFilter {
 
 /// Fits that are not deleted, newest first, one page (`after` is the smallest id of the
 /// previous page).
-pub async fn list(
-    db: &SqlitePool,
-    filter: &FitFilter,
-    page: &Page<i64>,
-) -> DbResult<Vec<FitListItem>> {
-    let rows = sqlx::query(
-        "select fit_id, model, model_version, tyre_id, rig_id, trace_key, steady_name, cr_steady,
+pub async fn list(db: &Db, filter: &FitFilter, page: &Page<i64>) -> DbResult<Vec<FitListItem>> {
+    on_db!(db, pool => {
+        let rows = sqlx::query(
+            "select fit_id, model, model_version, tyre_id, rig_id, trace_key, steady_name, cr_steady,
                 cr_steady_se, warnings, measured_at, created_at, created_by
            from fit
           where deleted_at is null
-            and (?1 is null or tyre_id = ?1) and (?2 is null or rig_id = ?2)
-            and (?3 is null or model = ?3)
-            and (?4 is null or fit_id in (select fit_id from fit_trace where trace_id = ?4))
-            and fit_id < ?5
-          order by fit_id desc limit ?6",
-    )
-    .bind(&filter.tyre_id)
-    .bind(&filter.rig_id)
-    .bind(filter.model.map(Model::as_str))
-    .bind(filter.trace_id)
-    .bind(page.after.unwrap_or(i64::MAX))
-    .bind(i64::from(page.limit))
-    .fetch_all(db)
-    .await?;
-    rows.iter()
-        .map(|row| {
-            let model: String = row.try_get("model")?;
-            let key: String = row.try_get("trace_key")?;
-            let warnings: Vec<crate::estimate::report::Warning> = json_column(row, "warnings")?;
-            Ok(FitListItem {
-                fit_id: row.try_get("fit_id")?,
-                model: Model::parse(&model).ok_or_else(|| sqlx::Error::ColumnDecode {
-                    index: "model".into(),
-                    source: format!("unknown model '{model}'").into(),
-                })?,
-                model_version: row.try_get("model_version")?,
-                tyre_id: row.try_get("tyre_id")?,
-                rig_id: row.try_get("rig_id")?,
-                trace_ids: key.split(',').filter_map(|id| id.parse().ok()).collect(),
-                steady_name: row.try_get("steady_name")?,
-                cr_steady: row.try_get("cr_steady")?,
-                cr_steady_se: row.try_get("cr_steady_se")?,
-                warning_codes: warnings.into_iter().map(|w| w.code.to_string()).collect(),
-                measured_at: row.try_get("measured_at")?,
-                created_at: row.try_get("created_at")?,
-                created_by: row.try_get("created_by")?,
+            and ($1 is null or tyre_id = $1) and ($2 is null or rig_id = $2)
+            and ($3 is null or model = $3)
+            and ($4 is null or fit_id in (select fit_id from fit_trace where trace_id = $4))
+            and fit_id < $5
+          order by fit_id desc limit $6",
+        )
+        .bind(&filter.tyre_id)
+        .bind(&filter.rig_id)
+        .bind(filter.model.map(Model::as_str))
+        .bind(filter.trace_id)
+        .bind(page.after.unwrap_or(i64::MAX))
+        .bind(i64::from(page.limit))
+        .fetch_all(pool)
+        .await?;
+        rows.iter()
+            .map(|row| {
+                let model: String = row.col("model")?;
+                let key: String = row.col("trace_key")?;
+                let warnings: Vec<crate::estimate::report::Warning> = json_column(row, "warnings")?;
+                Ok(FitListItem {
+                    fit_id: row.col("fit_id")?,
+                    model: Model::parse(&model).ok_or_else(|| sqlx::Error::ColumnDecode {
+                        index: "model".into(),
+                        source: format!("unknown model '{model}'").into(),
+                    })?,
+                    model_version: row.col("model_version")?,
+                    tyre_id: row.col("tyre_id")?,
+                    rig_id: row.col("rig_id")?,
+                    trace_ids: key.split(',').filter_map(|id| id.parse().ok()).collect(),
+                    steady_name: row.col("steady_name")?,
+                    cr_steady: row.col("cr_steady")?,
+                    cr_steady_se: row.col("cr_steady_se")?,
+                    warning_codes: warnings.into_iter().map(|w| w.code.to_string()).collect(),
+                    measured_at: row.col("measured_at")?,
+                    created_at: row.col("created_at")?,
+                    created_by: row.col("created_by")?,
+                })
             })
-        })
-        .collect::<Result<_, sqlx::Error>>()
-        .map_err(Into::into)
+            .collect::<Result<_, sqlx::Error>>()
+            .map_err(Into::into)
+    })
 }
 
 /// The fits that used a trace, newest first.
-pub async fn ids_for_trace(db: &SqlitePool, trace_id: i64) -> DbResult<Vec<i64>> {
-    Ok(
-        sqlx::query_scalar("select fit_id from fit_trace where trace_id = ? order by fit_id desc")
-            .bind(trace_id)
-            .fetch_all(db)
-            .await?,
-    )
+pub async fn ids_for_trace(db: &Db, trace_id: i64) -> DbResult<Vec<i64>> {
+    on_db!(db, pool => {
+        Ok(
+            sqlx::query_scalar("select fit_id from fit_trace where trace_id = $1 order by fit_id desc")
+                .bind(trace_id)
+                .fetch_all(pool)
+                .await?,
+        )
+    })
 }
 
 /// Marks a fit deleted by `by` (soft: the row stays, it leaves lists and histories);
 /// false when there is no such fit, or it is deleted already.
-pub async fn soft_delete(db: &SqlitePool, fit_id: i64, by: &str) -> DbResult<bool> {
+pub async fn soft_delete(db: &Db, fit_id: i64, by: &str) -> DbResult<bool> {
     super::soft_delete(db, super::SoftDeleted::Fit, fit_id, by).await
 }

@@ -1,8 +1,8 @@
 //! A tyre's history: its fits and the external results posted for it, in one time order.
 //! Queries on `fit` (its headline columns, never the report JSON) and `result`.
 
+use super::{Db, DbRow, on_db, on_tx};
 use serde::Serialize;
-use sqlx::{Row, SqlitePool, sqlite::SqliteRow};
 use utoipa::ToSchema;
 
 use super::{DbResult, json_column};
@@ -66,9 +66,9 @@ pub struct HistoryFilter {
     /// Only this method.
     pub method: Option<String>,
     /// Measured at or after (stored UTC form).
-    pub from: Option<String>,
+    pub from: Option<crate::timestamp::Timestamp>,
     /// Measured at or before (stored UTC form).
-    pub to: Option<String>,
+    pub to: Option<crate::timestamp::Timestamp>,
     /// Load range, N.
     pub load_n: [Option<f64>; 2],
     /// Pressure range, kPa.
@@ -79,38 +79,42 @@ pub struct HistoryFilter {
 
 const ENTRY_COLUMNS: &str = "
     select 'fit' as source, fit_id as id, model as method, measured_at, trace_key,
-           load_n, pressure_kpa, ambient_c, null as speed_kmh,
+           load_n, pressure_kpa, ambient_c, cast(null as double precision) as speed_kmh,
            steady_name, cr_steady, cr_steady_se, cr_steady_lo, cr_steady_hi,
            transient_name, transient, transient_se, transient_lo, transient_hi,
-           warnings, null as source_system, rig_id,
+           warnings, cast(null as text) as source_system, rig_id,
            (select min(d.fit_id) from fit d
              where d.tyre_id = fit.tyre_id and d.model = fit.model and d.content_key = fit.content_key
                and d.trace_key <> fit.trace_key and d.deleted_at is null
                and d.fit_id < (select min(e.fit_id) from fit e
                                 where e.tyre_id = fit.tyre_id and e.model = fit.model
                                   and e.trace_key = fit.trace_key)) as duplicate_of_fit_id
-      from fit where tyre_id = ?1 and deleted_at is null and {filter} and (?9 is null or rig_id = ?9)
+      from fit where tyre_id = $1 and deleted_at is null and {fit_filter} and ($9 is null or rig_id = $9)
        and {traces_live} {fit_order}
     union all
     select 'external', result_id, method, measured_at, coalesce(cast(trace_id as text), ''),
            load_n, pressure_kpa, ambient_c, speed_kmh,
            'cr', cr, cr_se, cr - {z} * cr_se, cr + {z} * cr_se,
-           null, null, null, null, null,
-           '[]', source_system, null, null
-      from result where tyre_id = ?1 and {filter} and ?9 is null {result_order}";
+           cast(null as text), cast(null as double precision), cast(null as double precision),
+           cast(null as double precision), cast(null as double precision),
+           '[]', source_system, cast(null as text), cast(null as bigint)
+      from result where tyre_id = $1 and {filter} and $9 is null {result_order}";
 
-/// Fills the placeholders of [`ENTRY_COLUMNS`]: the filter, and for `newest` the newest `?12`
+/// Fills the placeholders of [`ENTRY_COLUMNS`]: the filter, and for `newest` the newest `$12`
 /// rows of each side, which the index on (tyre, time) serves directly without a sort.
 fn entry_sql(filter: &str, newest: bool) -> String {
     let (fit_order, result_order) = if newest {
         (
-            "order by measured_at desc, fit_id desc limit ?12",
-            "order by measured_at desc, result_id desc limit ?12",
+            "order by measured_at desc, fit_id desc limit $12",
+            "order by measured_at desc, result_id desc limit $12",
         )
     } else {
         ("", "")
     };
     let sides = ENTRY_COLUMNS
+        // The method is the fit's `model` column (PostgreSQL does not read select aliases
+        // in `where`).
+        .replace("{fit_filter}", &filter.replace("method = $2", "model = $2"))
         .replace("{filter}", filter)
         .replace("{traces_live}", TRACES_LIVE)
         // An external result's interval is normal: the one 95 % point, as a literal.
@@ -120,7 +124,7 @@ fn entry_sql(filter: &str, newest: bool) -> String {
     match (newest, sides.split_once("union all")) {
         // Each side as its own subquery, so its ORDER BY … LIMIT applies before the union.
         (true, Some((fits, results))) => {
-            format!("select * from ({fits}) union all select * from ({results})")
+            format!("select * from ({fits}) as f union all select * from ({results}) as r")
         }
         _ => sides,
     }
@@ -131,15 +135,15 @@ fn entry_sql(filter: &str, newest: bool) -> String {
 const TRACES_LIVE: &str = "not exists (select 1 from fit_trace ft join trace t using (trace_id)
     where ft.fit_id = fit.fit_id and t.deleted_at is not null)";
 
-const FILTER: &str = "(?2 is null or method = ?2) and (?3 is null or measured_at >= ?3)
-    and (?4 is null or measured_at <= ?4) and (?5 is null or load_n >= ?5) and (?6 is null or load_n <= ?6)
-    and (?7 is null or pressure_kpa >= ?7) and (?8 is null or pressure_kpa <= ?8)";
+const FILTER: &str = "($2 is null or method = $2) and ($3 is null or measured_at >= $3)
+    and ($4 is null or measured_at <= $4) and ($5 is null or load_n >= $5) and ($6 is null or load_n <= $6)
+    and ($7 is null or pressure_kpa >= $7) and ($8 is null or pressure_kpa <= $8)";
 
-fn parameter(row: &SqliteRow, name: &str, prefix: &str) -> Result<Option<Parameter>, sqlx::Error> {
-    let Some(label) = row.try_get::<Option<String>, _>(name)? else {
+fn parameter(row: &impl DbRow, name: &str, prefix: &str) -> Result<Option<Parameter>, sqlx::Error> {
+    let Some(label) = row.col::<Option<String>>(name)? else {
         return Ok(None);
     };
-    let get = |suffix: &str| row.try_get::<Option<f64>, _>(format!("{prefix}{suffix}").as_str());
+    let get = |suffix: &str| row.col::<Option<f64>>(format!("{prefix}{suffix}").as_str());
     let (Some(value), Some(se), Some(lo), Some(hi)) =
         (get("")?, get("_se")?, get("_lo")?, get("_hi")?)
     else {
@@ -154,10 +158,10 @@ fn parameter(row: &SqliteRow, name: &str, prefix: &str) -> Result<Option<Paramet
     }))
 }
 
-fn from_row(row: &SqliteRow) -> Result<HistoryEntry, sqlx::Error> {
-    let source: String = row.try_get("source")?;
-    let id: i64 = row.try_get("id")?;
-    let key: String = row.try_get("trace_key")?;
+fn from_row(row: &impl DbRow) -> Result<HistoryEntry, sqlx::Error> {
+    let source: String = row.col("source")?;
+    let id: i64 = row.col("id")?;
+    let key: String = row.col("trace_key")?;
     let external = source == "external";
     // `fit` columns are named cr_steady*/transient*: the method column already fits.
     Ok(HistoryEntry {
@@ -168,135 +172,119 @@ fn from_row(row: &SqliteRow) -> Result<HistoryEntry, sqlx::Error> {
         },
         fit_id: (!external).then_some(id),
         result_id: external.then_some(id),
-        method: row.try_get("method")?,
-        measured_at: row.try_get("measured_at")?,
+        method: row.col("method")?,
+        measured_at: row.col("measured_at")?,
         trace_ids: key.split(',').filter_map(|id| id.parse().ok()).collect(),
-        load_n: row.try_get("load_n")?,
-        pressure_kpa: row.try_get("pressure_kpa")?,
-        ambient_c: row.try_get("ambient_c")?,
-        speed_kmh: row.try_get("speed_kmh")?,
+        load_n: row.col("load_n")?,
+        pressure_kpa: row.col("pressure_kpa")?,
+        ambient_c: row.col("ambient_c")?,
+        speed_kmh: row.col("speed_kmh")?,
         steady: parameter(row, "steady_name", "cr_steady")?,
         transient: parameter(row, "transient_name", "transient")?,
         warnings: json_column(row, "warnings")?,
-        source_system: row.try_get("source_system")?,
-        rig_id: row.try_get("rig_id")?,
-        duplicate_of_fit_id: row.try_get("duplicate_of_fit_id")?,
+        source_system: row.col("source_system")?,
+        rig_id: row.col("rig_id")?,
+        duplicate_of_fit_id: row.col("duplicate_of_fit_id")?,
     })
 }
 
-/// Binds the tyre (`?1`), the filters (`?2`–`?8`) of [`FILTER`] and the rig (`?9`).
-fn bind_filter<'q, Q: Bindable<'q>>(query: Q, tyre_id: &'q str, filter: &'q HistoryFilter) -> Q {
-    query
-        .bind_text(tyre_id)
-        .bind_opt_text(filter.method.as_deref())
-        .bind_opt_text(filter.from.as_deref())
-        .bind_opt_text(filter.to.as_deref())
-        .bind_opt_real(filter.load_n[0])
-        .bind_opt_real(filter.load_n[1])
-        .bind_opt_real(filter.pressure_kpa[0])
-        .bind_opt_real(filter.pressure_kpa[1])
-        .bind_opt_text(filter.rig_id.as_deref())
-}
-
-/// The bind calls [`bind_filter`] needs, for both row and scalar queries.
-trait Bindable<'q>: Sized {
-    fn bind_text(self, value: &'q str) -> Self;
-    fn bind_opt_text(self, value: Option<&'q str>) -> Self;
-    fn bind_opt_real(self, value: Option<f64>) -> Self;
-}
-
-impl<'q> Bindable<'q> for sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments> {
-    fn bind_text(self, value: &'q str) -> Self {
-        self.bind(value)
-    }
-    fn bind_opt_text(self, value: Option<&'q str>) -> Self {
-        self.bind(value)
-    }
-    fn bind_opt_real(self, value: Option<f64>) -> Self {
-        self.bind(value)
-    }
-}
-
-impl<'q, O> Bindable<'q>
-    for sqlx::query::QueryScalar<'q, sqlx::Sqlite, O, sqlx::sqlite::SqliteArguments>
-{
-    fn bind_text(self, value: &'q str) -> Self {
-        self.bind(value)
-    }
-    fn bind_opt_text(self, value: Option<&'q str>) -> Self {
-        self.bind(value)
-    }
-    fn bind_opt_real(self, value: Option<f64>) -> Self {
-        self.bind(value)
-    }
+/// Binds `$1`–`$9` of the filter to `$query` (a query or a scalar query of either engine).
+macro_rules! bind_filter {
+    ($query:expr, $tyre_id:expr, $filter:expr $(,)?) => {{
+        let filter: &HistoryFilter = $filter;
+        $query
+            .bind($tyre_id)
+            .bind(filter.method.as_deref())
+            .bind(filter.from)
+            .bind(filter.to)
+            .bind(filter.load_n[0])
+            .bind(filter.load_n[1])
+            .bind(filter.pressure_kpa[0])
+            .bind(filter.pressure_kpa[1])
+            .bind(filter.rig_id.as_deref())
+    }};
 }
 
 /// The tyre's history, newest first: `limit` entries after skipping `offset`, or all of them
 /// with `limit = None`.
 pub async fn entries(
-    db: &SqlitePool,
+    db: &Db,
     tyre_id: &str,
     filter: &HistoryFilter,
     limit: Option<u32>,
     offset: u64,
 ) -> DbResult<Vec<HistoryEntry>> {
-    let sql = format!(
-        "select * from ({}) order by measured_at desc, source desc, id desc limit ?10 offset ?11",
-        entry_sql(FILTER, true)
-    );
-    let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), tyre_id, filter)
-        .bind(limit.map_or(-1, i64::from))
-        .bind(i64::try_from(offset).unwrap_or(i64::MAX))
-        .bind(limit.map_or(-1, |l| {
-            i64::from(l).saturating_add(i64::try_from(offset).unwrap_or(i64::MAX))
-        }))
-        .fetch_all(db)
-        .await?;
-    Ok(rows.iter().map(from_row).collect::<Result<_, _>>()?)
+    on_db!(db, pool => {
+        let sql = format!(
+            "select * from ({}) as e order by measured_at desc, source desc, id desc limit $10 offset $11",
+            entry_sql(FILTER, true)
+        );
+        let rows = bind_filter!(sqlx::query(sqlx::AssertSqlSafe(sql)), tyre_id, filter)
+            // No limit is the largest one (PostgreSQL takes no negative limit).
+        .bind(limit.map_or(i64::MAX, i64::from))
+            .bind(i64::try_from(offset).unwrap_or(i64::MAX))
+            .bind(limit.map_or(i64::MAX, |l| {
+                i64::from(l).saturating_add(i64::try_from(offset).unwrap_or(i64::MAX))
+            }))
+            .fetch_all(pool)
+            .await?;
+        Ok(rows.iter().map(from_row).collect::<Result<_, _>>()?)
+    })
 }
 
 /// Stores an external result.
-pub async fn insert_result(db: &SqlitePool, valid: &ValidResult) -> DbResult<HistoryEntry> {
+pub async fn insert_result(db: &Db, valid: &ValidResult) -> DbResult<HistoryEntry> {
     let r = &valid.result;
-    let row = sqlx::query(
-        "insert into result (tyre_id, method, cr, cr_se, load_n, pressure_kpa, ambient_c, speed_kmh,
+    let mut tx = db.begin().await?;
+    let result_id: i64 = on_tx!(&mut tx, conn => {
+        let row = sqlx::query(
+            "insert into result (tyre_id, method, cr, cr_se, load_n, pressure_kpa, ambient_c, speed_kmh,
              source_system, trace_id, measured_at, notes)
-         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, coalesce(?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now')), ?)
+         values ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, coalesce($11, $13), $12)
          returning result_id",
-    )
-    .bind(&r.tyre_id)
-    .bind(r.method.as_str())
-    .bind(r.cr)
-    .bind(r.cr_std_error)
-    .bind(r.load_n)
-    .bind(r.pressure_kpa)
-    .bind(r.ambient_c)
-    .bind(r.speed_kmh)
-    .bind(&r.source_system)
-    .bind(r.trace_id)
-    .bind(&r.measured_at)
-    .bind(&r.notes)
-    .fetch_one(db)
-    .await?;
-    let result_id: i64 = row.try_get("result_id")?;
-    let sql = format!(
-        "select * from ({}) where source = 'external' and id = ?10",
-        entry_sql("1", false)
-    );
-    let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+        )
         .bind(&r.tyre_id)
-        .bind(Option::<String>::None)
-        .bind(Option::<String>::None)
-        .bind(Option::<String>::None)
-        .bind(Option::<f64>::None)
-        .bind(Option::<f64>::None)
-        .bind(Option::<f64>::None)
-        .bind(Option::<f64>::None)
-        .bind(Option::<String>::None)
-        .bind(result_id)
-        .fetch_one(db)
+        .bind(r.method.as_str())
+        .bind(r.cr)
+        .bind(r.cr_std_error)
+        .bind(r.load_n)
+        .bind(r.pressure_kpa)
+        .bind(r.ambient_c)
+        .bind(r.speed_kmh)
+        .bind(&r.source_system)
+        .bind(r.trace_id)
+        // Checked and made canonical by the validation: parsed again, it binds as a time.
+        .bind(r.measured_at.as_deref().and_then(crate::timestamp::Timestamp::parse))
+        .bind(&r.notes)
+        .bind(crate::timestamp::Timestamp::now())
+        .fetch_one(&mut *conn)
         .await?;
-    Ok(from_row(&row)?)
+        row.col("result_id")?
+    });
+    // Counted in the tyre's history summary in the same transaction.
+    super::summary::result_added(&mut tx, &r.tyre_id, r.method.as_str(), r.cr, r.cr_std_error)
+        .await?;
+    tx.commit().await?;
+    on_db!(db, pool => {
+        let sql = format!(
+            "select * from ({}) as e where source = 'external' and id = $10",
+            entry_sql("true", false)
+        );
+        let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+            .bind(&r.tyre_id)
+            .bind(Option::<String>::None)
+        .bind(Option::<crate::timestamp::Timestamp>::None)
+        .bind(Option::<crate::timestamp::Timestamp>::None)
+        .bind(Option::<f64>::None)
+            .bind(Option::<f64>::None)
+            .bind(Option::<f64>::None)
+            .bind(Option::<f64>::None)
+            .bind(Option::<String>::None)
+            .bind(result_id)
+            .fetch_one(pool)
+            .await?;
+        Ok(from_row(&row)?)
+    })
 }
 
 /// One method's totals for a summary: the sums, and what was pooled to get them.
@@ -320,16 +308,18 @@ pub struct MethodTotals {
 /// coefficients in N/kN, each content of runs (the sorted SHA-256 of its traces) counted
 /// once with its newest fit: the same file uploaded twice is not a second run. Aggregated in
 /// SQLite so a tyre with many thousands of fits costs one scan.
-pub async fn totals(
-    db: &SqlitePool,
-    tyre_id: &str,
-    filter: &HistoryFilter,
-) -> DbResult<Vec<MethodTotals>> {
-    let sql = format!(
-        "with live as (
+pub async fn totals(db: &Db, tyre_id: &str, filter: &HistoryFilter) -> DbResult<Vec<MethodTotals>> {
+    // By method and rig the maintained summary answers; by time, load or pressure the fits
+    // are read.
+    if super::summary::serves(filter) {
+        return super::summary::totals(db, tyre_id, filter).await;
+    }
+    on_db!(db, pool, backend => {
+        let sql = format!(
+            "with live as (
              select *, model as method from fit
-              where tyre_id = ?1 and deleted_at is null and cr_steady is not null and cr_steady_se > 0
-                and {filter} and (?9 is null or rig_id = ?9) and {traces_live}),
+              where tyre_id = $1 and deleted_at is null and cr_steady is not null and cr_steady_se > 0
+                and {fit_filter} and ($9 is null or rig_id = $9) and {traces_live}),
          newest as (
              select max(fit_id) as fit_id, count(distinct trace_key) - 1 as repeats
                from live group by model, coalesce(content_key, trace_key)),
@@ -337,61 +327,76 @@ pub async fn totals(
              -- `newest` drives and each of its fits is found by its key: joined the other
              -- way, the materialised `live` has no index and the join was quadratic in the
              -- tyre's fits (160 ms at 500 fits, minutes at 50,000).
-             select f.model as method, 0 as external, f.steady_name as coefficient,
+             select f.model as method, cast(0 as bigint) as external, f.steady_name as coefficient,
                     {k} * f.cr_steady as x, {k} * f.cr_steady_se as s, f.rig_id, n.repeats
-               from newest n cross join fit f on f.fit_id = n.fit_id
+               from newest n {newest_join} fit f on f.fit_id = n.fit_id
              union all
-             select method, 1, 'cr', {k} * cr, {k} * cr_se, null, 0
-               from result where tyre_id = ?1 and {filter} and ?9 is null)
+             select method, cast(1 as bigint), 'cr', {k} * cr, {k} * cr_se, cast(null as text),
+                    cast(0 as bigint)
+               from result where tyre_id = $1 and {filter} and $9 is null)
          select method, external, coefficient, count(*) as n, sum(1.0 / (s * s)) as sum_w,
                 sum(x / (s * s)) as sum_wx, sum(x) as sum_x, sum(x * x) as sum_xx,
-                coalesce(group_concat(distinct rig_id), '') as rigs, sum(repeats) as repeats
+                coalesce(string_agg(rig_id, ','), '') as rigs,
+                cast(sum(repeats) as bigint) as repeats
            from runs group by method, external, coefficient order by method, external, coefficient",
-        filter = FILTER,
+            filter = FILTER,
+        fit_filter = FILTER.replace("method = $2", "model = $2"),
+            // SQLite keeps the tables of a `cross join` in the order written; PostgreSQL
+            // plans the join itself (and takes no `on` after `cross join`).
+            newest_join = backend.pick("cross join", "join"),
         traces_live = TRACES_LIVE,
-        // Summaries are in N/kN, the lab's unit: the one conversion factor, as a literal.
-        k = crate::estimate::constants::N_PER_KN_PER_CR,
-    );
-    let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), tyre_id, filter)
-        .fetch_all(db)
-        .await?;
-    let mut out = Vec::with_capacity(rows.len());
-    for row in &rows {
-        let n: i64 = row.try_get("n")?;
-        let rigs: String = row.try_get("rigs")?;
-        let mut rig_ids: Vec<String> = rigs
-            .split(',')
-            .filter(|r| !r.is_empty())
-            .map(str::to_owned)
-            .collect();
-        rig_ids.sort();
-        out.push(MethodTotals {
-            method: row.try_get("method")?,
-            external: row.try_get::<i64, _>("external")? == 1,
-            coefficient: row.try_get("coefficient")?,
-            totals: RunTotals {
-                n: usize::try_from(n).unwrap_or(0),
-                sum_w: row.try_get("sum_w")?,
-                sum_wx: row.try_get("sum_wx")?,
-                sum_x: row.try_get("sum_x")?,
-                sum_xx: row.try_get("sum_xx")?,
-            },
-            rig_ids,
-            duplicates_excluded: u64::try_from(row.try_get::<i64, _>("repeats")?).unwrap_or(0),
-        });
-    }
-    Ok(out)
+            // Summaries are in N/kN, the lab's unit: the one conversion factor, as a literal.
+            k = crate::estimate::constants::N_PER_KN_PER_CR,
+        );
+        let rows = bind_filter!(sqlx::query(sqlx::AssertSqlSafe(sql)), tyre_id, filter)
+            .fetch_all(pool)
+            .await?;
+        Ok(rows.iter().map(totals_from_row).collect::<Result<Vec<_>, _>>()?)
+    })
+}
+
+/// One method's totals from a row of `method`, `external`, `coefficient`, `n`, the four sums,
+/// `rigs` (comma-separated) and `repeats`: what the scan and the kept summary both select.
+pub(crate) fn totals_from_row(row: &impl DbRow) -> Result<MethodTotals, sqlx::Error> {
+    let n: i64 = row.col("n")?;
+    let rigs: String = row.col("rigs")?;
+    let mut rig_ids: Vec<String> = rigs
+        .split(',')
+        .filter(|r| !r.is_empty())
+        .map(str::to_owned)
+        .collect();
+    rig_ids.sort();
+    rig_ids.dedup();
+    Ok(MethodTotals {
+        method: row.col("method")?,
+        external: row.col::<i64>("external")? == 1,
+        coefficient: row.col("coefficient")?,
+        totals: RunTotals {
+            n: usize::try_from(n).unwrap_or(0),
+            sum_w: row.col("sum_w")?,
+            sum_wx: row.col("sum_wx")?,
+            sum_x: row.col("sum_x")?,
+            sum_xx: row.col("sum_xx")?,
+        },
+        rig_ids,
+        duplicates_excluded: u64::try_from(row.col::<i64>("repeats")?).unwrap_or(0),
+    })
 }
 
 /// How many entries match the filters.
-pub async fn count(db: &SqlitePool, tyre_id: &str, filter: &HistoryFilter) -> DbResult<u64> {
-    let sql = format!("select count(*) from ({})", entry_sql(FILTER, false));
-    let n: i64 = bind_filter(
-        sqlx::query_scalar(sqlx::AssertSqlSafe(sql)),
-        tyre_id,
-        filter,
-    )
-    .fetch_one(db)
-    .await?;
-    Ok(u64::try_from(n).unwrap_or(0))
+pub async fn count(db: &Db, tyre_id: &str, filter: &HistoryFilter) -> DbResult<u64> {
+    if super::summary::serves(filter) {
+        return super::summary::count(db, tyre_id, filter).await;
+    }
+    on_db!(db, pool => {
+        let sql = format!("select count(*) from ({}) as e", entry_sql(FILTER, false));
+        let n: i64 = bind_filter!(
+            sqlx::query_scalar(sqlx::AssertSqlSafe(sql)),
+            tyre_id,
+            filter,
+        )
+        .fetch_one(pool)
+        .await?;
+        Ok(u64::try_from(n).unwrap_or(0))
+    })
 }

@@ -9,8 +9,8 @@
 //! the lease and the job's `done` count is where it expects: a worker whose lease was taken
 //! over rolls back instead of making a fit twice, and the new holder goes on from `done`.
 
+use super::{Db, DbRow, Tx, on_db, on_tx};
 use serde::Serialize;
-use sqlx::{Row, SqliteConnection, SqlitePool, sqlite::SqliteRow};
 use utoipa::ToSchema;
 
 use super::idempotency::AnswerWith;
@@ -85,20 +85,20 @@ pub struct JobItem {
     pub problem: Option<serde_json::Value>,
 }
 
-fn from_row(row: &SqliteRow) -> Result<Job, sqlx::Error> {
-    let state: String = row.try_get("state")?;
+fn from_row(row: &impl DbRow) -> Result<Job, sqlx::Error> {
+    let state: String = row.col("state")?;
     Ok(Job {
-        job_id: row.try_get("job_id")?,
+        job_id: row.col("job_id")?,
         state: JobState::parse(&state)
             .ok_or_else(|| sqlx::Error::Decode(format!("job state {state}").into()))?,
-        total: row.try_get("total")?,
-        done: row.try_get("done")?,
-        attempts: row.try_get("attempts")?,
-        stalls: row.try_get("stalls")?,
-        created_by: row.try_get("created_by")?,
-        created_at: row.try_get("created_at")?,
-        started_at: row.try_get("started_at")?,
-        finished_at: row.try_get("finished_at")?,
+        total: row.col("total")?,
+        done: row.col("done")?,
+        attempts: row.col("attempts")?,
+        stalls: row.col("stalls")?,
+        created_by: row.col("created_by")?,
+        created_at: row.col("created_at")?,
+        started_at: row.col("started_at")?,
+        finished_at: row.col("finished_at")?,
         problem: json_column(row, "result")?,
     })
 }
@@ -125,29 +125,39 @@ pub struct JobLease {
     pub seconds: u32,
 }
 
-fn lease_end(seconds: u32) -> String {
-    format!("+{seconds} seconds")
+fn lease_end(seconds: u32) -> Timestamp {
+    Timestamp::now().plus_seconds(i64::from(seconds))
 }
 
 /// Queues a job of `total` fit requests (`request`, JSON) and returns it. With `answer`, the
 /// request's idempotent answer is stored in the same transaction.
 pub async fn enqueue(
-    db: &SqlitePool,
+    db: &Db,
     request: &serde_json::Value,
     total: usize,
     created_by: &str,
     answer: Option<AnswerWith<'_, Job>>,
 ) -> DbResult<Job> {
+    let request = to_json(request)?;
     let mut tx = db.begin().await?;
-    let row = sqlx::query(
-        "insert into fit_job (kind, request, total, created_by) values ('batch', ?, ?, ?) returning *",
-    )
-    .bind(to_json(request)?)
-    .bind(total as i64)
-    .bind(created_by)
-    .fetch_one(&mut *tx)
-    .await?;
-    let job = from_row(&row)?;
+    let job = on_tx!(&mut tx, conn, backend => {
+        let row = sqlx::query(
+            "insert into fit_job (kind, request, total, created_by) values ('batch', $1, $2, $3) returning *",
+        )
+        .bind(&request)
+        .bind(total as i64)
+        .bind(created_by)
+        .fetch_one(&mut *conn)
+        .await?;
+        if backend == super::Backend::Postgres {
+            // Delivered at commit to every instance listening (see [`JOBS_CHANNEL`]).
+            sqlx::query("select pg_notify($1, '')")
+                .bind(JOBS_CHANNEL)
+                .execute(&mut *conn)
+                .await?;
+        }
+        from_row(&row)?
+    });
     if let Some(answer) = answer {
         answer.write(&mut tx, &job).await?;
     }
@@ -156,100 +166,124 @@ pub async fn enqueue(
 }
 
 /// One job.
-pub async fn get(db: &SqlitePool, job_id: i64) -> DbResult<Option<Job>> {
-    let row = sqlx::query("select * from fit_job where job_id = ?")
-        .bind(job_id)
-        .fetch_optional(db)
-        .await?;
-    Ok(row.as_ref().map(from_row).transpose()?)
+pub async fn get(db: &Db, job_id: i64) -> DbResult<Option<Job>> {
+    on_db!(db, pool => {
+        let row = sqlx::query("select * from fit_job where job_id = $1")
+            .bind(job_id)
+            .fetch_optional(pool)
+            .await?;
+        Ok(row.as_ref().map(from_row).transpose()?)
+    })
 }
 
 /// The outcomes of a job's fit requests so far, in order.
-pub async fn items(db: &SqlitePool, job_id: i64) -> DbResult<Vec<JobItem>> {
-    let rows = sqlx::query(
-        "select position, fit_id, problem from fit_job_item where job_id = ? order by position",
-    )
-    .bind(job_id)
-    .fetch_all(db)
-    .await?;
-    rows.iter()
-        .map(|row| {
-            Ok(JobItem {
-                position: row.try_get("position")?,
-                fit_id: row.try_get("fit_id")?,
-                problem: json_column(row, "problem")?,
+pub async fn items(db: &Db, job_id: i64) -> DbResult<Vec<JobItem>> {
+    on_db!(db, pool => {
+        let rows = sqlx::query(
+            "select position, fit_id, problem from fit_job_item where job_id = $1 order by position",
+        )
+        .bind(job_id)
+        .fetch_all(pool)
+        .await?;
+        rows.iter()
+            .map(|row| {
+                Ok(JobItem {
+                    position: row.col("position")?,
+                    fit_id: row.col("fit_id")?,
+                    problem: json_column(row, "problem")?,
+                })
             })
-        })
-        .collect::<Result<_, sqlx::Error>>()
-        .map_err(DbError::from)
+            .collect::<Result<_, sqlx::Error>>()
+            .map_err(DbError::from)
+    })
 }
 
-/// A lease that has run out: its end has passed, or lies further ahead than a lease can
-/// reach (the clock was stepped back since it was written).
-const LEASE_RAN_OUT: &str = "(lease_until < strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
-      or lease_until > strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?2))";
+/// The PostgreSQL channel a newly queued job is announced on: every instance's workers
+/// listen, so a job queued on one is taken up at once by any (SQLite has no such thing, and
+/// one file has one instance: its workers are woken in-process).
+pub const JOBS_CHANNEL: &str = "rrlab_fit_jobs";
+
+/// A lease that has run out: its end has passed (`$3` is now), or lies further ahead than a
+/// lease can reach (`$4`, now plus a lease and [`super::CLOCK_SLACK_S`]: the clock was stepped
+/// back since it was written).
+const LEASE_RAN_OUT: &str = "(lease_until < $3 or lease_until > $4)";
 
 /// Claims the oldest job that is queued or whose lease ran out, for `holder`; `None` when
 /// there is none.
-pub async fn claim(db: &SqlitePool, holder: &str, seconds: u32) -> DbResult<Option<Claimed>> {
-    // Idle workers ask every second: a read first, so that an empty queue costs no write
-    // (and takes no write lock from the uploads).
-    // Built from constants only.
-    let waiting: bool = sqlx::query_scalar(sqlx::AssertSqlSafe(format!(
-        "select exists (select 1 from fit_job
-                         where state = 'queued' or (state = 'running' and {LEASE_RAN_OUT}))"
-    )))
-    .bind(holder)
-    .bind(lease_end(seconds))
-    .fetch_one(db)
-    .await?;
-    if !waiting {
-        return Ok(None);
-    }
-    // Built from constants only.
-    let row = sqlx::query(sqlx::AssertSqlSafe(format!(
-        "update fit_job set state = 'running', holder = ?1,
-                lease_until = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?2),
+pub async fn claim(db: &Db, holder: &str, seconds: u32) -> DbResult<Option<Claimed>> {
+    on_db!(db, pool, backend => {
+        // Idle workers ask every second: a read first, so that an empty queue costs no write
+        // (and takes no write lock from the uploads).
+        // Built from constants only.
+        let waiting: bool = sqlx::query_scalar(sqlx::AssertSqlSafe(format!(
+            "select exists (select 1 from fit_job
+                             where state = 'queued' or (state = 'running' and {LEASE_RAN_OUT}))"
+        )))
+        // $1 and $2 are the claim's (unused here): bound so that LEASE_RAN_OUT's $3 and $4
+        // mean the same in both statements.
+        .bind(holder)
+        .bind(lease_end(seconds))
+        .bind(Timestamp::now())
+        .bind(lease_end(seconds).plus_seconds(super::CLOCK_SLACK_S))
+        .fetch_one(pool)
+        .await?;
+        if !waiting {
+            return Ok(None);
+        }
+        // PostgreSQL runs claims side by side: the candidate row is locked, and one that
+        // another worker is claiming is skipped (SQLite runs one writer at a time). The outer
+        // condition is checked again on the row as it is when the lock is taken.
+        let lock = backend.pick("", "for update skip locked");
+        // Built from constants only.
+        let row = sqlx::query(sqlx::AssertSqlSafe(format!(
+            "update fit_job set state = 'running', holder = $1,
+                lease_until = $2,
                 attempts = attempts + 1,
                 stalls = case when state = 'running' and claimed_done = done
                               then stalls + 1 else 0 end,
                 claimed_done = done,
-                started_at = coalesce(started_at, strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+                started_at = coalesce(started_at, $3)
           where job_id = (select job_id from fit_job
                            where state = 'queued' or (state = 'running' and {LEASE_RAN_OUT})
-                           order by job_id limit 1)
+                           order by job_id limit 1 {lock})
+            and (state = 'queued' or (state = 'running' and {LEASE_RAN_OUT}))
           returning *"
-    )))
-    .bind(holder)
-    .bind(lease_end(seconds))
-    .fetch_optional(db)
-    .await?;
-    let Some(row) = row else { return Ok(None) };
-    let job = from_row(&row)?;
-    let request: serde_json::Value = json_column(&row, "request")?;
-    Ok(Some(Claimed {
-        lease: JobLease {
-            job_id: job.job_id,
-            holder: holder.to_owned(),
-            seconds,
-        },
-        job,
-        request,
-    }))
+        )))
+        .bind(holder)
+        .bind(lease_end(seconds))
+        .bind(Timestamp::now())
+        .bind(lease_end(seconds).plus_seconds(super::CLOCK_SLACK_S))
+        .fetch_optional(pool)
+        .await?;
+        let Some(row) = row else { return Ok(None) };
+        let job = from_row(&row)?;
+        let request: serde_json::Value = json_column(&row, "request")?;
+        Ok(Some(Claimed {
+            lease: JobLease {
+                job_id: job.job_id,
+                holder: holder.to_owned(),
+                seconds,
+            },
+            job,
+            request,
+        }))
+    })
 }
 
 /// Extends a held lease; false when the job is no longer this worker's.
-pub async fn renew(db: &SqlitePool, lease: &JobLease) -> DbResult<bool> {
-    let done = sqlx::query(
-        "update fit_job set lease_until = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?)
-          where job_id = ? and holder = ? and state = 'running'",
-    )
-    .bind(lease_end(lease.seconds))
-    .bind(lease.job_id)
-    .bind(&lease.holder)
-    .execute(db)
-    .await?;
-    Ok(done.rows_affected() == 1)
+pub async fn renew(db: &Db, lease: &JobLease) -> DbResult<bool> {
+    on_db!(db, pool => {
+        let done = sqlx::query(
+            "update fit_job set lease_until = $1
+              where job_id = $2 and holder = $3 and state = 'running'",
+        )
+        .bind(lease_end(lease.seconds))
+        .bind(lease.job_id)
+        .bind(&lease.holder)
+        .execute(pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    })
 }
 
 /// The place of one outcome in a held job.
@@ -265,42 +299,48 @@ pub struct JobStep<'a> {
 /// the problem. Fails with [`DbError::LeaseLost`] (and the caller rolls back) unless the worker
 /// still holds an unexpired lease and this is the next outcome the job is waiting for.
 pub async fn record_in(
-    conn: &mut SqliteConnection,
+    tx: &mut Tx,
     step: JobStep<'_>,
     fit_id: Option<i64>,
     problem: Option<&serde_json::Value>,
 ) -> DbResult<()> {
-    let moved = sqlx::query(
-        "update fit_job set done = done + 1,
-                finished_at = case when done + 1 = total
-                                   then strftime('%Y-%m-%dT%H:%M:%fZ', 'now') end,
-                state = case when done + 1 = total then 'done' else state end,
-                holder = case when done + 1 = total then null else holder end,
-                lease_until = case when done + 1 = total then null else lease_until end
-          where job_id = ?1 and holder = ?2 and state = 'running' and done = ?3
-            and lease_until >= strftime('%Y-%m-%dT%H:%M:%fZ', 'now')",
-    )
-    .bind(step.lease.job_id)
-    .bind(&step.lease.holder)
-    .bind(step.position)
-    .execute(&mut *conn)
-    .await?;
-    if moved.rows_affected() != 1 {
-        return Err(DbError::LeaseLost);
-    }
-    sqlx::query("insert into fit_job_item (job_id, position, fit_id, problem) values (?, ?, ?, ?)")
+    let problem = problem.map(to_json).transpose()?;
+    let now = Timestamp::now();
+    on_tx!(tx, conn => {
+        let moved = sqlx::query(
+            "update fit_job set done = done + 1,
+                    finished_at = case when done + 1 = total then $4 end,
+                    state = case when done + 1 = total then 'done' else state end,
+                    holder = case when done + 1 = total then null else holder end,
+                    lease_until = case when done + 1 = total then null else lease_until end
+              where job_id = $1 and holder = $2 and state = 'running' and done = $3
+                and lease_until >= $4",
+        )
+        .bind(step.lease.job_id)
+        .bind(&step.lease.holder)
+        .bind(step.position)
+        .bind(now)
+        .execute(&mut *conn)
+        .await?;
+        if moved.rows_affected() != 1 {
+            return Err(DbError::LeaseLost);
+        }
+        sqlx::query(
+            "insert into fit_job_item (job_id, position, fit_id, problem) values ($1, $2, $3, $4)",
+        )
         .bind(step.lease.job_id)
         .bind(step.position)
         .bind(fit_id)
-        .bind(problem.map(to_json).transpose()?)
+        .bind(&problem)
         .execute(&mut *conn)
         .await?;
+    });
     Ok(())
 }
 
 /// Records a fit request the worker refused (no fit), in a transaction of its own.
 pub async fn record_refusal(
-    db: &SqlitePool,
+    db: &Db,
     step: JobStep<'_>,
     problem: &serde_json::Value,
 ) -> DbResult<()> {
@@ -311,36 +351,38 @@ pub async fn record_refusal(
 }
 
 /// Marks a held job failed as a whole with `problem`; false when it is no longer held.
-pub async fn fail(
-    db: &SqlitePool,
-    lease: &JobLease,
-    problem: &serde_json::Value,
-) -> DbResult<bool> {
-    let done = sqlx::query(
-        "update fit_job set state = 'failed', result = ?, holder = null, lease_until = null,
-                finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
-          where job_id = ? and holder = ? and state = 'running'",
-    )
-    .bind(to_json(problem)?)
-    .bind(lease.job_id)
-    .bind(&lease.holder)
-    .execute(db)
-    .await?;
-    Ok(done.rows_affected() == 1)
+pub async fn fail(db: &Db, lease: &JobLease, problem: &serde_json::Value) -> DbResult<bool> {
+    on_db!(db, pool => {
+        let done = sqlx::query(
+            "update fit_job set state = 'failed', result = $1, holder = null, lease_until = null,
+                finished_at = $4
+          where job_id = $2 and holder = $3 and state = 'running'",
+        )
+        .bind(to_json(problem)?)
+        .bind(lease.job_id)
+        .bind(&lease.holder)
+        .bind(Timestamp::now())
+        .execute(pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    })
 }
 
 /// Closes a held job whose list had nothing to do (no fit requests).
-pub async fn finish_empty(db: &SqlitePool, lease: &JobLease) -> DbResult<()> {
-    sqlx::query(
-        "update fit_job set state = 'done', holder = null, lease_until = null,
-                finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
-          where job_id = ? and holder = ? and state = 'running' and done = total",
-    )
-    .bind(lease.job_id)
-    .bind(&lease.holder)
-    .execute(db)
-    .await?;
-    Ok(())
+pub async fn finish_empty(db: &Db, lease: &JobLease) -> DbResult<()> {
+    on_db!(db, pool => {
+        sqlx::query(
+            "update fit_job set state = 'done', holder = null, lease_until = null,
+                finished_at = $3
+          where job_id = $1 and holder = $2 and state = 'running' and done = total",
+        )
+        .bind(lease.job_id)
+        .bind(&lease.holder)
+        .bind(Timestamp::now())
+        .execute(pool)
+        .await?;
+        Ok(())
+    })
 }
 
 /// The queue as `/metrics` reports it.
@@ -356,23 +398,25 @@ pub struct QueueDepth {
 }
 
 /// How many jobs wait and run, and the age of the stalest lease.
-pub async fn depth(db: &SqlitePool, lease_s: u32) -> DbResult<QueueDepth> {
-    let row = sqlx::query(
-        "select coalesce(sum(state = 'queued'), 0) as queued,
-                coalesce(sum(state = 'running'), 0) as running,
+pub async fn depth(db: &Db, lease_s: u32) -> DbResult<QueueDepth> {
+    on_db!(db, pool => {
+        let row = sqlx::query(
+            "select coalesce(sum(case when state = 'queued' then 1 else 0 end), 0) as queued,
+                coalesce(sum(case when state = 'running' then 1 else 0 end), 0) as running,
                 min(case when state = 'running' then lease_until end) as soonest
            from fit_job where state in ('queued', 'running')",
-    )
-    .fetch_one(db)
-    .await?;
-    let soonest: Option<Timestamp> = row.try_get("soonest")?;
-    // A lease is written as now + lease_s, so its age is lease_s minus what is left of it.
-    let oldest_lease_age_s = soonest.map_or(0.0, |until| {
-        (f64::from(lease_s) - (until.unix_seconds() - Timestamp::now().unix_seconds())).max(0.0)
-    });
-    Ok(QueueDepth {
-        queued: row.try_get("queued")?,
-        running: row.try_get("running")?,
-        oldest_lease_age_s,
+        )
+        .fetch_one(pool)
+        .await?;
+        let soonest: Option<Timestamp> = row.col("soonest")?;
+        // A lease is written as now + lease_s, so its age is lease_s minus what is left of it.
+        let oldest_lease_age_s = soonest.map_or(0.0, |until| {
+            (f64::from(lease_s) - (until.unix_seconds() - Timestamp::now().unix_seconds())).max(0.0)
+        });
+        Ok(QueueDepth {
+            queued: row.col("queued")?,
+            running: row.col("running")?,
+            oldest_lease_age_s,
+        })
     })
 }

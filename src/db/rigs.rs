@@ -1,60 +1,66 @@
 //! Queries on `rig`.
 
-use sqlx::{Row, SqlitePool, sqlite::SqliteRow};
+use super::{Db, DbRow, on_db};
 
 use super::{DbError, DbResult, Page, json_column, to_json};
 use crate::domain::{Rig, RigCalibration, ValidRig};
 use crate::estimate::coastdown::ParasiticCalibration;
 use crate::estimate::report::FitReport;
 
-fn from_row(row: &SqliteRow) -> Result<Rig, sqlx::Error> {
+fn from_row(row: &impl DbRow) -> Result<Rig, sqlx::Error> {
     Ok(Rig {
-        rig_id: row.try_get("rig_id")?,
-        name: row.try_get("name")?,
+        rig_id: row.col("rig_id")?,
+        name: row.col("name")?,
         calibration: json_column::<RigCalibration>(row, "calibration")?,
-        created_at: row.try_get("created_at")?,
-        created_by: row.try_get("created_by")?,
+        created_at: row.col("created_at")?,
+        created_by: row.col("created_by")?,
     })
 }
 
 /// Registers a rig; [`DbError::Duplicate`] when the id is taken.
-pub async fn insert(db: &SqlitePool, rig: &ValidRig, created_by: &str) -> DbResult<Rig> {
-    let calibration = to_json(&rig.calibration)?;
-    let row = sqlx::query(
-        "insert into rig (rig_id, kind, name, calibration, created_by) values (?, ?, ?, ?, ?) returning *",
-    )
-    .bind(&rig.rig_id)
-    .bind(rig.calibration.kind().as_str())
-    .bind(&rig.name)
-    .bind(calibration)
-    .bind(created_by)
-    .fetch_one(db)
-    .await
-    .map_err(|err| {
-        DbError::unique(err, || {
-            format!("a rig with rig_id '{}' is already registered", rig.rig_id)
-        })
-    })?;
-    Ok(from_row(&row)?)
+pub async fn insert(db: &Db, rig: &ValidRig, created_by: &str) -> DbResult<Rig> {
+    on_db!(db, pool => {
+        let calibration = to_json(&rig.calibration)?;
+        let row = sqlx::query(
+            "insert into rig (rig_id, kind, name, calibration, created_by) values ($1, $2, $3, $4, $5) returning *",
+        )
+        .bind(&rig.rig_id)
+        .bind(rig.calibration.kind().as_str())
+        .bind(&rig.name)
+        .bind(calibration)
+        .bind(created_by)
+        .fetch_one(pool)
+        .await
+        .map_err(|err| {
+            DbError::unique(err, || {
+                format!("a rig with rig_id '{}' is already registered", rig.rig_id)
+            })
+        })?;
+        Ok(from_row(&row)?)
+    })
 }
 
 /// One rig by id.
-pub async fn get(db: &SqlitePool, rig_id: &str) -> DbResult<Option<Rig>> {
-    let row = sqlx::query("select * from rig where rig_id = ?")
-        .bind(rig_id)
-        .fetch_optional(db)
-        .await?;
-    Ok(row.as_ref().map(from_row).transpose()?)
+pub async fn get(db: &Db, rig_id: &str) -> DbResult<Option<Rig>> {
+    on_db!(db, pool => {
+        let row = sqlx::query("select * from rig where rig_id = $1")
+            .bind(rig_id)
+            .fetch_optional(pool)
+            .await?;
+        Ok(row.as_ref().map(from_row).transpose()?)
+    })
 }
 
 /// Rigs in id order, one page.
-pub async fn list(db: &SqlitePool, page: &Page<String>) -> DbResult<Vec<Rig>> {
-    let rows = sqlx::query("select * from rig where rig_id > ? order by rig_id limit ?")
-        .bind(page.after.as_deref().unwrap_or(""))
-        .bind(i64::from(page.limit))
-        .fetch_all(db)
-        .await?;
-    Ok(rows.iter().map(from_row).collect::<Result<_, _>>()?)
+pub async fn list(db: &Db, page: &Page<String>) -> DbResult<Vec<Rig>> {
+    on_db!(db, pool => {
+        let rows = sqlx::query("select * from rig where rig_id > $1 order by rig_id limit $2")
+            .bind(page.after.as_deref().unwrap_or(""))
+            .bind(i64::from(page.limit))
+            .fetch_all(pool)
+            .await?;
+        Ok(rows.iter().map(from_row).collect::<Result<_, _>>()?)
+    })
 }
 
 /// A stored parasitic calibration of a drum rig.
@@ -74,44 +80,48 @@ pub struct RigParasitic {
     pub created_at: crate::timestamp::Timestamp,
 }
 
-fn parasitic_from_row(row: &SqliteRow) -> Result<RigParasitic, sqlx::Error> {
+fn parasitic_from_row(row: &impl DbRow) -> Result<RigParasitic, sqlx::Error> {
     Ok(RigParasitic {
-        rig_parasitic_id: row.try_get("rig_parasitic_id")?,
-        rig_id: row.try_get("rig_id")?,
+        rig_parasitic_id: row.col("rig_parasitic_id")?,
+        rig_id: row.col("rig_id")?,
         calibration: json_column(row, "calibration")?,
         report: json_column(row, "report")?,
         trace_ids: json_column(row, "trace_ids")?,
-        created_at: row.try_get("created_at")?,
+        created_at: row.col("created_at")?,
     })
 }
 
 /// Stores a new parasitic calibration; it becomes the rig's current one.
 pub async fn insert_parasitic(
-    db: &SqlitePool,
+    db: &Db,
     rig_id: &str,
     calibration: &ParasiticCalibration,
     report: &FitReport,
     trace_ids: &[i64],
 ) -> DbResult<RigParasitic> {
-    let row = sqlx::query(
-        "insert into rig_parasitic (rig_id, calibration, report, trace_ids) values (?, ?, ?, ?) returning *",
-    )
-    .bind(rig_id)
-    .bind(to_json(calibration)?)
-    .bind(to_json(report)?)
-    .bind(to_json(trace_ids)?)
-    .fetch_one(db)
-    .await?;
-    Ok(parasitic_from_row(&row)?)
+    on_db!(db, pool => {
+        let row = sqlx::query(
+            "insert into rig_parasitic (rig_id, calibration, report, trace_ids) values ($1, $2, $3, $4) returning *",
+        )
+        .bind(rig_id)
+        .bind(to_json(calibration)?)
+        .bind(to_json(report)?)
+        .bind(to_json(trace_ids)?)
+        .fetch_one(pool)
+        .await?;
+        Ok(parasitic_from_row(&row)?)
+    })
 }
 
 /// The rig's current (newest) parasitic calibration.
-pub async fn current_parasitic(db: &SqlitePool, rig_id: &str) -> DbResult<Option<RigParasitic>> {
-    let row = sqlx::query(
-        "select * from rig_parasitic where rig_id = ? order by rig_parasitic_id desc limit 1",
-    )
-    .bind(rig_id)
-    .fetch_optional(db)
-    .await?;
-    Ok(row.as_ref().map(parasitic_from_row).transpose()?)
+pub async fn current_parasitic(db: &Db, rig_id: &str) -> DbResult<Option<RigParasitic>> {
+    on_db!(db, pool => {
+        let row = sqlx::query(
+            "select * from rig_parasitic where rig_id = $1 order by rig_parasitic_id desc limit 1",
+        )
+        .bind(rig_id)
+        .fetch_optional(pool)
+        .await?;
+        Ok(row.as_ref().map(parasitic_from_row).transpose()?)
+    })
 }

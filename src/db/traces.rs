@@ -1,7 +1,7 @@
 //! Queries on `trace`, `trace_raw` and `trace_samples`.
 
+use super::{Db, DbRow, on_db, on_tx};
 use serde::Serialize;
-use sqlx::{Row, SqlitePool, sqlite::SqliteRow};
 use utoipa::ToSchema;
 
 use bytes::Bytes;
@@ -101,41 +101,41 @@ pub struct NewTrace<'a> {
     pub created_by: &'a str,
 }
 
-fn from_row(row: &SqliteRow) -> Result<TraceSummary, sqlx::Error> {
-    let kind: String = row.try_get("kind")?;
-    let format: String = row.try_get("upload_format")?;
+fn from_row(row: &impl DbRow) -> Result<TraceSummary, sqlx::Error> {
+    let kind: String = row.col("kind")?;
+    let format: String = row.col("upload_format")?;
     Ok(TraceSummary {
-        trace_id: row.try_get("trace_id")?,
+        trace_id: row.col("trace_id")?,
         meta: TraceMeta {
             kind: TraceKind::parse(&kind)
                 .ok_or_else(|| sqlx::Error::Decode(format!("trace kind {kind}").into()))?,
-            tyre_id: row.try_get("tyre_id")?,
-            rig_id: row.try_get("rig_id")?,
-            load_n: row.try_get("load_n")?,
-            pressure_kpa: row.try_get("pressure_kpa")?,
-            ambient_c: row.try_get("ambient_c")?,
-            contact_patch_m: row.try_get("contact_patch_m")?,
-            tyre_inertia_kg_m2: row.try_get("tyre_inertia_kg_m2")?,
-            tyre_rolling_radius_m: row.try_get("tyre_rolling_radius_m")?,
-            t_since_warmup_s: row.try_get("t_since_warmup_s")?,
-            direction: row.try_get("direction")?,
-            operator: row.try_get("operator")?,
-            notes: row.try_get("notes")?,
+            tyre_id: row.col("tyre_id")?,
+            rig_id: row.col("rig_id")?,
+            load_n: row.col("load_n")?,
+            pressure_kpa: row.col("pressure_kpa")?,
+            ambient_c: row.col("ambient_c")?,
+            contact_patch_m: row.col("contact_patch_m")?,
+            tyre_inertia_kg_m2: row.col("tyre_inertia_kg_m2")?,
+            tyre_rolling_radius_m: row.col("tyre_rolling_radius_m")?,
+            t_since_warmup_s: row.col("t_since_warmup_s")?,
+            direction: row.col("direction")?,
+            operator: row.col("operator")?,
+            notes: row.col("notes")?,
         },
         upload_format: UploadFormat::parse(&format)
             .ok_or_else(|| sqlx::Error::Decode(format!("upload format {format}").into()))?,
-        content_type: row.try_get("content_type")?,
-        file_name: row.try_get("file_name")?,
+        content_type: row.col("content_type")?,
+        file_name: row.col("file_name")?,
         source_columns: json_column(row, "source_columns")?,
-        sample_count: row.try_get("sample_count")?,
-        t_start_s: row.try_get("t_start_s")?,
-        duration_s: row.try_get("duration_s")?,
-        sample_rate_hz: row.try_get("sample_rate_hz")?,
-        raw_sha256: row.try_get("raw_sha256")?,
-        raw_bytes: row.try_get("raw_bytes")?,
-        uploaded_at: row.try_get("uploaded_at")?,
-        created_by: row.try_get("created_by")?,
-        samples_sha256: row.try_get("samples_sha256")?,
+        sample_count: row.col("sample_count")?,
+        t_start_s: row.col("t_start_s")?,
+        duration_s: row.col("duration_s")?,
+        sample_rate_hz: row.col("sample_rate_hz")?,
+        raw_sha256: row.col("raw_sha256")?,
+        raw_bytes: row.col("raw_bytes")?,
+        uploaded_at: row.col("uploaded_at")?,
+        created_by: row.col("created_by")?,
+        samples_sha256: row.col("samples_sha256")?,
     })
 }
 
@@ -145,7 +145,7 @@ fn from_row(row: &SqliteRow) -> Result<TraceSummary, sqlx::Error> {
 /// before it begins, so a stored trace never points at a missing blob, and a failure in between
 /// leaves only blobs that no record refers to, which the sweeper removes.
 pub async fn insert(
-    db: &SqlitePool,
+    db: &Db,
     blobs: &Blobs,
     new: NewTrace<'_>,
     answer: Option<AnswerWith<'_, TraceSummary>>,
@@ -175,12 +175,13 @@ pub async fn insert(
         super::blobs::write_in(&mut tx, &raw_address, &raw_parts).await?;
         super::blobs::write_in(&mut tx, &samples_address, &sample_parts).await?;
     }
+    let summary = on_tx!(&mut tx, conn => {
     let row = sqlx::query(
         "insert into trace (kind, tyre_id, rig_id, load_n, pressure_kpa, ambient_c, contact_patch_m,
              tyre_inertia_kg_m2, tyre_rolling_radius_m, t_since_warmup_s, direction, operator, notes,
              upload_format, content_type, file_name, source_columns, sample_count, t_start_s,
              duration_s, sample_rate_hz, raw_sha256, raw_bytes, created_by, samples_sha256)
-         values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) returning *",
+         values ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20, $21, $22, $23, $24, $25) returning *",
     )
     .bind(meta.kind.as_str())
     .bind(&meta.tyre_id)
@@ -207,9 +208,10 @@ pub async fn insert(
     .bind(raw_len)
     .bind(new.created_by)
     .bind(samples_address.as_str())
-    .fetch_one(&mut *tx)
+    .fetch_one(&mut *conn)
     .await?;
-    let summary = from_row(&row)?;
+    from_row(&row)?
+    });
     // After the first write: a transaction that read first could not take the write lock
     // once another writer had committed (SQLite answers BUSY at once, without waiting).
     blobs
@@ -232,12 +234,14 @@ fn split(bytes: &Bytes) -> Vec<Bytes> {
 }
 
 /// One trace's summary.
-pub async fn get(db: &SqlitePool, trace_id: i64) -> DbResult<Option<TraceSummary>> {
-    let row = sqlx::query("select * from trace where trace_id = ? and deleted_at is null")
-        .bind(trace_id)
-        .fetch_optional(db)
-        .await?;
-    Ok(row.as_ref().map(from_row).transpose()?)
+pub async fn get(db: &Db, trace_id: i64) -> DbResult<Option<TraceSummary>> {
+    on_db!(db, pool => {
+        let row = sqlx::query("select * from trace where trace_id = $1 and deleted_at is null")
+            .bind(trace_id)
+            .fetch_optional(pool)
+            .await?;
+        Ok(row.as_ref().map(from_row).transpose()?)
+    })
 }
 
 /// The stored samples of a trace, rebuilt as a [`Trace`]; `None` when the blob store does not
@@ -283,29 +287,67 @@ pub struct TraceFilter {
 }
 
 /// Traces newest first, one page (`after` is the smallest id of the previous page).
-pub async fn list(
-    db: &SqlitePool,
-    filter: &TraceFilter,
-    page: &Page<i64>,
-) -> DbResult<Vec<TraceSummary>> {
-    let rows = sqlx::query(
-        "select * from trace
-         where deleted_at is null and (?1 is null or tyre_id = ?1) and (?2 is null or kind = ?2)
-           and (?5 is null or rig_id = ?5) and trace_id < ?3
-         order by trace_id desc limit ?4",
-    )
-    .bind(&filter.tyre_id)
-    .bind(filter.kind.map(TraceKind::as_str))
-    .bind(page.after.unwrap_or(i64::MAX))
-    .bind(i64::from(page.limit))
-    .bind(&filter.rig_id)
-    .fetch_all(db)
-    .await?;
-    Ok(rows.iter().map(from_row).collect::<Result<_, _>>()?)
+pub async fn list(db: &Db, filter: &TraceFilter, page: &Page<i64>) -> DbResult<Vec<TraceSummary>> {
+    on_db!(db, pool => {
+        let rows = sqlx::query(
+            "select * from trace
+         where deleted_at is null and ($1 is null or tyre_id = $1) and ($2 is null or kind = $2)
+           and ($5 is null or rig_id = $5) and trace_id < $3
+         order by trace_id desc limit $4",
+        )
+        .bind(&filter.tyre_id)
+        .bind(filter.kind.map(TraceKind::as_str))
+        .bind(page.after.unwrap_or(i64::MAX))
+        .bind(i64::from(page.limit))
+        .bind(&filter.rig_id)
+        .fetch_all(pool)
+        .await?;
+        Ok(rows.iter().map(from_row).collect::<Result<_, _>>()?)
+    })
 }
 
 /// Marks a trace deleted by `by` (soft: the row stays, it leaves lists and histories);
 /// false when there is no such trace, or it is deleted already.
-pub async fn soft_delete(db: &SqlitePool, trace_id: i64, by: &str) -> DbResult<bool> {
+pub async fn soft_delete(db: &Db, trace_id: i64, by: &str) -> DbResult<bool> {
     super::soft_delete(db, super::SoftDeleted::Trace, trace_id, by).await
+}
+
+/// The ids of the traces uploaded with `operator`, oldest first.
+pub async fn ids_by_operator(db: &Db, operator: &str) -> DbResult<Vec<i64>> {
+    Ok(on_db!(db, pool => sqlx::query_scalar(
+        "select trace_id from trace where operator = $1 order by trace_id",
+    )
+    .bind(operator)
+    .fetch_all(pool)
+    .await?))
+}
+
+/// Rewrites the upload times of `times`' traces, and the measured times of the fits that used
+/// them as the fit service sets them (their traces' latest upload), in one transaction. Only
+/// the demo data uses this: the API gives a trace no measurement time of its own.
+pub async fn set_upload_times(
+    db: &Db,
+    times: &[(i64, crate::timestamp::Timestamp)],
+) -> DbResult<()> {
+    let mut tx = db.begin().await?;
+    on_tx!(&mut tx, conn => {
+        for (id, at) in times {
+            sqlx::query("update trace set uploaded_at = $1 where trace_id = $2")
+                .bind(at)
+                .bind(id)
+                .execute(&mut *conn)
+                .await?;
+        }
+        for (id, _) in times {
+            sqlx::query(
+                "update fit set measured_at = (select max(t.uploaded_at) from fit_trace ft
+                     join trace t on t.trace_id = ft.trace_id where ft.fit_id = fit.fit_id)
+                  where fit_id in (select fit_id from fit_trace where trace_id = $1)",
+            )
+            .bind(id)
+            .execute(&mut *conn)
+            .await?;
+        }
+    });
+    tx.commit().await
 }

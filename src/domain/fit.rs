@@ -428,3 +428,72 @@ mod tests {
         }
     }
 }
+
+/// The part of each trace a fit uses, `[t0, t1]` in the trace's own seconds (its time column as
+/// stored): the same window for every trace, or one per trace by id (a trace not named is used
+/// whole). A window keeps the samples with `t0 ≤ t ≤ t1`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(untagged)]
+pub enum WindowSpec {
+    /// `[t0, t1]` for every trace.
+    Every([f64; 2]),
+    /// `{"<trace_id>": [t0, t1], …}`.
+    PerTrace(std::collections::BTreeMap<String, [f64; 2]>),
+}
+
+impl WindowSpec {
+    /// The window of each trace of `traces` (its id, first and last time), in their order;
+    /// every problem names `window_s` or `window_s.<trace id>`.
+    pub fn resolve(&self, traces: &[(i64, f64, f64)]) -> Result<Vec<Option<[f64; 2]>>, Vec<Issue>> {
+        let mut issues = Vec::new();
+        let check = |field: String, id: i64, [t0, t1]: [f64; 2], (first, last): (f64, f64)| {
+            if !(t0.is_finite() && t1.is_finite() && t0 < t1) {
+                Some(Issue::field(
+                    field,
+                    format!("[{t0}, {t1}] is not a window: give [t0, t1] in seconds with t0 < t1"),
+                ))
+            } else if t1 < first || t0 > last {
+                Some(Issue::field(
+                    field,
+                    format!(
+                        "[{t0}, {t1}] s holds none of trace {id}, which runs from {first} s to {last} s"
+                    ),
+                ))
+            } else {
+                None
+            }
+        };
+        let windows = match self {
+            Self::Every(window) => {
+                issues.extend(traces.iter().filter_map(|&(id, first, last)| {
+                    check("window_s".into(), id, *window, (first, last))
+                }));
+                traces.iter().map(|_| Some(*window)).collect()
+            }
+            Self::PerTrace(by_id) => {
+                for key in by_id.keys() {
+                    if !traces.iter().any(|(id, _, _)| id.to_string() == *key) {
+                        issues.push(Issue::field(
+                            format!("window_s.{key}"),
+                            format!("'{key}' is not one of this fit's trace_ids"),
+                        ));
+                    }
+                }
+                let mut windows = Vec::with_capacity(traces.len());
+                for &(id, first, last) in traces {
+                    let window = by_id.get(&id.to_string()).copied();
+                    if let Some(window) = window {
+                        issues.extend(check(format!("window_s.{id}"), id, window, (first, last)));
+                    }
+                    windows.push(window);
+                }
+                windows
+            }
+        };
+        if issues.is_empty() {
+            Ok(windows)
+        } else {
+            Err(issues)
+        }
+    }
+}

@@ -32,6 +32,11 @@ pub struct FitRequest {
     #[serde(default)]
     #[schema(value_type = Option<FitOptions>)]
     pub options: Option<serde_json::Value>,
+    /// The part of each trace to fit, in the trace's own seconds: `[t0, t1]` for every trace,
+    /// or `{"<trace_id>": [t0, t1], …}` (a trace not named is used whole). The fit stores it in
+    /// `options.window_s`, and its figures show the traces as cut.
+    #[serde(default)]
+    pub window_s: Option<crate::domain::fit::WindowSpec>,
 }
 
 /// Fit a model to one or more traces.
@@ -59,6 +64,7 @@ pub async fn create(
         trace_ids: request.trace_ids,
         model: request.model,
         options: request.options,
+        window_s: request.window_s,
     };
     let lease = lease.map(|Extension(lease)| lease);
     let fit = service::create(&state, request, &principal.name, lease.as_ref()).await?;

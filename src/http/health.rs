@@ -16,19 +16,27 @@ pub struct Health {
     pub status: String,
     /// The rrlab version.
     pub version: String,
-    /// The SQLite library version in use.
-    pub sqlite_version: String,
+    /// The records database's engine: `sqlite` or `postgresql`.
+    pub database: String,
+    /// That engine's version.
+    pub database_version: String,
+    /// The SQLite library version, when the records are in SQLite.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sqlite_version: Option<String>,
 }
 
 /// Liveness and database check.
 #[utoipa::path(get, path = "/api/v1/health", tag = "service", security(()),
     responses((status = 200, description = "The server and its database answer", body = Health)))]
 pub async fn health(State(state): State<AppState>) -> ApiResult<Json<Health>> {
-    let sqlite_version = crate::service::database_version(&state).await?;
+    let database_version = crate::service::database_version(&state).await?;
+    let sqlite = state.db.backend() == crate::db::Backend::Sqlite;
     Ok(Json(Health {
         status: "ok".into(),
         version: env!("CARGO_PKG_VERSION").into(),
-        sqlite_version,
+        database: if sqlite { "sqlite" } else { "postgresql" }.into(),
+        sqlite_version: sqlite.then(|| database_version.clone()),
+        database_version,
     }))
 }
 

@@ -54,6 +54,9 @@ pub struct FitJob {
     pub tyre: Tyre,
     /// The model and the options the client chose.
     pub options: FitOptions,
+    /// The window of each trace that was cut to one (`window_s`), in trace order; empty when
+    /// every trace is used whole. Stored with the fit's options.
+    pub windows: Vec<Option<[f64; 2]>>,
 }
 
 /// Runs a fit on a fit worker and stores it.
@@ -82,6 +85,7 @@ async fn fit_and_store_on(
         rig,
         tyre,
         options,
+        windows,
     } = job;
     let model = options.model();
     let trace_ids: Vec<i64> = traces.iter().map(|t| t.summary.trace_id).collect();
@@ -127,6 +131,7 @@ async fn fit_and_store_on(
             rig_id: &rig.rig_id,
             rig_snapshot: &rig.calibration,
             trace_ids: &trace_ids,
+            windows: &windows,
             conditions,
             measured_at: &measured_at,
             created_by,
@@ -220,6 +225,39 @@ async fn check_traces(
     Ok((summaries, rig, tyre))
 }
 
+/// Cuts each trace to its window (a trace without one is used whole).
+fn cut_to_windows(traces: &mut [FitTrace], windows: &[Option<[f64; 2]>]) -> ApiResult<()> {
+    for (trace, window) in traces.iter_mut().zip(windows) {
+        let Some([t0, t1]) = *window else { continue };
+        let id = trace.summary.trace_id;
+        trace.trace = trace.trace.window(t0, t1).ok_or_else(|| {
+            ApiError::invalid(
+                "A window is not valid.",
+                Issue::field(
+                    format!("window_s.{id}"),
+                    format!(
+                        "[{t0}, {t1}] s keeps fewer than {} samples of trace {id}: widen it",
+                        crate::trace::MIN_SAMPLES
+                    ),
+                ),
+            )
+        })?;
+    }
+    Ok(())
+}
+
+/// The windows a stored fit used, in its trace order (`options.window_s`, by trace id).
+pub fn stored_windows(fit: &Fit) -> Vec<Option<[f64; 2]>> {
+    let by_id = fit.options.get("window_s");
+    fit.trace_ids
+        .iter()
+        .map(|id| {
+            let pair = by_id?.get(id.to_string())?.as_array()?;
+            Some([pair.first()?.as_f64()?, pair.get(1)?.as_f64()?])
+        })
+        .collect()
+}
+
 /// The samples of checked traces.
 async fn load_samples(state: &AppState, summaries: Vec<TraceSummary>) -> ApiResult<Vec<FitTrace>> {
     let mut traces = Vec::with_capacity(summaries.len());
@@ -249,6 +287,8 @@ pub struct FitRequest {
     pub model: Option<Model>,
     /// The options as sent; read against the model once it is known.
     pub options: Option<serde_json::Value>,
+    /// The part of each trace to fit; every trace whole when absent.
+    pub window_s: Option<crate::domain::fit::WindowSpec>,
 }
 
 /// Fits the traces of a request with the model asked for (or the default one) and stores the
@@ -300,14 +340,31 @@ async fn create_with(
             issues,
         }
     })?;
+    // Windows are checked against the traces' time ranges before a worker is taken.
+    let windows = match &request.window_s {
+        None => Vec::new(),
+        Some(spec) => {
+            let ranges: Vec<(i64, f64, f64)> = summaries
+                .iter()
+                .map(|s| (s.trace_id, s.t_start_s, s.t_start_s + s.duration_s))
+                .collect();
+            spec.resolve(&ranges)
+                .map_err(|issues| ApiError::Validation {
+                    detail: "A window is not valid.".into(),
+                    issues,
+                })?
+        }
+    };
     // The worker first, then the samples: a request waiting for a worker holds none.
     let worker = state.fit_worker().await?;
-    let traces = load_samples(state, summaries).await?;
+    let mut traces = load_samples(state, summaries).await?;
+    cut_to_windows(&mut traces, &windows)?;
     let job = FitJob {
         traces,
         rig,
         tyre,
         options,
+        windows,
     };
     let answer_for = |fit: &Fit| Answer::created(format!("/api/v1/fits/{}", fit.fit_id), fit);
     let answer = lease.map(|lease| AnswerWith {
@@ -343,11 +400,17 @@ pub async fn with_traces(
     fit_id: FitId,
 ) -> ApiResult<(Fit, Vec<crate::trace::Trace>)> {
     let fit = get(state, fit_id).await?;
+    let windows = stored_windows(&fit);
     let mut traces = Vec::with_capacity(fit.trace_ids.len());
-    for trace_id in &fit.trace_ids {
+    for (trace_id, window) in fit.trace_ids.iter().zip(&windows) {
         let summary = db::traces::get(&state.db, *trace_id).await?;
         let Some(summary) = summary else { continue };
         if let Some(trace) = db::traces::samples(&state.blobs, &summary).await? {
+            // The figures show what the fit used: a windowed trace as cut.
+            let trace = match window {
+                Some([t0, t1]) => trace.window(*t0, *t1).unwrap_or(trace),
+                None => trace,
+            };
             traces.push(trace);
         }
     }

@@ -60,7 +60,7 @@ impl HistoryParams {
                 Timestamp::parse
             };
             value.as_deref().and_then(|text| match parse(text) {
-                Some(time) => Some(time.to_string()),
+                Some(time) => Some(time),
                 None => {
                     issues.push(Issue::field(field, format!("'{text}' is not a UTC date or time: write 2026-01-31 or 2026-01-31T12:00:00Z")));
                     None

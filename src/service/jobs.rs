@@ -49,6 +49,9 @@ pub struct QueuedFit {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub options: Option<serde_json::Value>,
+    /// The part of each trace to fit, as for `POST /api/v1/fits`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub window_s: Option<crate::domain::fit::WindowSpec>,
 }
 
 /// What a job is to fit: a list of fit requests, or every stored trace of one tyre, each on
@@ -152,6 +155,7 @@ async fn tyre_fits(
             trace_ids: vec![trace.trace_id],
             model,
             options: options.clone(),
+            window_s: None,
         }));
         if fits.len() > MAX_JOB_FITS {
             break;
@@ -235,11 +239,40 @@ pub async fn queue_depth(state: &AppState) -> db::jobs::QueueDepth {
 
 /// Starts `--fit-workers` workers that take jobs from the queue until the process ends.
 pub fn spawn_workers(state: &AppState) {
+    if state.config.fit_workers > 0
+        && let crate::db::Db::Postgres(pool) = &state.db
+    {
+        spawn_listener(pool.clone(), state.jobs_wake.clone());
+    }
     let instance = format!("{}-{:08x}", std::process::id(), rand::random::<u32>());
     for worker in 0..state.config.fit_workers {
         let state = state.clone();
         let holder = format!("{instance}-w{worker}");
         tokio::spawn(async move { work(state, holder).await });
+    }
+}
+
+/// Wakes this instance's workers when any instance queues a job (PostgreSQL's
+/// `LISTEN`/`NOTIFY`). The poll every second stays as the fallback: a notification sent while
+/// the listener reconnects is lost, and the poll finds that job.
+fn spawn_listener(pool: sqlx::PgPool, wake: std::sync::Arc<tokio::sync::Notify>) {
+    tokio::spawn(async move {
+        loop {
+            if let Err(err) = relay(&pool, &wake).await {
+                tracing::warn!(%err, "job notifications lost; listening again in 1 s (the queue is polled meanwhile)");
+            }
+            tokio::time::sleep(Duration::from_secs(1)).await;
+        }
+    });
+}
+
+/// Passes every job notification on to the workers, until the connection fails.
+async fn relay(pool: &sqlx::PgPool, wake: &tokio::sync::Notify) -> Result<(), sqlx::Error> {
+    let mut listener = sqlx::postgres::PgListener::connect_with(pool).await?;
+    listener.listen(db::jobs::JOBS_CHANNEL).await?;
+    loop {
+        listener.recv().await?;
+        wake.notify_waiters();
     }
 }
 
@@ -373,6 +406,7 @@ async fn run_one(state: &AppState, job: &Job, fit: QueuedFit, step: JobStep<'_>)
             trace_ids: fit.trace_ids.clone(),
             model: fit.model,
             options: fit.options.clone(),
+            window_s: fit.window_s.clone(),
         };
         // A fit that never ends would hold the job (its lease renewed) for ever.
         let limit = Duration::from_secs(state.config.request_timeout_s.max(1));

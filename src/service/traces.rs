@@ -362,6 +362,7 @@ pub async fn ingest(
                 rig,
                 tyre,
                 options: FitOptions::defaults(model),
+                windows: Vec::new(),
             };
             let fit_answer = |fit: &Fit| {
                 Answer::created(

@@ -70,6 +70,25 @@ fn parse_number(cell: &[u8], decimal_comma: bool) -> Result<f64, String> {
     }
 }
 
+/// Parses one ISO 8601 time cell: `2026-12-01T10:30:00.125Z`, with an offset (`+01:00`) or
+/// without one (read as UTC: only the differences between the samples are used), `T` or a
+/// space between date and time, to the nanosecond.
+fn parse_time(cell: &[u8]) -> Result<jiff::Timestamp, String> {
+    let text = std::str::from_utf8(cell).map_err(|_| "the cell is not UTF-8 text".to_owned())?;
+    if let Ok(at) = text.parse::<jiff::Timestamp>() {
+        return Ok(at);
+    }
+    text.parse::<jiff::civil::DateTime>()
+        .ok()
+        .and_then(|civil| civil.to_zoned(jiff::tz::TimeZone::UTC).ok())
+        .map(|zoned| zoned.timestamp())
+        .ok_or_else(|| {
+            format!(
+                "'{text}' is not an ISO 8601 time: write e.g. 2026-12-01T10:30:00.125Z (the column's header says iso8601)"
+            )
+        })
+}
+
 fn line_of(record: &ByteRecord) -> u64 {
     record.position().map_or(0, |p| p.line())
 }
@@ -133,6 +152,9 @@ pub fn parse(bytes: &[u8], kind: TraceKind) -> Result<(ParsedColumns, SampleLoca
     let mut lines = Vec::with_capacity(estimate);
     let time_factor = choice.headers[choice.time].unit.to_si;
     let signal_factor = choice.headers[choice.signal].unit.to_si;
+    let timestamps = choice.headers[choice.time].unit.timestamp;
+    // With ISO 8601 times: the first sample's, from which every time is counted.
+    let mut first_time: Option<jiff::Timestamp> = None;
     loop {
         match reader.read_byte_record(&mut record) {
             Ok(true) => {}
@@ -165,8 +187,17 @@ pub fn parse(bytes: &[u8], kind: TraceKind) -> Result<(ParsedColumns, SampleLoca
                 (choice.time, time_factor, &mut time_s),
                 (choice.signal, signal_factor, &mut signal),
             ] {
-                match parse_number(record[position].trim_ascii(), decimal_comma) {
-                    Ok(value) => out.push(value * factor),
+                let cell = record[position].trim_ascii();
+                let value = if timestamps && position == choice.time {
+                    parse_time(cell).map(|at| {
+                        let first = *first_time.get_or_insert(at);
+                        at.duration_since(first).as_secs_f64()
+                    })
+                } else {
+                    parse_number(cell, decimal_comma).map(|value| value * factor)
+                };
+                match value {
+                    Ok(value) => out.push(value),
                     Err(message) => issues.push(Issue::at(
                         line,
                         Some(position as u64 + 1),
@@ -307,5 +338,44 @@ mod tests {
         );
         assert_eq!(columns.ignored_columns, ["drum_temp_c"]);
         assert!((columns.signal[0] - 80.0 / 3.6).abs() < 1e-12);
+    }
+
+    #[test]
+    fn microseconds_nanoseconds_and_iso_times_parse_to_seconds() {
+        let us = parse_ok("t_us,angle_rad\n0,0.1\n1500,0.2\n", TraceKind::Pendulum);
+        assert!((us.time_s[1] - 1.5e-3).abs() < 1e-15);
+        assert_eq!(us.time_header.unit.symbol, "µs");
+        let ns = parse_ok(
+            "time [ns];angle [rad]\n0;0,1\n2500000;0,2\n",
+            TraceKind::Pendulum,
+        );
+        assert!((ns.time_s[1] - 2.5e-3).abs() < 1e-15);
+        let iso = parse_ok(
+            "time [ISO 8601],angle_rad\n2026-12-01T10:30:00.000125Z,0.1\n2026-12-01T11:30:00.000625+01:00,0.2\n2026-12-01 10:30:01.5,0.3\n",
+            TraceKind::Pendulum,
+        );
+        // Counted from the first sample, to the microsecond (an offset converted; none is UTC).
+        assert!(iso.time_s[0].abs() < f64::MIN_POSITIVE, "{:?}", iso.time_s);
+        assert!((iso.time_s[1] - 5e-4).abs() < 1e-12, "{:?}", iso.time_s);
+        assert!(
+            (iso.time_s[2] - 1.499_875).abs() < 1e-12,
+            "{:?}",
+            iso.time_s
+        );
+    }
+
+    #[test]
+    fn a_time_that_is_not_iso_8601_names_its_cell() {
+        let issues = parse_err(
+            "t_iso8601,angle_rad\n2026-12-01T10:30:00Z,0.1\n10:30:01,0.2\n",
+            TraceKind::Pendulum,
+        );
+        assert_eq!(issues.len(), 1, "{issues:?}");
+        assert_eq!(issues[0].line, Some(3));
+        assert_eq!(issues[0].column, Some(1));
+        assert!(
+            issues[0].message.contains("not an ISO 8601 time"),
+            "{issues:?}"
+        );
     }
 }

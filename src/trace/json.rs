@@ -111,6 +111,12 @@ pub fn columns(
             ),
         )]);
     }
+    if choice.headers[choice.time].unit.timestamp {
+        return Err(vec![Issue::field(
+            format!("columns.{time_name}"),
+            "ISO 8601 times are read from CSV files; in JSON give the time as numbers with a unit, e.g. t_s",
+        )]);
+    }
     let time_factor = choice.headers[choice.time].unit.to_si;
     let signal_factor = choice.headers[choice.signal].unit.to_si;
     time_s.iter_mut().for_each(|t| *t *= time_factor);

@@ -328,6 +328,19 @@ impl Trace {
         }
     }
 
+    /// The samples with `t0 ≤ t ≤ t1` (the trace's own seconds), as a trace of their own;
+    /// `None` when fewer than [`MIN_SAMPLES`] remain.
+    pub fn window(&self, t0: f64, t1: f64) -> Option<Self> {
+        let start = self.time_s.partition_point(|&t| t < t0);
+        let end = self.time_s.partition_point(|&t| t <= t1);
+        (end.saturating_sub(start) >= MIN_SAMPLES).then(|| Self {
+            kind: self.kind,
+            time_s: self.time_s[start..end].to_vec(),
+            signal: self.signal[start..end].to_vec(),
+            source: self.source.clone(),
+        })
+    }
+
     /// The kind of trace.
     pub fn kind(&self) -> TraceKind {
         self.kind

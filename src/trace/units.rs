@@ -42,6 +42,9 @@ pub struct Unit {
     pub quantity: Quantity,
     /// Multiply a value in this unit by this to get SI.
     pub to_si: f64,
+    /// The cells are ISO 8601 times (`2026-12-01T10:30:00.125Z`), not numbers: read as seconds
+    /// since the first sample's time.
+    pub timestamp: bool,
 }
 
 const fn unit(symbol: &'static str, quantity: Quantity, to_si: f64) -> Unit {
@@ -49,14 +52,30 @@ const fn unit(symbol: &'static str, quantity: Quantity, to_si: f64) -> Unit {
         symbol,
         quantity,
         to_si,
+        timestamp: false,
     }
 }
+
+/// A time column of ISO 8601 times.
+const ISO_8601: Unit = Unit {
+    symbol: "ISO 8601",
+    quantity: Quantity::Time,
+    to_si: 1.0,
+    timestamp: true,
+};
 
 /// Every accepted spelling (lower case) and the unit it means. Suffix forms use `_` for `/`.
 const SPELLINGS: &[(&str, Unit)] = &[
     ("s", unit("s", Quantity::Time, 1.0)),
     ("sec", unit("s", Quantity::Time, 1.0)),
     ("ms", unit("ms", Quantity::Time, 1e-3)),
+    // DAQs log microseconds and nanoseconds (a counter since the recording started).
+    ("us", unit("µs", Quantity::Time, 1e-6)),
+    ("\u{b5}s", unit("µs", Quantity::Time, 1e-6)),
+    ("\u{3bc}s", unit("µs", Quantity::Time, 1e-6)),
+    ("ns", unit("ns", Quantity::Time, 1e-9)),
+    ("iso8601", ISO_8601),
+    ("iso 8601", ISO_8601),
     ("rad", unit("rad", Quantity::Angle, 1.0)),
     ("deg", unit("deg", Quantity::Angle, PI / 180.0)),
     ("°", unit("deg", Quantity::Angle, PI / 180.0)),
@@ -85,7 +104,7 @@ const SPELLINGS: &[(&str, Unit)] = &[
 ];
 
 /// The units a header may use, for error messages.
-pub const ACCEPTED_UNITS: &str = "time s or ms; angle rad or deg; speed m/s, km/h or mph; \
+pub const ACCEPTED_UNITS: &str = "time s, ms, µs (us) or ns, or ISO 8601 times (iso8601, in CSV); angle rad or deg; speed m/s, km/h or mph; \
      drum angular speed rad/s or rpm; ignored extras °C, N, kN, kPa, V";
 
 /// A column header split into its name and unit.
@@ -171,6 +190,18 @@ mod tests {
         assert_eq!(quantity("t_s"), Some((Quantity::Time, "s")));
         assert_eq!(quantity("time [s]"), Some((Quantity::Time, "s")));
         assert_eq!(quantity("Time (ms)"), Some((Quantity::Time, "ms")));
+        assert_eq!(quantity("t_us"), Some((Quantity::Time, "µs")));
+        assert_eq!(quantity("time [µs]"), Some((Quantity::Time, "µs")));
+        assert_eq!(quantity("time [\u{3bc}s]"), Some((Quantity::Time, "µs")));
+        assert_eq!(quantity("t_ns"), Some((Quantity::Time, "ns")));
+        assert_eq!(
+            quantity("time [ISO 8601]"),
+            Some((Quantity::Time, "ISO 8601"))
+        );
+        assert_eq!(
+            quantity("timestamp_iso8601"),
+            Some((Quantity::Time, "ISO 8601"))
+        );
         assert_eq!(quantity("angle [deg]"), Some((Quantity::Angle, "deg")));
         assert_eq!(quantity("angle_rad"), Some((Quantity::Angle, "rad")));
         assert_eq!(quantity("speed_kmh"), Some((Quantity::Speed, "km/h")));

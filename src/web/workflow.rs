@@ -188,6 +188,8 @@ async fn fit_submit(
         trace_ids: ids,
         model: Some(model),
         options: Some(options),
+        // The form fits whole traces; a window is the API's (`window_s`).
+        window_s: None,
     };
     match service::fits::create(&state, request, &session.principal.name, None).await {
         Ok(fit) => Ok(Redirect::to(&format!("/fits/{}", fit.fit_id)).into_response()),

@@ -174,7 +174,7 @@ async fn a_request_its_client_abandons_leaves_no_stuck_key() {
 #[tokio::test]
 async fn first_start_writes_an_owner_only_token_and_refuses_open_binds_without_one() {
     let app = TestApp::spawn().await;
-    let file = rrlab::app::admin_token_file(&rrlab::config::Config::for_database(&app.database));
+    let file = app.admin_token_file.clone();
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
@@ -367,17 +367,13 @@ async fn session_cookies_can_be_secure_and_expired_sessions_are_purged() {
     assert!(!cookie_of(&response).contains("Secure"));
 
     let secure = TestApp::spawn_with(|c| c.secure_cookies = true).await;
-    let pool =
-        sqlx::sqlite::SqlitePool::connect(&format!("sqlite://{}", secure.database.display()))
-            .await
-            .expect("open");
-    sqlx::query(
-        "insert into session (session_hash, token_id, csrf, expires_at)
-         values ('stale', (select min(token_id) from token), 'x', '2020-01-01T00:00:00.000Z')",
-    )
-    .execute(&pool)
-    .await
-    .expect("stale session");
+    let records = secure.records().await;
+    records
+        .execute(
+            "insert into session (session_hash, token_id, csrf, expires_at)
+             values ('stale', (select min(token_id) from token), 'x', '2020-01-01T00:00:00.000Z')",
+        )
+        .await;
     let response = no_redirect()
         .post(secure.url("/signin"))
         .form(&[("token", secure.admin_token.as_str()), ("next", "/")])
@@ -390,12 +386,9 @@ async fn session_cookies_can_be_secure_and_expired_sessions_are_purged() {
         "{}",
         cookie_of(&response)
     );
-    let (stale, live): (i64, i64) = sqlx::query_as(
-        "select count(*) filter (where session_hash = 'stale'), count(*) from session",
-    )
-    .fetch_one(&pool)
-    .await
-    .expect("count");
+    let (stale, live) = records
+        .pair("select count(*) filter (where session_hash = 'stale'), count(*) from session")
+        .await;
     assert_eq!(
         (stale, live),
         (0, 1),

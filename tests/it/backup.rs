@@ -8,7 +8,7 @@ use sqlx::Row;
 async fn backup_of_a_running_server_restores_identically() {
     // A server of its own: the backup must hold exactly the traces stored before it.
     // A backup of the database file holds the bytes of traces when they are in it.
-    let app = TestApp::spawn_with(|config| {
+    let app = TestApp::spawn_sqlite_with(|config| {
         config.blob_store = rrlab::config::BlobLocation::Database;
     })
     .await;

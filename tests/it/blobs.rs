@@ -27,19 +27,48 @@ async fn open(database: &Path) -> sqlx::SqlitePool {
 }
 
 /// A server on a directory blob store of its own (`<temp>/blobs`), with settings changed by
-/// `adjust`; returns the folder (kept while the test runs), the store and the server.
+/// `adjust`, on a SQLite file (for tests that edit rows in SQLite's SQL); returns the folder
+/// (kept while the test runs), the store and the server.
 async fn on_directory(
+    adjust: impl FnOnce(&mut rrlab::config::Config) + Send + 'static,
+) -> (tempfile::TempDir, PathBuf, TestApp) {
+    on_directory_with(true, adjust).await
+}
+
+/// [`on_directory`] on the suite's records database (SQLite, or PostgreSQL with
+/// `RRLAB_TEST_DATABASE=postgres`), for tests whose SQL both engines read.
+async fn on_directory_any_database(
+    adjust: impl FnOnce(&mut rrlab::config::Config) + Send + 'static,
+) -> (tempfile::TempDir, PathBuf, TestApp) {
+    on_directory_with(false, adjust).await
+}
+
+async fn on_directory_with(
+    sqlite: bool,
     adjust: impl FnOnce(&mut rrlab::config::Config) + Send + 'static,
 ) -> (tempfile::TempDir, PathBuf, TestApp) {
     let dir = tempfile::tempdir().expect("dir");
     let store = dir.path().join("blobs");
     let location = store.clone();
-    let app = TestApp::spawn_with(move |config| {
+    let configure = move |config: &mut rrlab::config::Config| {
         config.blob_store = rrlab::db::blobs::BlobLocation::Directory(location);
         adjust(config);
-    })
-    .await;
+    };
+    let app = if sqlite {
+        TestApp::spawn_sqlite_with(configure).await
+    } else {
+        TestApp::spawn_with(configure).await
+    };
     (dir, store, app)
+}
+
+/// A time `seconds` ago as the records store it, quoted for SQL (a literal both engines read
+/// as a time).
+fn ago(seconds: i64) -> String {
+    format!(
+        "'{}'",
+        rrlab::timestamp::Timestamp::now().plus_seconds(-seconds)
+    )
 }
 
 /// Makes the rows of every blob a trace refers to three hours old, older than any grace time.
@@ -123,7 +152,7 @@ async fn a_directory_store_holds_the_bytes_and_the_database_only_their_index() {
 
 #[tokio::test]
 async fn the_same_content_uploaded_twice_is_stored_once_and_read_by_both() {
-    let app = TestApp::spawn().await;
+    let app = TestApp::spawn_sqlite_with(|_| {}).await;
     let seed = app.seed_register().await;
     let csv = pendulum_csv(3000);
     let mut ids = Vec::new();
@@ -159,54 +188,40 @@ fn age_file(path: &Path, age: Duration) {
 }
 
 /// Writes `bytes` into a directory store under their address, as an upload that failed
-/// before its record committed would leave them (with their row, `age` old, when `row`).
-async fn plant(store: &Path, database: &Path, bytes: &[u8], row: Option<&str>) -> PathBuf {
+/// before its record committed would leave them (with their row, `age_s` seconds old, when
+/// `row`).
+async fn plant(store: &Path, app: &TestApp, bytes: &[u8], row: Option<i64>) -> PathBuf {
     let path = blob_file(store, &sha256(bytes));
     std::fs::create_dir_all(path.parent().expect("parent")).expect("dirs");
     std::fs::write(&path, bytes).expect("plant");
-    if let Some(age) = row {
-        let pool = open(database).await;
-        sqlx::query(
-            "insert into blob (sha256, size, created_at)
-             values (?, ?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?))",
-        )
-        .bind(sha256(bytes))
-        .bind(bytes.len() as i64)
-        .bind(age)
-        .execute(&pool)
-        .await
-        .expect("plant a row");
-        pool.close().await;
+    if let Some(age_s) = row {
+        let records = app.records().await;
+        records
+            .execute_built(format!(
+                "insert into blob (sha256, size, created_at) values ('{}', {}, {})",
+                sha256(bytes),
+                bytes.len(),
+                ago(age_s)
+            ))
+            .await;
+        records.close().await;
     }
     path
 }
 
 #[tokio::test]
 async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
-    let (_dir, store, app) = on_directory(|config| {
+    let (_dir, store, app) = on_directory_any_database(|config| {
         config.request_timeout_s = 2;
         config.blob_grace_s = 60;
         config.sweep_interval_s = 1;
     })
     .await;
-    let database = app.database.clone();
-    let old_orphan = plant(
-        &store,
-        &database,
-        b"an upload that failed",
-        Some("-2 hours"),
-    )
-    .await;
-    let young_orphan = plant(
-        &store,
-        &database,
-        b"an upload still running",
-        Some("-1 seconds"),
-    )
-    .await;
+    let old_orphan = plant(&store, &app, b"an upload that failed", Some(7200)).await;
+    let young_orphan = plant(&store, &app, b"an upload still running", Some(1)).await;
     // An object with no row is not this database's (another deployment's, or put there by
     // hand): never removed.
-    let foreign = plant(&store, &database, b"not ours", None).await;
+    let foreign = plant(&store, &app, b"not ours", None).await;
     age_file(&foreign, Duration::from_secs(7200));
 
     let seed = app.seed_register().await;
@@ -219,8 +234,14 @@ async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
         .to_owned();
     let referenced = blob_file(&store, &raw_address);
     // A referenced blob is kept however old its row is.
-    let pool = open(&database).await;
-    age_referenced_rows(&pool).await;
+    let records = app.records().await;
+    records
+        .execute_built(format!(
+            "update blob set created_at = {}
+              where sha256 in (select raw_sha256 from trace union select samples_sha256 from trace)",
+            ago(3 * 3600)
+        ))
+        .await;
 
     wait_until(
         "the sweeper removes the old orphan",
@@ -228,11 +249,12 @@ async fn the_sweeper_removes_old_blobs_no_record_refers_to_and_nothing_else() {
         || async { (!old_orphan.exists()).then_some(()) },
     )
     .await;
-    let old_row: i64 = sqlx::query_scalar("select count(*) from blob where sha256 = ?")
-        .bind(sha256(b"an upload that failed"))
-        .fetch_one(&pool)
-        .await
-        .expect("count");
+    let old_row = records
+        .count_built(format!(
+            "select count(*) from blob where sha256 = '{}'",
+            sha256(b"an upload that failed")
+        ))
+        .await;
     assert_eq!(old_row, 0, "its row goes with it");
     // Two more sweeps, to be sure the others are kept and not merely not reached yet.
     tokio::time::sleep(Duration::from_millis(2500)).await;
@@ -342,7 +364,7 @@ async fn an_upload_waits_for_a_sweepers_claim_on_its_content() {
 
 #[tokio::test]
 async fn the_sweeper_of_the_database_store_keeps_referenced_rows() {
-    let app = TestApp::spawn_with(|config| {
+    let app = TestApp::spawn_sqlite_with(|config| {
         config.blob_store = rrlab::config::BlobLocation::Database;
         config.request_timeout_s = 2;
         config.blob_grace_s = 60;

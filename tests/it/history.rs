@@ -494,3 +494,237 @@ async fn a_deleted_trace_takes_its_fits_out_of_the_history() {
             .starts_with("application/problem+json")
     );
 }
+
+/// Asserts that two histories have the same summaries: the same runs, rigs and repeats, and
+/// means and errors equal to 1e-9 (sums kept and sums read may add in another order).
+fn same_summaries(kept: &Value, read: &Value, label: &str) {
+    assert_eq!(kept["total"], read["total"], "{label}: total");
+    let (a, b) = (
+        kept["summaries"].as_array().expect("summaries"),
+        read["summaries"].as_array().expect("summaries"),
+    );
+    assert_eq!(a.len(), b.len(), "{label}: {kept} vs {read}");
+    for (a, b) in a.iter().zip(b) {
+        for key in [
+            "method",
+            "external",
+            "coefficient",
+            "n_runs",
+            "rig_ids",
+            "duplicates_excluded",
+        ] {
+            assert_eq!(a[key], b[key], "{label}: {key}: {a} vs {b}");
+        }
+        for key in ["weighted_mean_n_per_kn", "internal_std_error_n_per_kn"] {
+            match (a[key].as_f64(), b[key].as_f64()) {
+                (Some(x), Some(y)) => assert!(
+                    (x - y).abs() <= 1e-9 * y.abs().max(1.0),
+                    "{label}: {key}: {x} vs {y}"
+                ),
+                (x, y) => assert_eq!(x, y, "{label}: {key}"),
+            }
+        }
+    }
+}
+
+/// The summary the server keeps up to date (an unfiltered history) agrees with the one
+/// computed from the fits (the same history filtered from 1970, which reads every fit), and so
+/// does the entry count, through a seeded random sequence of uploads on two rigs (some of the
+/// same file again), re-fits, deletions of fits and of traces, and external results.
+#[tokio::test]
+async fn the_maintained_summary_agrees_with_the_one_read_from_the_fits() {
+    use rand::{Rng, SeedableRng};
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("mnt-").await;
+    let (status, body) = app
+        .post_json(
+            "/api/v1/rigs",
+            &json!({"rig_id": "mnt-P2", "kind": "pendulum", "mass_kg": 8000.0, "cg_offset_m": 0.25,
+                    "inertia_cm_kg_m2": 800.0, "rolling_radius_m": 0.52, "test_tyres": 2}),
+        )
+        .await;
+    assert_eq!(status, 201, "{body}");
+    let files: Vec<String> = (0..4)
+        .map(|k| {
+            let sim = simulate(&PendulumSimConfig::reference(40 + k)).expect("sim");
+            rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad)
+        })
+        .collect();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let (mut traces, mut fits) = (Vec::<i64>::new(), Vec::<i64>::new());
+    let compare = |label: String| {
+        let app = &app;
+        let tyre = seed.tyre.clone();
+        async move {
+            for filter in ["", "&rig_id=mnt-P2", "&model=pendulum"] {
+                let (_, kept) = app
+                    .get_json(&format!("/api/v1/tyres/{tyre}/history?limit=1{filter}"))
+                    .await;
+                let (_, read) = app
+                    .get_json(&format!(
+                        "/api/v1/tyres/{tyre}/history?limit=1&from=1970-01-01{filter}"
+                    ))
+                    .await;
+                assert_eq!(kept["total"], read["total"], "{label} {filter}: total");
+                same_summaries(&kept, &read, &format!("{label} {filter}"));
+            }
+        }
+    };
+    for step in 0..24 {
+        let action = if traces.is_empty() {
+            0
+        } else {
+            rng.random_range(0..6)
+        };
+        let label = format!("step {step}, action {action}");
+        match action {
+            // An upload (its default fit with it), on either rig, of one of four files.
+            0 | 1 => {
+                let rig = if rng.random_bool(0.5) {
+                    "mnt-P1"
+                } else {
+                    "mnt-P2"
+                };
+                let file = &files[rng.random_range(0..files.len())];
+                let (status, _, body) = app
+                    .upload_csv(
+                        &format!(
+                            "kind=pendulum&tyre_id={}&rig_id={rig}&contact_patch_m=0.22",
+                            seed.tyre
+                        ),
+                        file.clone(),
+                    )
+                    .await;
+                assert_eq!(status, 201, "{body}");
+                traces.push(body["trace"]["trace_id"].as_i64().expect("id"));
+                if let Some(fit) = body["fit"]["fit_id"].as_i64() {
+                    fits.push(fit);
+                }
+            }
+            // A re-fit with other options: a newer fit of the same run set.
+            2 => {
+                let trace = traces[rng.random_range(0..traces.len())];
+                let sigma = 1e-5 * f64::from(rng.random_range(1..50_u32));
+                let (status, body) = app
+                    .post_json(
+                        "/api/v1/fits",
+                        &json!({"trace_ids": [trace], "options": {"noise_sigma_rad": sigma}}),
+                    )
+                    .await;
+                if status == 201 {
+                    fits.push(body["fit_id"].as_i64().expect("id"));
+                }
+            }
+            // A fit deleted.
+            3 if !fits.is_empty() => {
+                let fit = fits.swap_remove(rng.random_range(0..fits.len()));
+                let status = app
+                    .client
+                    .delete(app.url(&format!("/api/v1/fits/{fit}")))
+                    .send()
+                    .await
+                    .expect("delete")
+                    .status();
+                assert!(status.is_success() || status == 404, "{status}");
+            }
+            // A trace deleted (its fits leave the history).
+            4 => {
+                let trace = traces.swap_remove(rng.random_range(0..traces.len()));
+                let status = app
+                    .client
+                    .delete(app.url(&format!("/api/v1/traces/{trace}")))
+                    .send()
+                    .await
+                    .expect("delete")
+                    .status();
+                assert!(status.is_success(), "{status}");
+            }
+            // An external result.
+            _ => {
+                let cr = 4.0 + rng.random::<f64>();
+                external(
+                    &app,
+                    &seed.tyre,
+                    cr,
+                    0.05 + 0.1 * rng.random::<f64>(),
+                    "2026-02-01",
+                    850.0,
+                )
+                .await;
+            }
+        }
+        compare(label).await;
+    }
+}
+
+/// A summary rebuilt from what is stored (`rrlab::db::summary::rebuild`, the statements that
+/// filled it when the schema was added) equals the one kept up to date through uploads on two
+/// rigs, a repeat, a re-fit and deletions.
+#[tokio::test]
+async fn a_rebuilt_summary_equals_the_one_kept_up_to_date() {
+    let app = TestApp::spawn().await;
+    let seed = app.seed_register_as("rb-").await;
+    let (status, _) = app
+        .post_json(
+            "/api/v1/rigs",
+            &json!({"rig_id": "rb-P2", "kind": "pendulum", "mass_kg": 8000.0, "cg_offset_m": 0.25,
+                    "inertia_cm_kg_m2": 800.0, "rolling_radius_m": 0.52, "test_tyres": 2}),
+        )
+        .await;
+    assert_eq!(status, 201);
+    let mut traces = Vec::new();
+    for (k, rig) in [(60, "rb-P1"), (61, "rb-P2"), (60, "rb-P2"), (62, "rb-P1")] {
+        let sim = simulate(&PendulumSimConfig::reference(k)).expect("sim");
+        let (status, _, body) = app
+            .upload_csv(
+                &format!(
+                    "kind=pendulum&tyre_id={}&rig_id={rig}&contact_patch_m=0.22",
+                    seed.tyre
+                ),
+                rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad),
+            )
+            .await;
+        assert_eq!(status, 201, "{body}");
+        traces.push(body["trace"]["trace_id"].as_i64().expect("id"));
+    }
+    let (status, refit) = app
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": [traces[1]], "options": {"noise_sigma_rad": 3e-5}}),
+        )
+        .await;
+    assert_eq!(status, 201, "{refit}");
+    let status = app
+        .client
+        .delete(app.url(&format!("/api/v1/traces/{}", traces[3])))
+        .send()
+        .await
+        .expect("delete")
+        .status();
+    assert!(status.is_success());
+    external(&app, &seed.tyre, 5.1, 0.08, "2026-02-01", 850.0).await;
+    let paths: Vec<String> = ["", "&rig_id=rb-P2", "&model=pendulum"]
+        .iter()
+        .map(|filter| format!("/api/v1/tyres/{}/history?limit=1{filter}", seed.tyre))
+        .collect();
+    let mut kept = Vec::new();
+    for path in &paths {
+        kept.push(app.get_json(path).await.1);
+    }
+    let db = match app.records().await {
+        crate::harness::Records::Sqlite(pool) => rrlab::db::Db::Sqlite(pool),
+        crate::harness::Records::Postgres(pool) => rrlab::db::Db::Postgres(pool),
+    };
+    rrlab::db::summary::rebuild(&db).await.expect("rebuilt");
+    for (path, kept) in paths.iter().zip(&kept) {
+        let rebuilt = app.get_json(path).await.1;
+        same_summaries(&rebuilt, kept, path);
+        assert!(
+            !rebuilt["summaries"]
+                .as_array()
+                .expect("summaries")
+                .is_empty(),
+            "{path}: something to compare"
+        );
+    }
+}

@@ -296,13 +296,11 @@ async fn a_retried_job_request_with_its_key_is_queued_once() {
         "the same job"
     );
     assert_eq!(answers[0].0, answers[1].0, "the same Location");
-    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", app.database.display()))
+    let jobs = app
+        .records()
         .await
-        .expect("open");
-    let jobs: i64 = sqlx::query_scalar("select count(*) from fit_job")
-        .fetch_one(&pool)
-        .await
-        .expect("count");
+        .count("select count(*) from fit_job")
+        .await;
     assert_eq!(jobs, 1, "queued once");
     // With no workers on this instance the job waits, queued, for another instance's.
     let (_, job) = app

@@ -53,9 +53,10 @@ async fn the_tyre_rebuild_keeps_rows_and_references() {
     // The server's own start brings it up to date.
     let config = rrlab::config::Config::for_database(&path);
     let db = rrlab::db::open(&config).await.expect("migrated");
+    let pool = db.as_sqlite().expect("a SQLite file").clone();
     let row =
         sqlx::query("select designation, class, load_index, created_by, created_at from tyre")
-            .fetch_one(&db)
+            .fetch_one(&pool)
             .await
             .expect("the tyre is still there");
     assert_eq!(row.get::<String, _>("designation"), "315/80R22.5");
@@ -64,24 +65,24 @@ async fn the_tyre_rebuild_keeps_rows_and_references() {
     assert_eq!(row.get::<String, _>("created_by"), "lab");
     assert!(row.get::<String, _>("created_at").starts_with("20"));
     let results: i64 = sqlx::query_scalar("select count(*) from result join tyre using (tyre_id)")
-        .fetch_one(&db)
+        .fetch_one(&pool)
         .await
         .expect("count");
     assert_eq!(results, 1, "the result still refers to its tyre");
     let problems = sqlx::query("pragma foreign_key_check")
-        .fetch_all(&db)
+        .fetch_all(&pool)
         .await
         .expect("check");
     assert!(problems.is_empty(), "no dangling reference");
     sqlx::query("insert into tyre (tyre_id, class) values ('BIKE', 'other')")
-        .execute(&db)
+        .execute(&pool)
         .await
         .expect("class other is accepted");
     let orphan = sqlx::query(
         "insert into result (tyre_id, method, cr, cr_se, source_system, measured_at)
          values ('NO-SUCH-TYRE', 'other', 0.005, 0.0001, 'x', '2026-12-01T00:00:00.000Z')",
     )
-    .execute(&db)
+    .execute(&pool)
     .await;
     assert!(orphan.is_err(), "foreign keys are enforced again");
     db.close().await;
@@ -145,8 +146,9 @@ async fn fits_stored_before_the_content_key_get_it_from_their_traces() {
 
     let config = rrlab::config::Config::for_database(&path);
     let db = rrlab::db::open(&config).await.expect("migrated");
+    let pool = db.as_sqlite().expect("a SQLite file").clone();
     let keys: Vec<String> = sqlx::query_scalar("select content_key from fit order by fit_id")
-        .fetch_all(&db)
+        .fetch_all(&pool)
         .await
         .expect("keys");
     assert_eq!(

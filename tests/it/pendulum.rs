@@ -263,14 +263,7 @@ async fn demo_start_seeds_fitted_runs_once() {
     let (_, traces) = app.get_json("/api/v1/traces?tyre_id=DEMO-ECO-001").await;
     assert_eq!(traces["items"].as_array().map(Vec::len), Some(3));
     // Each demo upload got its default fit; the ECO tyre's negative transient is recovered.
-    let fit: i64 = sqlx::query_scalar("select count(*) from fit")
-        .fetch_one(
-            &sqlx::SqlitePool::connect(&format!("sqlite://{}", app.database.display()))
-                .await
-                .expect("db"),
-        )
-        .await
-        .expect("count");
+    let fit = app.records().await.count("select count(*) from fit").await;
     assert_eq!(
         fit,
         9 + 4 + 1,
@@ -376,4 +369,118 @@ async fn the_fit_list_filters_and_pages() {
     let (status, problem) = app.get_json("/api/v1/fits?model=pendulumm").await;
     assert_eq!(status, 422);
     assert_eq!(problem["errors"][0]["field"], "model");
+}
+
+/// `window_s` cuts a trace to `[t0, t1]`: the fit of a window equals the fit of an upload of
+/// just those rows, the window is stored with the fit's options and its figure is drawn from
+/// the cut trace, and a window that is no window, names another trace, misses the trace or
+/// keeps too few samples is refused naming its field.
+#[tokio::test]
+async fn a_fit_of_a_window_is_the_fit_of_those_samples_alone() {
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("win-").await;
+    let sim = simulate(&PendulumSimConfig::reference(9)).expect("sim");
+    let query = format!("{}&contact_patch_m=0.22", seed.pendulum_query());
+    let whole = rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad);
+    let (status, _, body) = app.upload_csv(&query, whole).await;
+    assert_eq!(status, 201, "{body}");
+    let trace_id = body["trace"]["trace_id"].as_i64().expect("id");
+    let end = *sim.t_s.last().expect("samples");
+    let (t0, t1) = (0.2 * end, 0.9 * end);
+    let (time, angle): (Vec<f64>, Vec<f64>) = sim
+        .t_s
+        .iter()
+        .zip(&sim.angle_rad)
+        .filter(|(t, _)| (t0..=t1).contains(*t))
+        .map(|(t, a)| (*t, *a))
+        .unzip();
+    let (status, _, body) = app
+        .upload_csv(
+            &query,
+            rrlab::sim::to_csv("t_s", "angle_rad", &time, &angle),
+        )
+        .await;
+    assert_eq!(status, 201, "{body}");
+    let cut_id = body["trace"]["trace_id"].as_i64().expect("id");
+
+    let options = json!({"noise_sigma_rad": 2e-5});
+    let (status, windowed) = app
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": [trace_id], "window_s": [t0, t1], "options": options}),
+        )
+        .await;
+    assert_eq!(status, 201, "{windowed}");
+    assert_eq!(
+        windowed["options"]["window_s"],
+        json!({trace_id.to_string(): [t0, t1]})
+    );
+    let (status, alone) = app
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": [cut_id], "options": options}),
+        )
+        .await;
+    assert_eq!(status, 201, "{alone}");
+    let cr1 = |fit: &Value| {
+        fit["report"]["parameters"]
+            .as_array()
+            .and_then(|all| all.iter().find(|p| p["name"] == "cr1"))
+            .and_then(|p| p["value"].as_f64())
+            .unwrap_or_else(|| panic!("a cr1 in {fit}"))
+    };
+    assert!(
+        (cr1(&windowed) - cr1(&alone)).abs() <= 1e-12 * cr1(&alone).abs(),
+        "{} against {}",
+        cr1(&windowed),
+        cr1(&alone)
+    );
+    // The per-trace form, for the same window.
+    let (status, by_id) = app
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": [trace_id], "window_s": {trace_id.to_string(): [t0, t1]},
+                    "options": options}),
+        )
+        .await;
+    assert_eq!(status, 201, "{by_id}");
+    assert!((cr1(&by_id) - cr1(&windowed)).abs() <= 1e-12 * cr1(&alone).abs());
+    // The figure is drawn from the samples the fit used.
+    let svg = |fit_id: &Value| {
+        let url = app.url(&format!("/api/v1/fits/{fit_id}/plots/trace.svg"));
+        let client = app.client.clone();
+        async move {
+            let answer = client.get(url).send().await.expect("figure");
+            assert_eq!(answer.status(), 200);
+            answer.text().await.expect("svg")
+        }
+    };
+    assert_eq!(
+        svg(&windowed["fit_id"]).await,
+        svg(&alone["fit_id"]).await,
+        "the windowed fit's trace figure is the cut trace's"
+    );
+
+    for (window, field) in [
+        (json!([t1, t0]), "window_s".to_owned()),
+        (json!({"999999": [t0, t1]}), "window_s.999999".to_owned()),
+        (json!([end + 10.0, end + 20.0]), "window_s".to_owned()),
+        (
+            json!({trace_id.to_string(): [t0, t0 + 1e-4]}),
+            format!("window_s.{trace_id}"),
+        ),
+    ] {
+        let (status, problem) = app
+            .post_json(
+                "/api/v1/fits",
+                &json!({"trace_ids": [trace_id], "window_s": window, "options": options}),
+            )
+            .await;
+        assert_eq!(status, 422, "{window}: {problem}");
+        let fields: Vec<&str> = problem["errors"]
+            .as_array()
+            .map(|all| all.iter().filter_map(|e| e["field"].as_str()).collect())
+            .unwrap_or_default();
+        assert_eq!(fields, [field.as_str()], "{window}: {problem}");
+    }
 }

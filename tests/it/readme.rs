@@ -130,6 +130,10 @@ async fn readme_curl_examples_work_verbatim() {
         "readiness answered and /metrics counted it"
     );
     assert!(
+        all.contains("\"window_s\":{\"1\":[0.0,15.0]}"),
+        "the windowed re-fit stored its window"
+    );
+    assert!(
         all.contains("\"model\":\"drum_coastdown\"") && all.contains("\"next_after\""),
         "the fit list answered"
     );

@@ -402,7 +402,7 @@ async fn pathological_bodies_get_clear_answers() {
 #[tokio::test]
 async fn a_full_database_answers_507_and_keeps_every_trace_whole() {
     // The bytes of traces fill the database only when they are kept in it.
-    let app = TestApp::spawn_with(|config| {
+    let app = TestApp::spawn_sqlite_with(|config| {
         config.max_database_mb = Some(2);
         config.blob_store = rrlab::config::BlobLocation::Database;
     })
@@ -461,4 +461,59 @@ async fn a_full_database_answers_507_and_keeps_every_trace_whole() {
     assert_eq!(status, 200, "reads still work: {listed}");
     let (status, _) = app.get_json("/api/v1/health").await;
     assert_eq!(status, 200);
+}
+
+/// One simulated pendulum run written with its time in seconds, in microseconds since the DAQ
+/// started, and as ISO 8601 times: the three uploads store the same samples (to rounding) and
+/// their default fits give the same coefficients.
+#[tokio::test]
+async fn time_in_microseconds_or_iso_8601_gives_the_fit_of_seconds() {
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("units-").await;
+    let sim =
+        rrlab::sim::pendulum::simulate(&rrlab::sim::pendulum::PendulumSimConfig::reference(5))
+            .expect("sim");
+    let start = jiff::Timestamp::from_second(1_796_000_000).expect("a time");
+    let mut seconds = String::from("t_s,angle_rad\n");
+    let mut micros = String::from("time [µs],angle_rad\n");
+    let mut iso = String::from("time [ISO 8601],angle_rad\n");
+    for (t, angle) in sim.t_s.iter().zip(&sim.angle_rad) {
+        // The DAQ's clock ticks in microseconds: every form carries the same instants.
+        let us = (t * 1e6).round() as i64;
+        seconds.push_str(&format!("{},{angle}\n", us as f64 / 1e6));
+        micros.push_str(&format!("{us},{angle}\n"));
+        let at = start
+            .checked_add(jiff::SignedDuration::from_micros(us))
+            .expect("a time");
+        iso.push_str(&format!("{at},{angle}\n"));
+    }
+    let mut cr1 = Vec::new();
+    for (label, csv) in [("seconds", seconds), ("µs", micros), ("ISO 8601", iso)] {
+        let (status, _, body) = app.upload_csv(&pendulum_query(&seed), csv).await;
+        assert_eq!(status, 201, "{label}: {body}");
+        let trace = &body["trace"];
+        assert_eq!(trace["sample_count"], sim.t_s.len(), "{label}");
+        let fit = &body["fit"];
+        let steady = fit["report"]["parameters"]
+            .as_array()
+            .and_then(|all| all.iter().find(|p| p["name"] == "cr1"))
+            .and_then(|p| p["value"].as_f64())
+            .unwrap_or_else(|| panic!("{label}: a cr1 in {fit}"));
+        cr1.push((
+            label,
+            steady,
+            trace["duration_s"].as_f64().unwrap_or_default(),
+        ));
+    }
+    let (_, reference, duration) = cr1[0];
+    for (label, value, span) in &cr1[1..] {
+        assert!(
+            (value - reference).abs() <= 1e-9 * reference.abs(),
+            "{label}: cr1 {value} against {reference} from seconds"
+        );
+        assert!(
+            (span - duration).abs() < 1e-9,
+            "{label}: duration {span} against {duration}"
+        );
+    }
 }

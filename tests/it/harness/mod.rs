@@ -70,9 +70,9 @@ pub fn client_with_token(token: &str) -> reqwest::Client {
         .expect("client")
 }
 
-/// Reads the first-start admin token the server wrote beside `database`.
-fn read_admin_token(database: &std::path::Path) -> String {
-    let file = rrlab::app::admin_token_file(&Config::for_database(database));
+/// Reads the first-start admin token the server of `config` wrote.
+fn read_admin_token(config: &Config) -> String {
+    let file = rrlab::app::admin_token_file(config);
     let token = std::fs::read_to_string(&file)
         .unwrap_or_else(|e| panic!("no admin token file at {}: {e}", file.display()))
         .trim()
@@ -100,8 +100,11 @@ pub struct TestApp {
     pub client: reqwest::Client,
     /// The first-start admin token (read from its file, as an operator would).
     pub admin_token: String,
-    /// The SQLite file the server uses.
+    /// The records database the server uses: a SQLite file, or (with
+    /// `RRLAB_TEST_DATABASE=postgres`) a PostgreSQL URL.
     pub database: PathBuf,
+    /// Where the server wrote its first-start admin token.
+    pub admin_token_file: PathBuf,
     owned: Option<Owned>,
 }
 
@@ -134,6 +137,18 @@ impl TestApp {
     /// Starts a server with settings changed by `adjust`, on a fresh database.
     pub async fn spawn_with(adjust: impl FnOnce(&mut Config)) -> Self {
         let dir = tempfile::tempdir().expect("temp dir");
+        let database = match database_under_test("app").await {
+            Some(url) => PathBuf::from(url),
+            None => dir.path().join("rrlab-test.sqlite"),
+        };
+        Self::spawn_in(dir, database, adjust).await
+    }
+
+    /// Starts a server on a fresh SQLite file whatever the suite runs on: for the tests about
+    /// SQLite's own file (its backup, its size limit, rows edited behind the server's back in
+    /// SQLite's SQL).
+    pub async fn spawn_sqlite_with(adjust: impl FnOnce(&mut Config)) -> Self {
+        let dir = tempfile::tempdir().expect("temp dir");
         let database = dir.path().join("rrlab-test.sqlite");
         Self::spawn_in(dir, database, adjust).await
     }
@@ -151,9 +166,10 @@ impl TestApp {
         adjust: impl FnOnce(&mut Config),
     ) -> Self {
         let mut config = Config::for_database(&database);
+        configure_database(&mut config);
         // By the database's folder: a server started again on the same database finds the
         // blobs of the one before.
-        let folder = database.parent().unwrap_or(dir.path()).to_owned();
+        let folder = database_folder(&database).unwrap_or_else(|| dir.path().to_owned());
         if let Some(store) = blob_store_under_test(&folder) {
             config.blob_store = store;
         }
@@ -163,7 +179,8 @@ impl TestApp {
         let (db, _) = rrlab::app::prepare(&config)
             .await
             .expect("prepare the server");
-        let admin_token = read_admin_token(&database);
+        let admin_token = read_admin_token(&config);
+        let admin_token_file = rrlab::app::admin_token_file(&config);
         let listener = tokio::net::TcpListener::bind(SocketAddr::from(([127, 0, 0, 1], 0)))
             .await
             .expect("bind");
@@ -177,6 +194,7 @@ impl TestApp {
             client: client_with_token(&admin_token),
             admin_token,
             database,
+            admin_token_file,
             owned: Some(Owned {
                 stop: Some(stop),
                 server: Some(server),
@@ -327,9 +345,7 @@ impl TestApp {
             self.owned.is_some(),
             "row counts need a database of the test's own (TestApp::spawn)"
         );
-        let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", self.database.display()))
-            .await
-            .expect("open test database");
+        let records = self.records().await;
         let mut counts = [0; 3];
         // Traces, and traces whose raw bytes and whose samples the blob table holds.
         let queries = [
@@ -338,13 +354,15 @@ impl TestApp {
             "select count(*) from trace t join blob b on b.sha256 = t.samples_sha256",
         ];
         for (i, query) in queries.iter().enumerate() {
-            counts[i] = sqlx::query_scalar(*query)
-                .fetch_one(&pool)
-                .await
-                .expect("count");
+            counts[i] = records.count(query).await;
         }
-        pool.close().await;
+        records.close().await;
         counts
+    }
+
+    /// A connection pool on this server's records database, whichever engine it is.
+    pub async fn records(&self) -> Records {
+        Records::open(&self.database).await
     }
 
     /// Stops the server of this test and waits for it to finish (a shared server keeps
@@ -367,6 +385,7 @@ struct SharedInfo {
     base: String,
     admin_token: String,
     database: PathBuf,
+    admin_token_file: PathBuf,
 }
 
 /// One server for all the tests of a module: `static SERVER: SharedServer = SharedServer::new();`
@@ -397,6 +416,7 @@ impl SharedServer {
             client: client_with_token(&info.admin_token),
             admin_token: info.admin_token.clone(),
             database: info.database.clone(),
+            admin_token_file: info.admin_token_file.clone(),
             owned: None,
         };
         app.wait_healthy().await;
@@ -421,8 +441,12 @@ fn start_shared() -> SharedInfo {
         assert_eq!(registered, 0, "atexit");
     });
     let dir = tempfile::tempdir().expect("temp dir");
-    let database = dir.path().join("rrlab-shared.sqlite");
+    let database = match database_under_test_blocking("shared") {
+        Some(url) => PathBuf::from(url),
+        None => dir.path().join("rrlab-shared.sqlite"),
+    };
     let mut config = Config::for_database(&database);
+    configure_database(&mut config);
     if let Some(store) = blob_store_under_test(dir.path()) {
         config.blob_store = store;
     }
@@ -432,6 +456,7 @@ fn start_shared() -> SharedInfo {
         .set_nonblocking(true)
         .expect("non-blocking listener");
     let base = format!("http://{}", listener.local_addr().expect("addr"));
+    let config_for_token = config.clone();
     let (ready, prepared) = std::sync::mpsc::channel::<Result<(), String>>();
     std::thread::Builder::new()
         .name("shared rrlab server".into())
@@ -464,12 +489,13 @@ fn start_shared() -> SharedInfo {
         Ok(Err(err)) => panic!("the shared server could not open its database: {err}"),
         Err(_) => panic!("the shared server did not open its database within {START_TIMEOUT:?}"),
     }
-    let admin_token = read_admin_token(&database);
+    let admin_token = read_admin_token(&config_for_token);
     SHARED_DIRS.lock().expect("shared dirs").push(dir);
     SharedInfo {
         base,
         admin_token,
         database,
+        admin_token_file: rrlab::app::admin_token_file(&config_for_token),
     }
 }
 
@@ -512,5 +538,173 @@ pub fn blob_store_under_test(dir: &std::path::Path) -> Option<rrlab::config::Blo
             })
         }
         Some(other) => panic!("{BLOB_STORE_VAR}={other}: give database, directory or s3"),
+    }
+}
+
+/// The variable that runs the suite on another records database: `sqlite` (the default: a
+/// file in each test's temporary folder) or `postgres` (a fresh database for each server on
+/// the server of `RRLAB_TEST_POSTGRES_URL`, see [`postgres`]).
+pub const DATABASE_VAR: &str = "RRLAB_TEST_DATABASE";
+
+/// Whether the suite runs on PostgreSQL ([`DATABASE_VAR`]).
+pub fn on_postgres() -> bool {
+    match std::env::var(DATABASE_VAR).ok().as_deref() {
+        None | Some("" | "sqlite") => false,
+        Some("postgres") => true,
+        Some(other) => panic!("{DATABASE_VAR}={other}: give sqlite or postgres"),
+    }
+}
+
+/// A fresh PostgreSQL database's URL when the suite runs on PostgreSQL, else `None`.
+pub async fn database_under_test(hint: &str) -> Option<String> {
+    if !on_postgres() {
+        return None;
+    }
+    let url = postgres::fresh_database(hint).await;
+    assert!(
+        url.is_some(),
+        "{DATABASE_VAR}=postgres needs {} (see README)",
+        postgres::URL_VAR
+    );
+    url
+}
+
+/// [`database_under_test`] from outside a runtime (the shared server's start).
+fn database_under_test_blocking(hint: &str) -> Option<String> {
+    if !on_postgres() {
+        return None;
+    }
+    let hint = hint.to_owned();
+    std::thread::spawn(move || {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .expect("runtime")
+            .block_on(database_under_test(&hint))
+    })
+    .join()
+    .expect("create the test database")
+}
+
+/// For a PostgreSQL database, where its server keeps its files: a folder named by the
+/// database, so that a server started again on it finds its admin token and blobs.
+fn database_folder(database: &std::path::Path) -> Option<PathBuf> {
+    let text = database.to_str()?;
+    if !text.starts_with("postgres://") {
+        return database.parent().map(std::path::Path::to_owned);
+    }
+    let name = text.rsplit('/').next().unwrap_or("db");
+    let folder = std::env::temp_dir().join("rrlab-test-postgres").join(name);
+    std::fs::create_dir_all(&folder).expect("test folder");
+    Some(folder)
+}
+
+/// Settings a test server needs for its database: with PostgreSQL, the admin token goes in the
+/// database's folder (beside a SQLite file it goes by default).
+pub fn configure_database(config: &mut Config) {
+    if config.postgres_url().is_some() {
+        let folder = database_folder(&config.database).expect("a folder");
+        config.admin_token_file = Some(folder.join("admin-token"));
+    }
+}
+
+/// A pool on a test server's records database, for the counts and edits a test makes behind
+/// the server's back, in SQL both engines read.
+pub enum Records {
+    /// A SQLite file.
+    Sqlite(sqlx::SqlitePool),
+    /// A PostgreSQL database.
+    Postgres(sqlx::PgPool),
+}
+
+impl Records {
+    /// Opens the database at `database` (a file, or a PostgreSQL URL).
+    pub async fn open(database: &std::path::Path) -> Self {
+        match database.to_str() {
+            Some(url) if url.starts_with("postgres://") => {
+                Self::Postgres(postgres::connect(url).await)
+            }
+            _ => Self::Sqlite(
+                sqlx::SqlitePool::connect(&format!("sqlite://{}", database.display()))
+                    .await
+                    .expect("open test database"),
+            ),
+        }
+    }
+
+    /// The one integer `sql` selects.
+    pub async fn count(&self, sql: &'static str) -> i64 {
+        match self {
+            Self::Sqlite(pool) => sqlx::query_scalar(sql).fetch_one(pool).await,
+            Self::Postgres(pool) => sqlx::query_scalar(sql).fetch_one(pool).await,
+        }
+        .unwrap_or_else(|e| panic!("{sql}: {e}"))
+    }
+
+    /// The two integers `sql` selects.
+    pub async fn pair(&self, sql: &'static str) -> (i64, i64) {
+        match self {
+            Self::Sqlite(pool) => sqlx::query_as(sql).fetch_one(pool).await,
+            Self::Postgres(pool) => sqlx::query_as(sql).fetch_one(pool).await,
+        }
+        .unwrap_or_else(|e| panic!("{sql}: {e}"))
+    }
+
+    /// [`Records::count`] of a statement built by the test (its values written in, as
+    /// literals both engines read: hex addresses, numbers, times as quoted text).
+    pub async fn count_built(&self, sql: String) -> i64 {
+        let shown = sql.clone();
+        match self {
+            Self::Sqlite(pool) => {
+                sqlx::query_scalar(sqlx::AssertSqlSafe(sql))
+                    .fetch_one(pool)
+                    .await
+            }
+            Self::Postgres(pool) => {
+                sqlx::query_scalar(sqlx::AssertSqlSafe(sql))
+                    .fetch_one(pool)
+                    .await
+            }
+        }
+        .unwrap_or_else(|e| panic!("{shown}: {e}"))
+    }
+
+    /// [`Records::execute`] of a statement built by the test (see [`Records::count_built`]).
+    pub async fn execute_built(&self, sql: String) -> u64 {
+        let shown = sql.clone();
+        match self {
+            Self::Sqlite(pool) => sqlx::query(sqlx::AssertSqlSafe(sql))
+                .execute(pool)
+                .await
+                .map(|r| r.rows_affected()),
+            Self::Postgres(pool) => sqlx::query(sqlx::AssertSqlSafe(sql))
+                .execute(pool)
+                .await
+                .map(|r| r.rows_affected()),
+        }
+        .unwrap_or_else(|e| panic!("{shown}: {e}"))
+    }
+
+    /// Runs `sql`; returns the rows it changed.
+    pub async fn execute(&self, sql: &'static str) -> u64 {
+        match self {
+            Self::Sqlite(pool) => sqlx::query(sql)
+                .execute(pool)
+                .await
+                .map(|r| r.rows_affected()),
+            Self::Postgres(pool) => sqlx::query(sql)
+                .execute(pool)
+                .await
+                .map(|r| r.rows_affected()),
+        }
+        .unwrap_or_else(|e| panic!("{sql}: {e}"))
+    }
+
+    /// Closes the pool.
+    pub async fn close(self) {
+        match self {
+            Self::Sqlite(pool) => pool.close().await,
+            Self::Postgres(pool) => pool.close().await,
+        }
     }
 }

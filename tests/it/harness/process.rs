@@ -53,11 +53,88 @@ pub async fn start_with_env(
     log_filter: &str,
     env: &[(&str, &str)],
 ) -> ServerProcess {
+    let token_file = rrlab::app::admin_token_file(&rrlab::config::Config::for_database(database));
+    let mut all: Vec<String> = args.iter().map(|a| (*a).to_owned()).collect();
+    all.extend(suite_blob_store(database, args));
+    spawn(
+        binary,
+        database.as_os_str(),
+        &server_log(database),
+        &token_file,
+        &all,
+        log_filter,
+        env,
+    )
+    .await
+}
+
+/// One of several instances on a shared database (a PostgreSQL URL): its log goes to
+/// `folder/<name>.log`, and the instances share the admin token file `folder/admin-token`
+/// (the first to start on the empty database writes it).
+pub async fn start_instance(
+    binary: &str,
+    database: &str,
+    folder: &std::path::Path,
+    name: &str,
+    args: &[&str],
+    env: &[(&str, &str)],
+) -> ServerProcess {
+    let token_file = folder.join("admin-token");
+    let mut all: Vec<String> = args.iter().map(|a| (*a).to_owned()).collect();
+    all.push("--admin-token-file".to_owned());
+    all.push(token_file.display().to_string());
+    let log = folder.join(format!("{name}.log"));
+    spawn(
+        binary,
+        std::ffi::OsStr::new(database),
+        &log,
+        &token_file,
+        &all,
+        "warn",
+        env,
+    )
+    .await
+}
+
+/// [`start_instance`] on a database that has its tokens already: `token` is written to the
+/// instance's token file (owner-only, as the server requires) for its client.
+pub async fn start_instance_with_token(
+    binary: &str,
+    database: &str,
+    folder: &std::path::Path,
+    token: &str,
+    args: &[&str],
+    env: &[(&str, &str)],
+) -> ServerProcess {
+    use std::io::Write;
+    #[cfg(unix)]
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create_new(true);
+    #[cfg(unix)]
+    options.mode(0o600);
+    let mut file = options
+        .open(folder.join("admin-token"))
+        .expect("token file");
+    writeln!(file, "{token}").expect("token written");
+    start_instance(binary, database, folder, "server", args, env).await
+}
+
+/// Starts the binary and waits for its health route; see [`start`].
+async fn spawn(
+    binary: &str,
+    database: &std::ffi::OsStr,
+    log_path: &std::path::Path,
+    token_file: &std::path::Path,
+    args: &[String],
+    log_filter: &str,
+    env: &[(&str, &str)],
+) -> ServerProcess {
+    let log_path = log_path.to_owned();
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .map(|a| a.port())
         .expect("port");
-    let log_path = server_log(database);
     let log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -69,7 +146,6 @@ pub async fn start_with_env(
         .arg("--bind")
         .arg(format!("127.0.0.1:{port}"))
         .args(args)
-        .args(suite_blob_store(database, args))
         .env("RUST_LOG", log_filter)
         .envs(env.iter().copied())
         .stdout(Stdio::null())
@@ -102,12 +178,10 @@ pub async fn start_with_env(
         );
         tokio::time::sleep(POLL_INTERVAL).await;
     }
-    let token = std::fs::read_to_string(rrlab::app::admin_token_file(
-        &rrlab::config::Config::for_database(database),
-    ))
-    .expect("token file")
-    .trim()
-    .to_owned();
+    let token = std::fs::read_to_string(token_file)
+        .expect("token file")
+        .trim()
+        .to_owned();
     let client = reqwest::Client::builder()
         .default_headers(
             [(

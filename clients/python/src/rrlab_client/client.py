@@ -242,7 +242,8 @@ class Client:
     # -- routes --------------------------------------------------------------------------
 
     def health(self) -> dict[str, Any]:
-        """The server's health: ``status``, ``version``, ``sqlite_version``."""
+        """The server's health: ``status``, ``version``, ``database`` (``sqlite`` or
+        ``postgresql``), ``database_version``, and ``sqlite_version`` on SQLite."""
         result: dict[str, Any] = self._get("health")
         return result
 
