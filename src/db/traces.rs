@@ -10,13 +10,15 @@ use super::blobs::{Address, BlobStore, Blobs};
 use super::idempotency::AnswerWith;
 use super::{DbError, DbResult, Page, json_column, to_json};
 use crate::trace::meta::TraceMeta;
+use crate::trace::daq::FileFormat;
 use crate::trace::{SourceColumns, Trace, TraceKind};
 
 /// How an upload arrived.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum UploadFormat {
-    /// A `text/csv` body with metadata in the query.
+    /// The file as the request body with the metadata in the query (a CSV, or a DAQ file as
+    /// it was written: MDF4, TDMS, VBO; `file_format` says which).
     Csv,
     /// A `multipart/form-data` form with a file.
     Multipart,
@@ -53,7 +55,10 @@ pub struct TraceSummary {
     pub meta: TraceMeta,
     /// How it arrived.
     pub upload_format: UploadFormat,
-    /// Media type of the stored bytes (`text/csv` or `application/json`).
+    /// What the stored bytes are: `csv`, `json`, `mdf4`, `tdms` or `vbo`.
+    pub file_format: FileFormat,
+    /// Media type of the stored bytes (`text/csv`, `application/json`, `text/plain` for VBO,
+    /// `application/octet-stream` for MDF4 and TDMS).
     pub content_type: String,
     /// File name given by the client, if any.
     pub file_name: Option<String>,
@@ -75,6 +80,12 @@ pub struct TraceSummary {
     pub uploaded_at: crate::timestamp::Timestamp,
     /// The token name that uploaded it (audit trail).
     pub created_by: Option<String>,
+    /// A run cut from a session recording: the session's trace.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub source_trace_id: Option<i64>,
+    /// A run cut from a session recording: its window `[t0, t1]` in the session's seconds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub source_window_s: Option<[f64; 2]>,
     /// The content address of the stored samples (internal: how to find them in the blob
     /// store).
     #[serde(skip)]
@@ -82,6 +93,7 @@ pub struct TraceSummary {
 }
 
 /// Everything stored for one upload.
+#[derive(Clone, Copy)]
 pub struct NewTrace<'a> {
     /// Validated metadata.
     pub meta: &'a TraceMeta,
@@ -93,6 +105,10 @@ pub struct NewTrace<'a> {
     pub raw_sha256: &'a str,
     /// How they arrived.
     pub upload_format: UploadFormat,
+    /// What they are.
+    pub file_format: FileFormat,
+    /// A run cut from a session: the session's trace and the run's window in its seconds.
+    pub source: Option<(i64, [f64; 2])>,
     /// Their media type.
     pub content_type: &'a str,
     /// File name, if given.
@@ -104,6 +120,9 @@ pub struct NewTrace<'a> {
 fn from_row(row: &impl DbRow) -> Result<TraceSummary, sqlx::Error> {
     let kind: String = row.col("kind")?;
     let format: String = row.col("upload_format")?;
+    let file_format: String = row.col("file_format")?;
+    let t0: Option<f64> = row.col("source_t0_s")?;
+    let t1: Option<f64> = row.col("source_t1_s")?;
     Ok(TraceSummary {
         trace_id: row.col("trace_id")?,
         meta: TraceMeta {
@@ -124,6 +143,10 @@ fn from_row(row: &impl DbRow) -> Result<TraceSummary, sqlx::Error> {
         },
         upload_format: UploadFormat::parse(&format)
             .ok_or_else(|| sqlx::Error::Decode(format!("upload format {format}").into()))?,
+        file_format: FileFormat::parse(&file_format)
+            .ok_or_else(|| sqlx::Error::Decode(format!("file format {file_format}").into()))?,
+        source_trace_id: row.col("source_trace_id")?,
+        source_window_s: t0.zip(t1).map(|(a, b)| [a, b]),
         content_type: row.col("content_type")?,
         file_name: row.col("file_name")?,
         source_columns: json_column(row, "source_columns")?,
@@ -153,35 +176,130 @@ pub async fn insert(
     let raw_address = Address::parse(new.raw_sha256)
         .ok_or_else(|| DbError::Blob(format!("{:?} is not a SHA-256", new.raw_sha256)))?;
     let raw_parts = split(new.raw);
-    let sample_parts: Vec<Bytes> = new
-        .trace
-        .encoded_sample_chunks(1 << 16)
-        .map(Bytes::from)
-        .collect();
-    let samples_address = Address::of(&sample_parts);
+    let samples = SampleBlob::of(new.trace);
     // A directory or a bucket: the blobs are written, and durable, before the record's
     // transaction begins. The database store writes them in that transaction instead, so the
     // blobs and the record commit together, once.
     if !blobs.in_database() {
         blobs.write(&raw_address, &raw_parts).await?;
-        blobs.write(&samples_address, &sample_parts).await?;
+        blobs.write(&samples.address, &samples.parts).await?;
     }
-
-    let raw_len = new.raw.len() as i64;
-    let source = to_json(new.trace.source())?;
-    let meta = new.meta;
     let mut tx = db.begin().await?;
     if blobs.in_database() {
         super::blobs::write_in(&mut tx, &raw_address, &raw_parts).await?;
-        super::blobs::write_in(&mut tx, &samples_address, &sample_parts).await?;
+        super::blobs::write_in(&mut tx, &samples.address, &samples.parts).await?;
     }
-    let summary = on_tx!(&mut tx, conn => {
+    let summary = insert_row(&mut tx, &new, &samples.address).await?;
+    // After the first write: a transaction that read first could not take the write lock
+    // once another writer had committed (SQLite answers BUSY at once, without waiting).
+    blobs
+        .check_rows(&mut tx, &[&raw_address, &samples.address])
+        .await?;
+    if let Some(answer) = answer {
+        answer.write(&mut tx, &summary).await?;
+    }
+    tx.commit().await?;
+    Ok(summary)
+}
+
+/// A session recording and the runs cut from it, as stored together.
+#[derive(Debug, Clone)]
+pub struct StoredSession {
+    /// The whole recording's trace.
+    pub session: TraceSummary,
+    /// Each run's trace, in time order, its `source_trace_id` the session's.
+    pub runs: Vec<TraceSummary>,
+}
+
+/// Stores a session recording and the runs cut from it in one transaction (all or none): the
+/// session's trace, then each run as a trace of its own with `source_trace_id` the session's
+/// and its window. All share the session's raw bytes (one blob by content address); each has
+/// its own samples. `runs` give their trace and window; their `raw`, `source` and format fields
+/// are taken from `session`.
+pub async fn insert_session(
+    db: &Db,
+    blobs: &Blobs,
+    session: NewTrace<'_>,
+    runs: &[(&Trace, [f64; 2])],
+    answer: Option<AnswerWith<'_, StoredSession>>,
+) -> DbResult<StoredSession> {
+    let raw_address = Address::parse(session.raw_sha256)
+        .ok_or_else(|| DbError::Blob(format!("{:?} is not a SHA-256", session.raw_sha256)))?;
+    let raw_parts = split(session.raw);
+    let session_samples = SampleBlob::of(session.trace);
+    let run_samples: Vec<SampleBlob> = runs.iter().map(|(trace, _)| SampleBlob::of(trace)).collect();
+    if !blobs.in_database() {
+        blobs.write(&raw_address, &raw_parts).await?;
+        for samples in std::iter::once(&session_samples).chain(&run_samples) {
+            blobs.write(&samples.address, &samples.parts).await?;
+        }
+    }
+    let mut tx = db.begin().await?;
+    if blobs.in_database() {
+        super::blobs::write_in(&mut tx, &raw_address, &raw_parts).await?;
+        for samples in std::iter::once(&session_samples).chain(&run_samples) {
+            super::blobs::write_in(&mut tx, &samples.address, &samples.parts).await?;
+        }
+    }
+    let stored_session = insert_row(&mut tx, &session, &session_samples.address).await?;
+    let mut stored_runs = Vec::with_capacity(runs.len());
+    for ((trace, window), samples) in runs.iter().zip(&run_samples) {
+        let run = NewTrace {
+            trace,
+            source: Some((stored_session.trace_id, *window)),
+            ..session
+        };
+        stored_runs.push(insert_row(&mut tx, &run, &samples.address).await?);
+    }
+    let mut addresses = vec![&raw_address, &session_samples.address];
+    addresses.extend(run_samples.iter().map(|s| &s.address));
+    blobs.check_rows(&mut tx, &addresses).await?;
+    let stored = StoredSession {
+        session: stored_session,
+        runs: stored_runs,
+    };
+    if let Some(answer) = answer {
+        answer.write(&mut tx, &stored).await?;
+    }
+    tx.commit().await?;
+    Ok(stored)
+}
+
+/// A trace's samples in their stored form, and their content address.
+struct SampleBlob {
+    parts: Vec<Bytes>,
+    address: Address,
+}
+
+impl SampleBlob {
+    fn of(trace: &Trace) -> Self {
+        let parts: Vec<Bytes> = trace
+            .encoded_sample_chunks(1 << 16)
+            .map(Bytes::from)
+            .collect();
+        let address = Address::of(&parts);
+        Self { parts, address }
+    }
+}
+
+/// Writes one trace's row in `tx`, its blobs already written.
+async fn insert_row(
+    tx: &mut super::Tx,
+    new: &NewTrace<'_>,
+    samples_address: &Address,
+) -> DbResult<TraceSummary> {
+    let raw_len = new.raw.len() as i64;
+    let source = to_json(new.trace.source())?;
+    let meta = new.meta;
+    let summary = on_tx!(tx, conn => {
     let row = sqlx::query(
         "insert into trace (kind, tyre_id, rig_id, load_n, pressure_kpa, ambient_c, contact_patch_m,
              tyre_inertia_kg_m2, tyre_rolling_radius_m, t_since_warmup_s, direction, operator, notes,
              upload_format, content_type, file_name, source_columns, sample_count, t_start_s,
-             duration_s, sample_rate_hz, raw_sha256, raw_bytes, created_by, samples_sha256)
-         values ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20, $21, $22, $23, $24, $25) returning *",
+             duration_s, sample_rate_hz, raw_sha256, raw_bytes, created_by, samples_sha256,
+             file_format, source_trace_id, source_t0_s, source_t1_s)
+         values ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20, $21, $22, $23, $24, $25,
+             $26, $27, $28, $29) returning *",
     )
     .bind(meta.kind.as_str())
     .bind(&meta.tyre_id)
@@ -208,19 +326,14 @@ pub async fn insert(
     .bind(raw_len)
     .bind(new.created_by)
     .bind(samples_address.as_str())
+    .bind(new.file_format.as_str())
+    .bind(new.source.map(|(id, _)| id))
+    .bind(new.source.map(|(_, w)| w[0]))
+    .bind(new.source.map(|(_, w)| w[1]))
     .fetch_one(&mut *conn)
     .await?;
     from_row(&row)?
     });
-    // After the first write: a transaction that read first could not take the write lock
-    // once another writer had committed (SQLite answers BUSY at once, without waiting).
-    blobs
-        .check_rows(&mut tx, &[&raw_address, &samples_address])
-        .await?;
-    if let Some(answer) = answer {
-        answer.write(&mut tx, &summary).await?;
-    }
-    tx.commit().await?;
     Ok(summary)
 }
 

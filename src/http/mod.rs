@@ -113,6 +113,7 @@ pub fn routes() -> (OpenApiRouter<AppState>, OpenApiRouter<AppState>) {
         .routes(routes!(rigs::list, rigs::create))
         .routes(routes!(rigs::get))
         .routes(routes!(rigs::current_calibration, rigs::calibrate))
+        .routes(routes!(rigs::channel_map, rigs::set_channel_map))
         .routes(routes!(traces::get, traces::delete_trace))
         .routes(routes!(traces::samples))
         .routes(routes!(traces::raw))

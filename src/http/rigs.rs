@@ -10,7 +10,8 @@ use utoipa::ToSchema;
 use super::{ApiJson, ApiQuery, PageParams, created};
 use crate::auth::Principal;
 use crate::db::Page;
-use crate::db::rigs::RigParasitic;
+use crate::db::rigs::{RigChannelMap, RigParasitic};
+use crate::trace::daq::ChannelMap;
 use crate::domain::{NewRig, Rig};
 use crate::error::{ApiResult, Problem};
 use crate::service::{calibration, register as service};
@@ -132,6 +133,63 @@ pub async fn current_calibration(
     ApiPath(rig_id): ApiPath<String>,
 ) -> ApiResult<Json<RigParasitic>> {
     service::current_calibration(&state, &rig_id)
+        .await
+        .map(Json)
+}
+
+/// Store a new version of a rig's channel map.
+///
+/// The map says which channels of the rig's DAQ files (MDF4, TDMS, VBO) are the signal and the
+/// time, their units, scale and offset where the file's are missing or wrong, the marks per
+/// revolution of a mark log, and the auxiliary channels to note. Uploads from this rig use the
+/// current (highest) version, laid under the upload's own `signal_channel`/`time_channel`, and
+/// each stored trace names the version it was read with. Earlier versions stay readable.
+#[utoipa::path(post, path = "/api/v1/rigs/{rig_id}/channel-map", tag = "rigs",
+    params(("rig_id" = String, Path, description = "The rig")),
+    request_body = ChannelMap,
+    responses(
+        (status = 201, description = "Stored; now the rig's current channel map", body = RigChannelMap),
+        (status = 404, description = "No such rig", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "Another request changed the map at the same moment: send it again", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid map", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn set_channel_map(
+    State(state): State<AppState>,
+    Extension(principal): Extension<Principal>,
+    ApiPath(rig_id): ApiPath<String>,
+    ApiJson(map): ApiJson<ChannelMap>,
+) -> ApiResult<Response> {
+    let stored = service::set_channel_map(&state, &rig_id, map, &principal.name).await?;
+    Ok(created(
+        format!(
+            "/api/v1/rigs/{}/channel-map?version={}",
+            stored.rig_id, stored.version
+        ),
+        stored,
+    ))
+}
+
+/// Which version of a channel map to read.
+#[derive(Debug, serde::Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct ChannelMapQuery {
+    /// A version; the current one when absent.
+    pub version: Option<i64>,
+}
+
+/// A rig's channel map: the current version, or the one asked for.
+#[utoipa::path(get, path = "/api/v1/rigs/{rig_id}/channel-map", tag = "rigs",
+    params(("rig_id" = String, Path, description = "The rig"), ChannelMapQuery),
+    responses(
+        (status = 200, description = "The channel map", body = RigChannelMap),
+        (status = 404, description = "No such rig, or no such map version", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn channel_map(
+    State(state): State<AppState>,
+    ApiPath(rig_id): ApiPath<String>,
+    ApiQuery(query): ApiQuery<ChannelMapQuery>,
+) -> ApiResult<Json<RigChannelMap>> {
+    service::channel_map(&state, &rig_id, query.version)
         .await
         .map(Json)
 }

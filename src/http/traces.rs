@@ -21,7 +21,16 @@ use crate::state::AppState;
 use crate::trace::meta::RawMeta;
 use crate::trace::{self, TraceKind};
 
-const CSV_TYPES: &[&str] = &["text/csv", "application/csv", "text/plain"];
+/// Media types of a file sent as the body, with the metadata in the query: CSV text, or a DAQ
+/// file as it was written (recognised by its content: MDF4, TDMS, VBO).
+const FILE_TYPES: &[&str] = &[
+    "text/csv",
+    "application/csv",
+    "text/plain",
+    "application/octet-stream",
+    "application/x-mf4",
+    "application/x-tdms",
+];
 
 fn query_pairs(uri: &axum::http::Uri) -> ApiResult<Vec<(String, String)>> {
     Query::<Vec<(String, String)>>::try_from_uri(uri)
@@ -38,12 +47,12 @@ async fn read_upload(state: &AppState, req: Request, issues: &mut Issues) -> Api
     let limit = state.config.max_upload_bytes;
     let pairs = query_pairs(req.uri())?;
     let headers = req.headers().clone();
-    if has_media_type(&headers, CSV_TYPES) {
+    if has_media_type(&headers, FILE_TYPES) {
         let meta = RawMeta::from_pairs(pairs.iter().map(|(k, v)| (k.as_str(), v.as_str())), issues);
         let raw = read_body(req, state, limit).await?;
         return Ok(Upload {
             meta,
-            body: Body::Csv(raw),
+            body: Body::file(raw),
             format: UploadFormat::Csv,
             file_name: None,
         });
@@ -85,7 +94,7 @@ async fn read_upload(state: &AppState, req: Request, issues: &mut Issues) -> Api
         };
         return Ok(Upload {
             meta,
-            body: Body::Csv(raw),
+            body: Body::file(raw),
             format: UploadFormat::Multipart,
             file_name: file_name.filter(|n| !n.is_empty()),
         });
@@ -95,30 +104,36 @@ async fn read_upload(state: &AppState, req: Request, issues: &mut Issues) -> Api
         .and_then(|v| v.to_str().ok())
         .unwrap_or("none");
     Err(ApiError::UnsupportedMediaType(format!(
-        "A trace upload is text/csv (metadata in the query), multipart/form-data (a 'file' field plus metadata fields) or application/json (metadata and column arrays); this request's Content-Type is {given}."
+        "A trace upload is a file as the body (text/csv, or application/octet-stream for an MDF4, TDMS or VBO file; metadata in the query), multipart/form-data (a 'file' field plus metadata fields) or application/json (metadata and column arrays); this request's Content-Type is {given}."
     )))
 }
 
 /// Upload a trace.
 ///
-/// Three forms: a `text/csv` body with the metadata as query parameters (curl), a
-/// `multipart/form-data` form with the CSV as field `file` plus metadata fields (web forms),
-/// or a JSON object with the metadata and `columns` (pipelines). The bytes are stored exactly as
+/// Three forms: a file as the body with the metadata as query parameters (curl, a DAQ's
+/// export script), a `multipart/form-data` form with the file as field `file` plus metadata
+/// fields (web forms), or a JSON object with the metadata and `columns` (pipelines). The file
+/// is CSV, or a DAQ file as it was written (ASAM MDF4, NI TDMS, Racelogic VBO), recognised by
+/// its content; its channels are chosen by `signal_channel`/`time_channel` or the rig's channel
+/// map. A mark log (`marks_per_rev`) becomes the drum's speed. The bytes are stored exactly as
 /// received, with their SHA-256; the samples are converted to SI. Every problem is reported at
-/// once with its line and column (CSV) or field (JSON), and a refused upload stores nothing.
+/// once with its line and column (CSV), field (JSON) or block and channel (DAQ files), and a
+/// refused upload stores nothing.
 #[utoipa::path(post, path = "/api/v1/traces", tag = "traces",
     params(RawMeta),
-    request_body(description = "The trace: CSV text (metadata in the query), a multipart form, or JSON",
+    request_body(description = "The trace: a CSV or DAQ file (metadata in the query), a multipart form, or JSON",
         content(
             (String = "text/csv", example = "t_s,angle_rad\n0.000,0.6000\n0.002,0.5999\n"),
+            (Vec<u8> = "application/octet-stream"),
             (crate::trace::json::JsonUpload = "application/json"),
             (MultipartUpload = "multipart/form-data"),
         )),
     responses(
-        (status = 201, description = "Stored", body = UploadResponse),
+        (status = 201, description = "Stored (a session: the recording and its runs)", body = UploadResponse),
+        (status = 200, description = "dry_run=true: the runs a session split would store; nothing was stored", body = service::SessionPreview),
         (status = 400, description = "The body cannot be read as its media type", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body over the size limit", body = Problem, content_type = "application/problem+json"),
-        (status = 415, description = "Not CSV, JSON or a multipart form", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not a file, JSON or a multipart form", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid metadata or samples; each error names its line/column or field", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "Another request with this Idempotency-Key is still running (retry later), or took the key over from this one", body = Problem, content_type = "application/problem+json"),
         (status = 507, description = "The server's storage is full; nothing was stored", body = Problem, content_type = "application/problem+json"),
@@ -131,6 +146,10 @@ pub async fn upload(
 ) -> ApiResult<Response> {
     let mut issues = Issues::new();
     let upload = read_upload(&state, req, &mut issues).await?;
+    if upload.meta.dry_run == Some(true) {
+        let preview = service::preview(&state, upload, issues).await?;
+        return Ok(Json(preview).into_response());
+    }
     let lease = lease.map(|Extension(lease)| lease);
     let stored = service::ingest(&state, upload, issues, &principal, lease.as_ref()).await?;
     Ok(super::created(

@@ -1,10 +1,11 @@
 //! The register of tyres and rigs.
 
-use crate::db::rigs::RigParasitic;
+use crate::db::rigs::{RigChannelMap, RigParasitic};
 use crate::db::{self, Page};
 use crate::domain::{NewRig, NewTyre, Rig, Tyre};
 use crate::error::{ApiError, ApiResult};
-use crate::issue::Issues;
+use crate::issue::{Issue, Issues};
+use crate::trace::daq::ChannelMap;
 use crate::state::AppState;
 
 /// Registers a tyre. `issues` holds problems already found while reading the request (a form's
@@ -74,5 +75,47 @@ pub async fn current_calibration(state: &AppState, rig_id: &str) -> ApiResult<Ri
         .ok_or(ApiError::NotFound {
             what: "parasitic calibration of rig",
             id: rig_id.to_owned(),
+        })
+}
+
+/// Stores a new version of a rig's channel map, checked first.
+pub async fn set_channel_map(
+    state: &AppState,
+    rig_id: &str,
+    map: ChannelMap,
+    by: &str,
+) -> ApiResult<RigChannelMap> {
+    rig(state, rig_id).await?;
+    let mut issues = map.check("map");
+    if map.signal.is_none() && map.time.is_none() && map.marks_per_rev.is_none() {
+        issues.push(Issue::field(
+            "map",
+            "the map names no channel: give at least signal (the angle, speed or mark channel)",
+        ));
+    }
+    if !issues.is_empty() {
+        return Err(ApiError::Validation {
+            detail: "The channel map was not stored.".into(),
+            issues,
+        });
+    }
+    Ok(db::rigs::insert_channel_map(&state.db, rig_id, &map, by).await?)
+}
+
+/// A rig's channel map: `version`, or the current one.
+pub async fn channel_map(
+    state: &AppState,
+    rig_id: &str,
+    version: Option<i64>,
+) -> ApiResult<RigChannelMap> {
+    rig(state, rig_id).await?;
+    db::rigs::channel_map(&state.db, rig_id, version)
+        .await?
+        .ok_or(ApiError::NotFound {
+            what: "channel map of rig",
+            id: match version {
+                Some(v) => format!("{rig_id} (version {v})"),
+                None => rig_id.to_owned(),
+            },
         })
 }

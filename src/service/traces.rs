@@ -20,7 +20,9 @@ use crate::service::analysis::FitTrace;
 use crate::service::fits::{self, FitJob};
 use crate::state::AppState;
 use crate::trace::meta::{RawMeta, TraceMeta};
-use crate::trace::{self, Trace, TraceKind};
+use crate::trace::daq::{ChannelMap, FileFormat, MarkRepair};
+use crate::trace::units::Quantity;
+use crate::trace::{self, ParsedColumns, SampleLocator, Trace, TraceKind};
 
 /// The answer to an upload.
 #[derive(Debug, Serialize, ToSchema)]
@@ -34,6 +36,10 @@ pub struct UploadResponse {
     /// is stored all the same).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub fit_problems: Vec<Issue>,
+    /// A session recording (`split=coastdowns`): the runs cut from it, each a trace of its own
+    /// linked to `trace` by `source_trace_id` and its window. Fit them with POST /api/v1/fits.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub runs: Vec<TraceSummary>,
 }
 
 /// What an upload carried, before anything is checked.
@@ -59,23 +65,55 @@ pub enum Body {
         /// Column arrays by header.
         columns: std::collections::BTreeMap<String, Vec<f64>>,
     },
+    /// A DAQ file as it was written (MDF4, TDMS, VBO), recognised by its content.
+    File {
+        /// The bytes as received.
+        raw: Bytes,
+        /// Which format its content is.
+        format: FileFormat,
+    },
 }
 
 impl Body {
+    /// A file sent as it is (a request body or a form's file): a DAQ file when its content
+    /// says so (MDF4 and TDMS magic bytes, VBO sections), else CSV.
+    pub fn file(raw: Bytes) -> Self {
+        match trace::daq::sniff(&raw) {
+            Some(format) => Self::File { raw, format },
+            None => Self::Csv(raw),
+        }
+    }
+
     /// The bytes as received.
     pub fn raw(&self) -> &Bytes {
         match self {
-            Self::Csv(raw) | Self::Json { raw, .. } => raw,
+            Self::Csv(raw) | Self::Json { raw, .. } | Self::File { raw, .. } => raw,
+        }
+    }
+
+    /// What the bytes are.
+    pub fn file_format(&self) -> FileFormat {
+        match self {
+            Self::Csv(_) => FileFormat::Csv,
+            Self::Json { .. } => FileFormat::Json,
+            Self::File { format, .. } => *format,
         }
     }
 
     /// The media type the bytes are stored under.
     pub fn content_type(&self) -> &'static str {
-        match self {
-            Self::Csv(_) => "text/csv",
-            Self::Json { .. } => "application/json",
-        }
+        self.file_format().content_type()
     }
+}
+
+/// The channels an upload uses: the upload's own choices over the rig's current channel map
+/// (DAQ files only), and that map's version when it was used.
+#[derive(Debug, Clone, Default)]
+pub struct Channels {
+    /// The merged choice.
+    pub map: ChannelMap,
+    /// The rig's map version that was laid under the upload's choices.
+    pub version: Option<i64>,
 }
 
 /// Looks up the rig and tyre a trace names, recording what is missing or mismatched.
@@ -187,8 +225,13 @@ pub fn read_offline(
             pairs.iter().map(|(k, v)| (k.as_str(), v.as_str())),
             &mut issues,
         );
-        (meta, Body::Csv(raw))
+        (meta, Body::file(raw))
     };
+    let channels = Channels {
+        map: meta.channel_choice(&mut issues),
+        version: None,
+    };
+    check_channel_fields(&meta, &body, &mut issues);
     let meta = meta.validate(&mut issues);
     if let Some(meta) = &meta
         && !meta.kind.runs_on(rig.calibration.kind())
@@ -206,10 +249,10 @@ pub fn read_offline(
         return Err(issues.into_vec());
     };
     let upload_format = match &body {
-        Body::Csv(_) => UploadFormat::Csv,
+        Body::Csv(_) | Body::File { .. } => UploadFormat::Csv,
         Body::Json { .. } => UploadFormat::Json,
     };
-    let (parsed, body, sha256) = parse_samples(meta.kind, body, Some(rig.clone()));
+    let (parsed, body, sha256) = parse_samples(meta.kind, body, Some(rig.clone()), &channels);
     let trace = match parsed {
         Ok(Some(trace)) if issues.is_empty() => trace,
         Ok(_) => return Err(issues.into_vec()),
@@ -222,6 +265,7 @@ pub fn read_offline(
         trace_id: 0,
         meta,
         upload_format,
+        file_format: body.file_format(),
         content_type: body.content_type().to_owned(),
         file_name: None,
         source_columns: trace.source().clone(),
@@ -233,9 +277,49 @@ pub fn read_offline(
         raw_bytes: body.raw().len() as i64,
         uploaded_at: crate::timestamp::Timestamp::now(),
         created_by: None,
+        source_trace_id: None,
+        source_window_s: None,
         samples_sha256: None,
     };
     Ok((summary, trace))
+}
+
+/// Channel choices belong to DAQ files and mark logs: a CSV names its columns in its header.
+fn check_channel_fields(meta: &RawMeta, body: &Body, issues: &mut Issues) {
+    if matches!(body, Body::Csv(_))
+        && (meta.signal_channel.is_some() || meta.time_channel.is_some())
+    {
+        let field = if meta.signal_channel.is_some() {
+            "signal_channel"
+        } else {
+            "time_channel"
+        };
+        issues.push(Issue::field(
+            field,
+            "a CSV file names its columns by its header row (e.g. t_s,speed_kmh): leave out signal_channel and time_channel, which choose channels of MDF4, TDMS and VBO files",
+        ));
+    }
+}
+
+/// The columns of a CSV mark log turned into drum speed: the marks are the time column's
+/// values, or come from a mark-count column.
+fn csv_marks(
+    raw: &[u8],
+    kind: TraceKind,
+    marks_per_rev: u32,
+) -> Result<(ParsedColumns, SampleLocator, Vec<MarkRepair>), Vec<Issue>> {
+    let (columns, _) = trace::csv::parse_with(raw, kind, true)?;
+    let counted = columns.signal_header.unit.quantity == Quantity::Count;
+    let (marks, source) = if counted {
+        (
+            trace::daq::marks_from_count(&columns.time_s, &columns.signal),
+            columns.signal_header.header.clone(),
+        )
+    } else {
+        (columns.time_s, columns.time_header.header.clone())
+    };
+    let selected = trace::daq::from_marks(marks, marks_per_rev, &source, columns.ignored_columns)?;
+    Ok((selected.columns, selected.locator, selected.repairs))
 }
 
 /// Parses and validates the samples. CPU-bound for large files, so it runs off the runtime.
@@ -243,17 +327,38 @@ fn parse_samples(
     kind: TraceKind,
     body: Body,
     rig: Option<Rig>,
+    channels: &Channels,
 ) -> (Result<Option<Trace>, Vec<Issue>>, Body, String) {
     let sha256 = hex::encode(Sha256::digest(body.raw()));
-    let parsed = match &body {
-        Body::Csv(raw) => trace::csv::parse(raw, kind),
-        Body::Json { columns, .. } => trace::json::columns(kind, columns.clone()),
+    let no_repairs = |(columns, locator)| (columns, locator, Vec::new());
+    let parsed = match (&body, channels.map.marks_per_rev) {
+        (Body::Csv(raw), None) => trace::csv::parse(raw, kind).map(no_repairs),
+        (Body::Csv(raw), Some(marks)) => csv_marks(raw, kind, marks),
+        (Body::Json { columns, .. }, _) => {
+            trace::json::columns(kind, columns.clone()).map(no_repairs)
+        }
+        (Body::File { raw, format }, _) => trace::daq::open(*format, raw)
+            .map_err(|err| {
+                vec![Issue::field(
+                    "file",
+                    format!(
+                        "the {} file cannot be read at {}: {}",
+                        format.as_str().to_uppercase(),
+                        err.place,
+                        err.message
+                    ),
+                )]
+            })
+            .and_then(|recording| trace::daq::select(kind, recording.as_ref(), &channels.map))
+            .map(|s| (s.columns, s.locator, s.repairs)),
     };
+    let version = matches!(body, Body::File { .. }).then_some(channels.version).flatten();
     let result = match (parsed, rig) {
         (Err(issues), _) => Err(issues),
         (Ok(_), None) => Ok(None),
-        (Ok((columns, locator)), Some(rig)) => {
-            Trace::build(kind, columns, &rig.calibration, &locator).map(Some)
+        (Ok((columns, locator, repairs)), Some(rig)) => {
+            Trace::build(kind, columns, &rig.calibration, &locator)
+                .map(|trace| Some(trace.with_provenance(repairs, version)))
         }
     };
     (result, body, sha256)
@@ -270,35 +375,40 @@ fn parse_samples(
 pub async fn ingest(
     state: &AppState,
     upload: Upload,
-    mut issues: Issues,
+    issues: Issues,
     principal: &Principal,
     lease: Option<&Lease>,
 ) -> ApiResult<UploadResponse> {
-    let meta = upload.meta.validate(&mut issues);
-    let (rig, tyre) = match &meta {
-        Some(meta) => lookup(state, meta, &mut issues).await?,
-        None => (None, None),
-    };
-    let rig_for_fit = rig.clone();
-    let Some(kind) = meta.as_ref().map(|m| m.kind) else {
-        return Err(refused(issues.into_vec()));
-    };
-    let (parsed, body, sha256) =
-        tokio::task::spawn_blocking(move || parse_samples(kind, upload.body, rig))
-            .await
-            .map_err(|err| anyhow::anyhow!("trace parsing task failed: {err}"))?;
-    let trace = match parsed {
-        Ok(trace) => trace,
-        Err(found) => {
-            found.into_iter().for_each(|issue| issues.push(issue));
-            None
-        }
-    };
-    let (Some(meta), Some(trace), true) = (meta, trace, issues.is_empty()) else {
-        return Err(refused(issues.into_vec()));
-    };
+    let file_name = upload.file_name.clone();
+    let format = upload.format;
+    let Prepared {
+        meta,
+        trace,
+        body,
+        sha256,
+        rig,
+        tyre,
+        split,
+    } = prepare(state, upload, issues).await?;
+    if let Some(split) = split {
+        return store_session(
+            state,
+            Session {
+                meta: &meta,
+                trace: &trace,
+                body: &body,
+                sha256: &sha256,
+                format,
+                file_name: file_name.as_deref(),
+                split: &split,
+            },
+            principal,
+            lease,
+        )
+        .await;
+    }
     let content_type = body.content_type();
-    let plan = match (default_model(&meta, rig_for_fit), tyre) {
+    let plan = match (default_model(&meta, rig), tyre) {
         (Some((model, rig)), Some(tyre)) => Some((model, rig, tyre)),
         _ => None,
     };
@@ -319,6 +429,7 @@ pub async fn ingest(
                 trace: summary.clone(),
                 fit: None,
                 fit_problems,
+                runs: Vec::new(),
             },
         )
     };
@@ -330,9 +441,11 @@ pub async fn ingest(
             trace: &trace,
             raw: body.raw(),
             raw_sha256: &sha256,
-            upload_format: upload.format,
+            upload_format: format,
+            file_format: body.file_format(),
+            source: None,
             content_type,
-            file_name: upload.file_name.as_deref(),
+            file_name: file_name.as_deref(),
             created_by: &principal.name,
         },
         lease.map(|lease| AnswerWith {
@@ -342,6 +455,100 @@ pub async fn ingest(
         }),
     )
     .await?;
+    after_insert(state, summary, trace, plan, principal, lease).await
+}
+
+/// An upload checked and parsed, nothing stored yet.
+struct Prepared {
+    meta: TraceMeta,
+    trace: Trace,
+    body: Body,
+    sha256: String,
+    rig: Option<Rig>,
+    tyre: Option<Tyre>,
+    /// A session recording: the runs found in it.
+    split: Option<SessionSplit>,
+}
+
+/// Checks the metadata, looks up the rig and tyre, parses the samples (and splits a session):
+/// every problem at once, or the upload ready to store.
+async fn prepare(state: &AppState, upload: Upload, mut issues: Issues) -> ApiResult<Prepared> {
+    check_channel_fields(&upload.meta, &upload.body, &mut issues);
+    let split_wanted = upload.meta.split_choice(&mut issues);
+    let choice = upload.meta.channel_choice(&mut issues);
+    let meta = upload.meta.validate(&mut issues);
+    let (rig, tyre) = match &meta {
+        Some(meta) => lookup(state, meta, &mut issues).await?,
+        None => (None, None),
+    };
+    // The rig's channel map reads its DAQ files; the upload's own choices win.
+    let channels = match (&rig, &upload.body) {
+        (Some(rig), Body::File { .. }) => {
+            match db::rigs::channel_map(&state.db, &rig.rig_id, None).await? {
+                Some(stored) => Channels {
+                    map: stored.map.overlaid(&choice),
+                    version: Some(stored.version),
+                },
+                None => Channels {
+                    map: choice,
+                    version: None,
+                },
+            }
+        }
+        _ => Channels {
+            map: choice,
+            version: None,
+        },
+    };
+    let rig_for_fit = rig.clone();
+    if split_wanted && meta.as_ref().is_some_and(|m| m.kind != TraceKind::Coastdown) {
+        issues.push(Issue::field(
+            "split",
+            "split=coastdowns cuts a coast-down session into its runs: use kind=coastdown",
+        ));
+    }
+    let Some(kind) = meta.as_ref().map(|m| m.kind) else {
+        return Err(refused(issues.into_vec()));
+    };
+    let (parsed, body, sha256) =
+        tokio::task::spawn_blocking(move || parse_samples(kind, upload.body, rig, &channels))
+            .await
+            .map_err(|err| anyhow::anyhow!("trace parsing task failed: {err}"))?;
+    let trace = match parsed {
+        Ok(trace) => trace,
+        Err(found) => {
+            found.into_iter().for_each(|issue| issues.push(issue));
+            None
+        }
+    };
+    let (Some(meta), Some(trace), true) = (meta, trace, issues.is_empty()) else {
+        return Err(refused(issues.into_vec()));
+    };
+    let split = if split_wanted {
+        Some(split_session(&trace)?)
+    } else {
+        None
+    };
+    Ok(Prepared {
+        meta,
+        trace,
+        body,
+        sha256,
+        rig: rig_for_fit,
+        tyre,
+        split,
+    })
+}
+
+/// What happens after a single trace is stored: its default fit, when one trace suffices.
+async fn after_insert(
+    state: &AppState,
+    summary: TraceSummary,
+    trace: Trace,
+    plan: Option<(Model, Rig, Tyre)>,
+    principal: &Principal,
+    lease: Option<&Lease>,
+) -> ApiResult<UploadResponse> {
     tracing::info!(
         trace_id = summary.trace_id,
         samples = summary.sample_count,
@@ -371,6 +578,7 @@ pub async fn ingest(
                         trace: summary.clone(),
                         fit: Some(fit.clone()),
                         fit_problems: vec![],
+                        runs: Vec::new(),
                     },
                 )
             };
@@ -387,7 +595,186 @@ pub async fn ingest(
         trace: summary,
         fit,
         fit_problems,
+        runs: Vec::new(),
     })
+}
+
+/// The runs found in a session recording, and its phases.
+pub struct SessionSplit {
+    /// Each coast-down's window `[t0, t1]` in the recording's seconds, with its trace.
+    pub runs: Vec<(Trace, [f64; 2])>,
+    /// The proposal as the client sees it.
+    pub preview: SessionPreview,
+}
+
+/// The split of a session recording that an upload with `split=coastdowns` proposes (answered
+/// as it is with `dry_run=true`, stored otherwise).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct SessionPreview {
+    /// The coast-downs found, in time order: each becomes a trace of its own.
+    pub runs: Vec<ProposedRun>,
+    /// Every phase of the recording (powered, coasting, accelerating, stopped), in time order.
+    pub phases: Vec<ProposedPhase>,
+}
+
+/// One coast-down of a session.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct ProposedRun {
+    /// Start of the run, s (the recording's time).
+    pub t0_s: f64,
+    /// End of the run, s.
+    pub t1_s: f64,
+    /// Speed at its start, m/s.
+    pub v_start_m_s: f64,
+    /// Speed at its end, m/s.
+    pub v_end_m_s: f64,
+    /// Samples in it.
+    pub samples: usize,
+}
+
+/// One phase of a session recording.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct ProposedPhase {
+    /// `powered` (speed held), `coasting`, `accelerating` or `stopped`.
+    pub kind: String,
+    /// Start, s.
+    pub t0_s: f64,
+    /// End, s.
+    pub t1_s: f64,
+}
+
+/// Splits a session recording into its coast-downs (docs/formats.md); refused when it has none.
+fn split_session(trace: &Trace) -> ApiResult<SessionSplit> {
+    let split = trace::session::split_coastdowns(
+        trace.time_s(),
+        trace.signal(),
+        &trace::session::SplitOptions::default(),
+    );
+    let phases: Vec<ProposedPhase> = split
+        .phases
+        .iter()
+        .map(|p| ProposedPhase {
+            kind: p.kind.as_str().to_owned(),
+            t0_s: p.t0_s,
+            t1_s: p.t1_s,
+        })
+        .collect();
+    let mut runs = Vec::new();
+    let mut proposed = Vec::new();
+    for run in &split.runs {
+        let Some(cut) = trace.window(run.t0_s, run.t1_s) else {
+            continue;
+        };
+        proposed.push(ProposedRun {
+            t0_s: run.t0_s,
+            t1_s: run.t1_s,
+            v_start_m_s: run.v_start,
+            v_end_m_s: run.v_end,
+            samples: cut.len(),
+        });
+        runs.push((cut, [run.t0_s, run.t1_s]));
+    }
+    if runs.is_empty() {
+        let seen: Vec<String> = phases
+            .iter()
+            .map(|p| format!("{} {:.1}–{:.1} s", p.kind, p.t0_s, p.t1_s))
+            .collect();
+        return Err(refused(vec![Issue::coded(
+            "no_coastdown_in_session",
+            format!(
+                "split=coastdowns found no coast-down (a sustained free deceleration) in the recording; its phases are: {}. Upload it without split to store it as one trace",
+                if seen.is_empty() { "none".to_owned() } else { seen.join(", ") }
+            ),
+        )]));
+    }
+    Ok(SessionSplit {
+        runs,
+        preview: SessionPreview {
+            runs: proposed,
+            phases,
+        },
+    })
+}
+
+/// A session upload ready to store.
+struct Session<'a> {
+    meta: &'a TraceMeta,
+    trace: &'a Trace,
+    body: &'a Body,
+    sha256: &'a str,
+    format: UploadFormat,
+    file_name: Option<&'a str>,
+    split: &'a SessionSplit,
+}
+
+/// Stores a session recording and its runs together; the runs are fitted by the client
+/// (together, as a drum's runs are, or one by one).
+async fn store_session(
+    state: &AppState,
+    session: Session<'_>,
+    principal: &Principal,
+    lease: Option<&Lease>,
+) -> ApiResult<UploadResponse> {
+    let response = |stored: &db::traces::StoredSession| UploadResponse {
+        trace: stored.session.clone(),
+        fit: None,
+        fit_problems: Vec::new(),
+        runs: stored.runs.clone(),
+    };
+    let answer = |stored: &db::traces::StoredSession| {
+        Answer::created(trace_location(&stored.session), &response(stored))
+    };
+    let runs: Vec<(&Trace, [f64; 2])> = session
+        .split
+        .runs
+        .iter()
+        .map(|(trace, window)| (trace, *window))
+        .collect();
+    let stored = db::traces::insert_session(
+        &state.db,
+        &state.blobs,
+        NewTrace {
+            meta: session.meta,
+            trace: session.trace,
+            raw: session.body.raw(),
+            raw_sha256: session.sha256,
+            upload_format: session.format,
+            file_format: session.body.file_format(),
+            source: None,
+            content_type: session.body.content_type(),
+            file_name: session.file_name,
+            created_by: &principal.name,
+        },
+        &runs,
+        lease.map(|lease| AnswerWith {
+            lease,
+            answer: &answer,
+            is_final: true,
+        }),
+    )
+    .await?;
+    tracing::info!(
+        trace_id = stored.session.trace_id,
+        runs = stored.runs.len(),
+        "session stored"
+    );
+    state
+        .metrics
+        .upload_bytes
+        .inc_by(u64::try_from(stored.session.raw_bytes).unwrap_or(0));
+    Ok(response(&stored))
+}
+
+/// The split a session upload would make, with nothing stored (`dry_run=true`).
+pub async fn preview(state: &AppState, upload: Upload, issues: Issues) -> ApiResult<SessionPreview> {
+    let prepared = prepare(state, upload, issues).await?;
+    match prepared.split {
+        Some(split) => Ok(split.preview),
+        None => Err(refused(vec![Issue::field(
+            "dry_run",
+            "dry_run=true previews the split of a session: give split=coastdowns with it",
+        )])),
+    }
 }
 
 /// Where a stored trace is read.

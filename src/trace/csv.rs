@@ -96,6 +96,16 @@ fn line_of(record: &ByteRecord) -> u64 {
 /// Parses a CSV trace of `kind` into its used columns, or every problem found (at most
 /// [`MAX_ISSUES`]), each naming its line and column.
 pub fn parse(bytes: &[u8], kind: TraceKind) -> Result<(ParsedColumns, SampleLocator), Vec<Issue>> {
+    parse_with(bytes, kind, false)
+}
+
+/// [`parse`], or with `marks` a mark log: one time column and an optional mark-count column
+/// ([`ColumnChoice::choose_marks`]); the caller turns the marks into speed.
+pub fn parse_with(
+    bytes: &[u8],
+    kind: TraceKind,
+    marks: bool,
+) -> Result<(ParsedColumns, SampleLocator), Vec<Issue>> {
     let delimiter = sniff_delimiter(bytes);
     let decimal_comma = delimiter != b',';
     let mut reader = ReaderBuilder::new()
@@ -141,9 +151,12 @@ pub fn parse(bytes: &[u8], kind: TraceKind) -> Result<(ParsedColumns, SampleLoca
         return Err(issues);
     }
     let width = headers.len();
-    let choice = ColumnChoice::choose(kind, headers, |position| {
-        Issue::at(header_line, Some(position as u64 + 1), String::new())
-    })?;
+    let locate = |position: usize| Issue::at(header_line, Some(position as u64 + 1), String::new());
+    let choice = if marks {
+        ColumnChoice::choose_marks(headers, locate)?
+    } else {
+        ColumnChoice::choose(kind, headers, locate)?
+    };
 
     // A size hint from the byte count keeps a million-row upload to one allocation per column.
     let estimate = bytes.len() / (8 * width.max(1)) + 1;

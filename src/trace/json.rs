@@ -68,6 +68,7 @@ pub fn parse(bytes: &[u8]) -> Result<(RawMeta, BTreeMap<String, Vec<f64>>), serd
         direction: upload.direction,
         operator: upload.operator,
         notes: upload.notes,
+        ..RawMeta::default()
     };
     Ok((meta, upload.columns))
 }

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
 use super::TraceKind;
+use super::daq::{ChannelMap, ChannelSpec};
 use crate::domain::{check_identifier, clean_text};
 use crate::issue::{Issue, Issues};
 
@@ -42,6 +43,24 @@ pub struct RawMeta {
     pub operator: Option<String>,
     /// Anything else worth keeping with the run.
     pub notes: Option<String>,
+    /// DAQ files: the signal channel (angle, speed, or mark times or counts), by name or
+    /// `group/name`; overrides the rig's channel map.
+    pub signal_channel: Option<String>,
+    /// DAQ files: the signal channel's unit when the file gives none or a wrong one.
+    pub signal_unit: Option<String>,
+    /// DAQ files: the time channel, when the signal's own time base is not the one to use.
+    pub time_channel: Option<String>,
+    /// DAQ files: the time channel's unit (s, ms, us, ns) when the file gives none.
+    pub time_unit: Option<String>,
+    /// A mark log (a drum's encoder or trigger marks): marks per revolution. The trace is
+    /// then the drum's speed from the intervals between marks (docs/formats.md).
+    pub marks_per_rev: Option<u32>,
+    /// `coastdowns`: the file is a session recording holding several coast-downs with
+    /// powered phases between; each coast-down is stored as a trace of its own, linked to
+    /// the whole recording's trace (docs/formats.md).
+    pub split: Option<String>,
+    /// With `split`: answer the proposed runs and store nothing.
+    pub dry_run: Option<bool>,
 }
 
 /// Validated metadata of a trace.
@@ -90,6 +109,13 @@ pub const FIELDS: &[&str] = &[
     "direction",
     "operator",
     "notes",
+    "signal_channel",
+    "signal_unit",
+    "time_channel",
+    "time_unit",
+    "marks_per_rev",
+    "split",
+    "dry_run",
 ];
 
 fn number(field: &str, text: &str, issues: &mut Issues) -> Option<f64> {
@@ -136,6 +162,33 @@ impl RawMeta {
                 "direction" => meta.direction = text(),
                 "operator" => meta.operator = text(),
                 "notes" => meta.notes = text(),
+                "signal_channel" => meta.signal_channel = text(),
+                "signal_unit" => meta.signal_unit = text(),
+                "time_channel" => meta.time_channel = text(),
+                "time_unit" => meta.time_unit = text(),
+                "split" => meta.split = text(),
+                "dry_run" => {
+                    meta.dry_run = text().and_then(|t| match t.as_str() {
+                        "true" | "1" | "yes" | "on" => Some(true),
+                        "false" | "0" | "no" | "off" => Some(false),
+                        _ => {
+                            issues.push(Issue::field(name, format!("'{t}' is not true or false")));
+                            None
+                        }
+                    });
+                }
+                "marks_per_rev" => {
+                    meta.marks_per_rev = text().and_then(|t| match t.parse::<u32>() {
+                        Ok(n) if (1..=100_000).contains(&n) => Some(n),
+                        _ => {
+                            issues.push(Issue::field(
+                                name,
+                                format!("'{t}' is not a count of marks per revolution: give a whole number from 1 to 100000"),
+                            ));
+                            None
+                        }
+                    });
+                }
                 "load_n" => meta.load_n = number(name, value, issues),
                 "pressure_kpa" => meta.pressure_kpa = number(name, value, issues),
                 "ambient_c" => meta.ambient_c = number(name, value, issues),
@@ -153,6 +206,72 @@ impl RawMeta {
             }
         }
         meta
+    }
+
+    /// The channels the upload names (laid over the rig's channel map), checked.
+    pub fn channel_choice(&self, issues: &mut Issues) -> ChannelMap {
+        let spec = |channel: &Option<String>, unit: &Option<String>| {
+            channel.as_ref().map(|channel| ChannelSpec {
+                channel: channel.clone(),
+                unit: unit.clone(),
+                scale: None,
+                offset: None,
+            })
+        };
+        let map = ChannelMap {
+            time: spec(&self.time_channel, &self.time_unit),
+            signal: spec(&self.signal_channel, &self.signal_unit),
+            marks_per_rev: self.marks_per_rev,
+            aux: Vec::new(),
+        };
+        for (unit, channel, field, needs) in [
+            (&self.signal_unit, &self.signal_channel, "signal_unit", "signal_channel"),
+            (&self.time_unit, &self.time_channel, "time_unit", "time_channel"),
+        ] {
+            if unit.is_some() && channel.is_none() {
+                issues.push(Issue::field(
+                    field,
+                    format!("{field} says the unit of {needs}: name the channel with {needs} too"),
+                ));
+            }
+        }
+        for issue in map.check("") {
+            let field = issue
+                .field
+                .as_deref()
+                .map(|f| match f {
+                    ".signal.unit" => "signal_unit",
+                    ".time.unit" => "time_unit",
+                    ".marks_per_rev" => "marks_per_rev",
+                    other => other.trim_start_matches('.'),
+                })
+                .map(str::to_owned);
+            issues.push(Issue { field, ..issue });
+        }
+        map
+    }
+
+    /// Whether the upload asks for a session split (`split=coastdowns`), checked.
+    pub fn split_choice(&self, issues: &mut Issues) -> bool {
+        match self.split.as_deref() {
+            None => {
+                if self.dry_run == Some(true) {
+                    issues.push(Issue::field(
+                        "dry_run",
+                        "dry_run=true previews the split of a session recording: give split=coastdowns with it",
+                    ));
+                }
+                false
+            }
+            Some("coastdowns") => true,
+            Some(other) => {
+                issues.push(Issue::field(
+                    "split",
+                    format!("'{other}' is not a split: split=coastdowns cuts a session recording into its coast-downs"),
+                ));
+                false
+            }
+        }
     }
 
     /// Checks every field and returns the metadata, recording every problem in `issues`.

@@ -5,9 +5,16 @@
 //! only be built from input that passed every check, so nothing downstream checks again.
 
 pub mod csv;
+pub mod daq;
+pub mod events;
 pub mod json;
+pub mod mdf4;
 pub mod meta;
+pub mod recording;
+pub mod session;
+pub mod tdms;
 pub mod units;
+pub mod vbo;
 
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
@@ -175,6 +182,48 @@ impl ColumnChoice {
         })
     }
 
+    /// Picks the columns of a mark log: one time column, and either a mark-count column
+    /// (the signal) or none (then each row's time is a mark's time, and the signal position
+    /// is the time column's).
+    pub fn choose_marks(
+        headers: Vec<ColumnHeader>,
+        locate: impl Fn(usize) -> Issue,
+    ) -> Result<Self, Vec<Issue>> {
+        let of = |q: Quantity| -> Vec<usize> {
+            headers
+                .iter()
+                .enumerate()
+                .filter(|(_, h)| h.unit.quantity == q)
+                .map(|(i, _)| i)
+                .collect()
+        };
+        let (times, counts) = (of(Quantity::Time), of(Quantity::Count));
+        let mut issues = Vec::new();
+        if times.len() != 1 {
+            issues.push(Issue {
+                message: format!(
+                    "a mark log has one time column (the time of each mark, or the sample time of a mark count); this file has {}",
+                    times.len()
+                ),
+                ..locate(times.get(1).copied().unwrap_or(0))
+            });
+        }
+        if counts.len() > 1 {
+            issues.push(Issue {
+                message: "a mark log has at most one mark-count column".into(),
+                ..locate(counts[1])
+            });
+        }
+        if !issues.is_empty() {
+            return Err(issues);
+        }
+        Ok(Self {
+            time: times[0],
+            signal: counts.first().copied().unwrap_or(times[0]),
+            headers,
+        })
+    }
+
     /// The headers of columns that are kept in the raw file but not used.
     pub fn ignored(&self) -> Vec<String> {
         self.headers
@@ -219,6 +268,11 @@ pub enum SampleLocator {
         /// Field paths of time and signal.
         fields: [String; 2],
     },
+    /// A DAQ file: the names of the time and signal channels (`Drum/Speed[17]`).
+    Channels {
+        /// Channel names of time and signal.
+        names: [String; 2],
+    },
 }
 
 impl SampleLocator {
@@ -231,8 +285,8 @@ impl SampleLocator {
                 Some(positions[role]),
                 String::new(),
             ),
-            Self::Json { fields } => {
-                Issue::field(format!("{}[{row}]", fields[role]), String::new())
+            Self::Json { fields: names } | Self::Channels { names } => {
+                Issue::field(format!("{}[{row}]", names[role]), String::new())
             }
         }
     }
@@ -264,6 +318,12 @@ pub struct SourceColumns {
     /// surface speed.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub surface_speed_from_drum_radius_m: Option<f64>,
+    /// A mark log: each missed or spurious mark repaired, where and how.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub mark_repairs: Vec<daq::MarkRepair>,
+    /// A DAQ file read with its rig's channel map: the map's version.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub channel_map_version: Option<i64>,
 }
 
 impl Trace {
@@ -309,8 +369,22 @@ impl Trace {
                 signal_unit: signal_header.unit.symbol.into(),
                 ignored_columns,
                 surface_speed_from_drum_radius_m: from_radius,
+                mark_repairs: Vec::new(),
+                channel_map_version: None,
             },
         })
+    }
+
+    /// This trace with the repairs made to its mark log and the channel-map version it was
+    /// read with, recorded in its [`SourceColumns`].
+    pub fn with_provenance(
+        mut self,
+        mark_repairs: Vec<daq::MarkRepair>,
+        channel_map_version: Option<i64>,
+    ) -> Self {
+        self.source.mark_repairs = mark_repairs;
+        self.source.channel_map_version = channel_map_version;
+        self
     }
 
     /// Rebuilds a stored trace (already validated when it was uploaded).

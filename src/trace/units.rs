@@ -16,6 +16,9 @@ pub enum Quantity {
     Speed,
     /// Angular speed, SI unit rad/s.
     AngularSpeed,
+    /// A running count of marks (encoder or trigger pulses), unitless: a drum's speed once
+    /// the marks per revolution are known.
+    Count,
     /// A quantity rrlab accepts in a file but does not use (temperature, force, pressure, volts).
     Auxiliary,
 }
@@ -28,7 +31,7 @@ impl Quantity {
             Self::Angle => "rad",
             Self::Speed => "m/s",
             Self::AngularSpeed => "rad/s",
-            Self::Auxiliary => "",
+            Self::Count | Self::Auxiliary => "",
         }
     }
 }
@@ -94,6 +97,10 @@ const SPELLINGS: &[(&str, Unit)] = &[
         "1/min",
         unit("rpm", Quantity::AngularSpeed, 2.0 * PI / 60.0),
     ),
+    ("marks", unit("marks", Quantity::Count, 1.0)),
+    ("count", unit("marks", Quantity::Count, 1.0)),
+    ("counts", unit("marks", Quantity::Count, 1.0)),
+    ("pulses", unit("marks", Quantity::Count, 1.0)),
     ("c", unit("°C", Quantity::Auxiliary, 1.0)),
     ("°c", unit("°C", Quantity::Auxiliary, 1.0)),
     ("degc", unit("°C", Quantity::Auxiliary, 1.0)),
@@ -105,7 +112,7 @@ const SPELLINGS: &[(&str, Unit)] = &[
 
 /// The units a header may use, for error messages.
 pub const ACCEPTED_UNITS: &str = "time s, ms, µs (us) or ns, or ISO 8601 times (iso8601, in CSV); angle rad or deg; speed m/s, km/h or mph; \
-     drum angular speed rad/s or rpm; ignored extras °C, N, kN, kPa, V";
+     drum angular speed rad/s or rpm; mark counts marks (count, pulses) with marks_per_rev; ignored extras °C, N, kN, kPa, V";
 
 /// A column header split into its name and unit.
 #[derive(Debug, Clone, PartialEq)]
@@ -114,6 +121,11 @@ pub struct ColumnHeader {
     pub header: String,
     /// The unit it names.
     pub unit: Unit,
+}
+
+/// The unit a bare symbol names (`km/h`, `us`, `deg`), as a DAQ file's channel unit is written.
+pub fn parse_unit(symbol: &str) -> Option<Unit> {
+    lookup(symbol)
 }
 
 fn lookup(spelling: &str) -> Option<Unit> {

@@ -234,7 +234,7 @@ async fn upload_submit(
         Some((bytes, file_name)) => {
             let upload = Upload {
                 meta,
-                body: Body::Csv(bytes),
+                body: Body::file(bytes),
                 format: UploadFormat::Multipart,
                 file_name: file_name.filter(|n| !n.is_empty()),
             };

@@ -16,6 +16,7 @@ mod browser;
 mod cli;
 mod coastdown;
 mod crash;
+mod formats;
 mod history;
 mod instances;
 mod jobs;

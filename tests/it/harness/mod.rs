@@ -290,6 +290,26 @@ impl TestApp {
         )
     }
 
+    /// Uploads a file as the request body with its metadata in the query, as a DAQ export
+    /// script does: `(status, JSON answer)`.
+    pub async fn upload_file(
+        &self,
+        query: &str,
+        content_type: &str,
+        bytes: impl Into<reqwest::Body>,
+    ) -> (u16, Value) {
+        let response = self
+            .client
+            .post(self.url(&format!("/api/v1/traces?{query}")))
+            .header("content-type", content_type)
+            .body(bytes)
+            .send()
+            .await
+            .expect("request");
+        let status = response.status().as_u16();
+        (status, response.json().await.unwrap_or(Value::Null))
+    }
+
     /// Creates a token with `role` through the admin API and returns its value.
     pub async fn token(&self, role: &str, name: &str) -> String {
         let (status, body) = self
