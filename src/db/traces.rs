@@ -9,8 +9,8 @@ use bytes::Bytes;
 use super::blobs::{Address, BlobStore, Blobs};
 use super::idempotency::AnswerWith;
 use super::{DbError, DbResult, Page, json_column, to_json};
-use crate::trace::meta::TraceMeta;
 use crate::trace::daq::FileFormat;
+use crate::trace::meta::TraceMeta;
 use crate::trace::{SourceColumns, Trace, TraceKind};
 
 /// How an upload arrived.
@@ -227,7 +227,10 @@ pub async fn insert_session(
         .ok_or_else(|| DbError::Blob(format!("{:?} is not a SHA-256", session.raw_sha256)))?;
     let raw_parts = split(session.raw);
     let session_samples = SampleBlob::of(session.trace);
-    let run_samples: Vec<SampleBlob> = runs.iter().map(|(trace, _)| SampleBlob::of(trace)).collect();
+    let run_samples: Vec<SampleBlob> = runs
+        .iter()
+        .map(|(trace, _)| SampleBlob::of(trace))
+        .collect();
     if !blobs.in_database() {
         blobs.write(&raw_address, &raw_parts).await?;
         for samples in std::iter::once(&session_samples).chain(&run_samples) {

@@ -19,9 +19,10 @@ pub fn required_role(method: &Method, route: &str) -> Option<Role> {
     match (method.as_str(), route) {
         ("GET", "/health" | "/health/live" | "/health/ready" | "/openapi.json") => None,
         (_, "/tokens" | "/tokens/{token_id}") => Some(Role::Admin),
-        ("POST", "/rigs" | "/rigs/{rig_id}/parasitic-calibration" | "/rigs/{rig_id}/channel-map") => {
-            Some(Role::Admin)
-        }
+        (
+            "POST",
+            "/rigs" | "/rigs/{rig_id}/parasitic-calibration" | "/rigs/{rig_id}/channel-map",
+        ) => Some(Role::Admin),
         ("DELETE", _) => Some(Role::Admin),
         ("POST", _) => Some(Role::Technician),
         _ => Some(Role::Reader),

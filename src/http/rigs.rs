@@ -11,11 +11,11 @@ use super::{ApiJson, ApiQuery, PageParams, created};
 use crate::auth::Principal;
 use crate::db::Page;
 use crate::db::rigs::{RigChannelMap, RigParasitic};
-use crate::trace::daq::ChannelMap;
 use crate::domain::{NewRig, Rig};
 use crate::error::{ApiResult, Problem};
 use crate::service::{calibration, register as service};
 use crate::state::AppState;
+use crate::trace::daq::ChannelMap;
 
 /// One page of rigs.
 #[derive(Debug, Serialize, ToSchema)]

@@ -5,8 +5,8 @@ use crate::db::{self, Page};
 use crate::domain::{NewRig, NewTyre, Rig, Tyre};
 use crate::error::{ApiError, ApiResult};
 use crate::issue::{Issue, Issues};
-use crate::trace::daq::ChannelMap;
 use crate::state::AppState;
+use crate::trace::daq::ChannelMap;
 
 /// Registers a tyre. `issues` holds problems already found while reading the request (a form's
 /// unreadable numbers); every problem is reported at once, and nothing is stored unless there

@@ -19,8 +19,8 @@ use crate::issue::{Issue, Issues};
 use crate::service::analysis::FitTrace;
 use crate::service::fits::{self, FitJob};
 use crate::state::AppState;
-use crate::trace::meta::{RawMeta, TraceMeta};
 use crate::trace::daq::{ChannelMap, FileFormat, MarkRepair};
+use crate::trace::meta::{RawMeta, TraceMeta};
 use crate::trace::units::Quantity;
 use crate::trace::{self, ParsedColumns, SampleLocator, Trace, TraceKind};
 
@@ -352,7 +352,9 @@ fn parse_samples(
             .and_then(|recording| trace::daq::select(kind, recording.as_ref(), &channels.map))
             .map(|s| (s.columns, s.locator, s.repairs)),
     };
-    let version = matches!(body, Body::File { .. }).then_some(channels.version).flatten();
+    let version = matches!(body, Body::File { .. })
+        .then_some(channels.version)
+        .flatten();
     let result = match (parsed, rig) {
         (Err(issues), _) => Err(issues),
         (Ok(_), None) => Ok(None),
@@ -501,7 +503,11 @@ async fn prepare(state: &AppState, upload: Upload, mut issues: Issues) -> ApiRes
         },
     };
     let rig_for_fit = rig.clone();
-    if split_wanted && meta.as_ref().is_some_and(|m| m.kind != TraceKind::Coastdown) {
+    if split_wanted
+        && meta
+            .as_ref()
+            .is_some_and(|m| m.kind != TraceKind::Coastdown)
+    {
         issues.push(Issue::field(
             "split",
             "split=coastdowns cuts a coast-down session into its runs: use kind=coastdown",
@@ -683,7 +689,11 @@ fn split_session(trace: &Trace) -> ApiResult<SessionSplit> {
             "no_coastdown_in_session",
             format!(
                 "split=coastdowns found no coast-down (a sustained free deceleration) in the recording; its phases are: {}. Upload it without split to store it as one trace",
-                if seen.is_empty() { "none".to_owned() } else { seen.join(", ") }
+                if seen.is_empty() {
+                    "none".to_owned()
+                } else {
+                    seen.join(", ")
+                }
             ),
         )]));
     }
@@ -766,7 +776,11 @@ async fn store_session(
 }
 
 /// The split a session upload would make, with nothing stored (`dry_run=true`).
-pub async fn preview(state: &AppState, upload: Upload, issues: Issues) -> ApiResult<SessionPreview> {
+pub async fn preview(
+    state: &AppState,
+    upload: Upload,
+    issues: Issues,
+) -> ApiResult<SessionPreview> {
     let prepared = prepare(state, upload, issues).await?;
     match prepared.split {
         Some(split) => Ok(split.preview),

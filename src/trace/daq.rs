@@ -199,7 +199,10 @@ fn describe(info: &ChannelInfo) -> String {
     } else {
         info.unit.clone()
     };
-    format!("'{}/{}' ({unit}, {} samples)", info.group, info.name, info.len)
+    format!(
+        "'{}/{}' ({unit}, {} samples)",
+        info.group, info.name, info.len
+    )
 }
 
 /// Finds a channel by `name` or `group/name`.
@@ -540,14 +543,20 @@ pub fn from_marks(
             .map(|p| {
                 Issue::field(
                     format!("{source}[{}]", p.index),
-                    format!("mark {} at {} s: {}", p.index, mark_times_s.get(p.index).copied().unwrap_or(f64::NAN), p.message),
+                    format!(
+                        "mark {} at {} s: {}",
+                        p.index,
+                        mark_times_s.get(p.index).copied().unwrap_or(f64::NAN),
+                        p.message
+                    ),
                 )
             })
             .collect::<Vec<_>>()
     })?;
     let rad_s = parse_unit("rad/s").ok_or_else(|| vec![Issue::general("no unit rad/s")])?;
     let seconds = parse_unit("s").ok_or_else(|| vec![Issue::general("no unit s")])?;
-    let signal_name = format!("angular speed from the marks of {source} ({marks_per_rev} per revolution)");
+    let signal_name =
+        format!("angular speed from the marks of {source} ({marks_per_rev} per revolution)");
     Ok(Selected {
         columns: ParsedColumns {
             time_s: speed.time_s,

@@ -225,8 +225,18 @@ impl RawMeta {
             aux: Vec::new(),
         };
         for (unit, channel, field, needs) in [
-            (&self.signal_unit, &self.signal_channel, "signal_unit", "signal_channel"),
-            (&self.time_unit, &self.time_channel, "time_unit", "time_channel"),
+            (
+                &self.signal_unit,
+                &self.signal_channel,
+                "signal_unit",
+                "signal_channel",
+            ),
+            (
+                &self.time_unit,
+                &self.time_channel,
+                "time_unit",
+                "time_channel",
+            ),
         ] {
             if unit.is_some() && channel.is_none() {
                 issues.push(Issue::field(

@@ -369,8 +369,25 @@ fn split_block(
             continue;
         };
         let mut b = a;
+        // Every resisting force of a free coast-down grows with speed, so its deceleration
+        // falls as it slows. A deceleration that grows to over twice its least so far is a
+        // brake or a drive pulling back, not coasting: the run ends half a window before it
+        // (the window that saw it straddles the change).
+        let mut least = f64::INFINITY;
+        let mut braked_at = None;
         while b < r.end && t[b] <= t_stop && fits[b].1 >= opts.speed_floor_m_s {
+            let decel = -fits[b].0;
+            least = least.min(decel);
+            if decel > 2.0 * least + band {
+                braked_at = Some(t[b]);
+                break;
+            }
             b += 1;
+        }
+        if let Some(at) = braked_at {
+            while b > a && t[b - 1] > at - 0.5 * w {
+                b -= 1;
+            }
         }
         // Rows a..b; b is exclusive.
         if b <= a + 1 {

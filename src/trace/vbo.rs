@@ -195,7 +195,9 @@ pub fn open(bytes: &[u8]) -> Result<Vbo, FormatError> {
                 };
             }
         }
-        if let Some(header) = header_lines.get(c).filter(|_| header_lines.len() == names.len())
+        if let Some(header) = header_lines
+            .get(c)
+            .filter(|_| header_lines.len() == names.len())
             && let Some((_, unit)) = header.rsplit_once(' ')
             && !name.eq_ignore_ascii_case("time")
         {
@@ -254,7 +256,10 @@ mod tests {
         assert_eq!(vbo.channels()[2].time, TimeBase::Master(1));
         let t = vbo.times(2).and_then(Result::ok).unwrap_or_default();
         assert_eq!(t.len(), 3);
-        assert!((t[1] - 0.05).abs() < 1e-6 && (t[2] - 0.10).abs() < 1e-6, "{t:?}");
+        assert!(
+            (t[1] - 0.05).abs() < 1e-6 && (t[2] - 0.10).abs() < 1e-6,
+            "{t:?}"
+        );
         assert_eq!(vbo.read(2).ok(), Some(vec![81.5, 81.45, 81.4]));
     }
 

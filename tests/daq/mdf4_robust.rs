@@ -6,9 +6,9 @@
 )]
 
 use crate::mdf4_writer::{Chan, Dg, Group, Storage, build, sample_files};
+use proptest::prelude::*;
 use rrlab::trace::mdf4;
 use rrlab::trace::recording::{Recording, TimeBase};
-use proptest::prelude::*;
 
 /// Opens `bytes` and reads every channel; a read must err or give `len` values.
 fn exercise(bytes: &[u8]) {

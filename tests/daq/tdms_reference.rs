@@ -7,9 +7,9 @@
 use std::path::Path;
 use std::process::Command;
 
-use serde_json::Value;
 use rrlab::trace::recording::{Recording, TimeBase};
 use rrlab::trace::tdms;
+use serde_json::Value;
 
 fn floats(v: &Value) -> Vec<f64> {
     v.as_array()

@@ -2,6 +2,9 @@
 //! channel maps, and MDF4 and TDMS files written by the reference tools (asammdf, npTDMS),
 //! each giving the fit of the same samples as CSV.
 
+#[path = "../common/fixture.rs"]
+mod fixture;
+
 use crate::harness::{SharedServer, TestApp};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -101,7 +104,9 @@ fn vehicle_run(seed: u64) -> (Vec<f64>, Vec<f64>) {
 
 /// A VBO file of the run, its clock starting at `start_of_day_s` UTC, with extra channels.
 fn vbo_file(t: &[f64], kmh: &[f64], start_of_day_s: f64, wheel_speed: bool) -> String {
-    let mut out = String::from("File created on 14/12/2026 at 23:58:00\r\n\r\n[header]\r\nsatellites\r\ntime\r\nlatitude\r\nvelocity kmh\r\n");
+    let mut out = String::from(
+        "File created on 14/12/2026 at 23:58:00\r\n\r\n[header]\r\nsatellites\r\ntime\r\nlatitude\r\nvelocity kmh\r\n",
+    );
     if wheel_speed {
         out.push_str("wheel_speed kmh\r\n");
     }
@@ -113,11 +118,7 @@ fn vbo_file(t: &[f64], kmh: &[f64], start_of_day_s: f64, wheel_speed: bool) -> S
     for (i, (t, v)) in t.iter().zip(kmh).enumerate() {
         let clock = (start_of_day_s + t).rem_euclid(86_400.0);
         let centis = (clock * 100.0).round() as u64;
-        let (h, m, s) = (
-            centis / 360_000,
-            centis / 6000 % 60,
-            centis % 6000,
-        );
+        let (h, m, s) = (centis / 360_000, centis / 6000 % 60, centis % 6000);
         out.push_str(&format!(
             "011 {h:02}{m:02}{:02}.{:02} +03119.{:05} {v:07.3}",
             s / 100,
@@ -154,7 +155,9 @@ async fn a_vbo_file_gives_the_fit_of_the_same_samples_as_csv() {
         .upload_file(&query, "application/octet-stream", vbo.clone())
         .await;
     assert_eq!(status, 201, "{from_vbo}");
-    let (status, from_csv) = app.upload_file(&query, "text/csv", csv_file(&t, &kmh)).await;
+    let (status, from_csv) = app
+        .upload_file(&query, "text/csv", csv_file(&t, &kmh))
+        .await;
     assert_eq!(status, 201, "{from_csv}");
 
     let trace = &from_vbo["trace"];
@@ -177,7 +180,8 @@ async fn a_vbo_file_gives_the_fit_of_the_same_samples_as_csv() {
         .expect("raw");
     assert_eq!(raw.bytes().await.expect("bytes").as_ref(), vbo.as_bytes());
 
-    // A broken cell is named by its line and column, and nothing is stored.
+    // A broken cell (sample 7, on line 20) is named by its line and column, and nothing is
+    // stored.
     let broken = vbo.replacen("+03119.00007", "+0311x.00007", 1);
     let (status, problem) = app
         .upload_file(&query, "application/octet-stream", broken)
@@ -185,7 +189,7 @@ async fn a_vbo_file_gives_the_fit_of_the_same_samples_as_csv() {
     assert_eq!(status, 422, "{problem}");
     let message = problem["errors"][0]["message"].as_str().unwrap_or_default();
     assert!(
-        message.contains("line 16, column 3") && message.contains("VBO"),
+        message.contains("line 20, column 3") && message.contains("VBO"),
         "{problem}"
     );
 }
@@ -262,9 +266,14 @@ async fn a_rig_channel_map_chooses_among_candidate_channels_and_is_versioned() {
     // The map's scale is applied: half of 1.02 × the speed.
     let id = second["trace"]["trace_id"].as_i64().unwrap_or_default();
     let (_, samples) = app.get_json(&format!("/api/v1/traces/{id}/samples")).await;
-    let first_speed = samples["columns"]["speed_m_s"][0].as_f64().unwrap_or_default();
+    let first_speed = samples["columns"]["speed_m_s"][0]
+        .as_f64()
+        .unwrap_or_default();
     let expected = (kmh[0] * 1.02 * 1000.0).round() / 1000.0 * 0.5 / 3.6;
-    assert!((first_speed - expected).abs() < 1e-9, "{first_speed} vs {expected}");
+    assert!(
+        (first_speed - expected).abs() < 1e-9,
+        "{first_speed} vs {expected}"
+    );
 
     let (status, chosen) = app
         .upload_file(
@@ -456,4 +465,280 @@ async fn a_mark_log_gives_the_drum_speed_with_its_repairs_listed() {
     assert_eq!(status, 422, "{problem}");
     let text = problem.to_string();
     assert!(text.contains("mark 70"), "{problem}");
+}
+
+/// A pendulum trace written by asammdf (MDF4, plain and with transposed deflate, beside a
+/// slower channel group) and by npTDMS (a waveform channel) gives the fit of the same samples
+/// as CSV; the chosen channel keeps its own group's time, and the other channels are listed as
+/// not used.
+#[tokio::test]
+async fn mdf4_and_tdms_files_from_the_reference_tools_give_the_fit_of_their_csv() {
+    let Some(python) = fixture::fixture_python("the MDF4 and TDMS upload test") else {
+        return;
+    };
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("daq-").await;
+    let csv = rrlab::sim::reference_pendulum_csv(11).expect("sim");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let csv_path = dir.path().join("trace.csv");
+    // The simulator's CSV starts with comment lines: the reference tools get the bare table.
+    let table: String = csv
+        .lines()
+        .filter(|line| !line.starts_with('#'))
+        .map(|line| format!("{line}\n"))
+        .collect();
+    std::fs::write(&csv_path, &table).expect("csv");
+    let script =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/trace_to_daq.py");
+    let out = std::process::Command::new(&python)
+        .arg(&script)
+        .arg(&csv_path)
+        .arg(dir.path())
+        .output()
+        .expect("python");
+    assert!(
+        out.status.success(),
+        "trace_to_daq.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let query = format!("{}&contact_patch_m=0.22", seed.pendulum_query());
+    let (status, from_csv) = app.upload_file(&query, "text/csv", table).await;
+    assert_eq!(status, 201, "{from_csv}");
+    for (file, format, signal, rel) in [
+        ("trace.mf4", "mdf4", "Fast/Angle", 1e-12),
+        ("trace_dz.mf4", "mdf4", "Fast/Angle", 1e-12),
+        // TDMS waveform times are start + i·increment, not the CSV's own decimals.
+        ("trace.tdms", "tdms", "Rig/Angle", 1e-9),
+    ] {
+        let bytes = std::fs::read(dir.path().join(file)).expect("fixture");
+        let (status, answer) = app
+            .upload_file(&query, "application/octet-stream", bytes)
+            .await;
+        assert_eq!(status, 201, "{file}: {answer}");
+        let trace = &answer["trace"];
+        assert_eq!(trace["file_format"], format, "{file}");
+        assert_eq!(trace["source_columns"]["signal_header"], signal, "{file}");
+        assert_eq!(
+            trace["sample_count"], from_csv["trace"]["sample_count"],
+            "{file}"
+        );
+        let ignored = trace["source_columns"]["ignored_columns"].to_string();
+        assert!(ignored.contains("Temperature"), "{file}: {ignored}");
+        assert_same_fit(file, &answer["fit"], &from_csv["fit"], 0.0, rel);
+    }
+
+    // A file cut short is refused naming where it breaks, and nothing is stored.
+    let (_, before) = app
+        .get_json(&format!("/api/v1/traces?tyre_id={}", seed.tyre))
+        .await;
+    let whole = std::fs::read(dir.path().join("trace.tdms")).expect("fixture");
+    let (status, problem) = app
+        .upload_file(
+            &query,
+            "application/octet-stream",
+            whole[..whole.len() - 100].to_vec(),
+        )
+        .await;
+    assert_eq!(status, 422, "{problem}");
+    let message = problem["errors"][0]["message"].as_str().unwrap_or_default();
+    assert!(
+        message.contains("TDMS") && message.contains("segment 0"),
+        "{message}"
+    );
+    let whole = std::fs::read(dir.path().join("trace.mf4")).expect("fixture");
+    let (status, problem) = app
+        .upload_file(
+            &query,
+            "application/octet-stream",
+            whole[..whole.len() / 2].to_vec(),
+        )
+        .await;
+    assert_eq!(status, 422, "{problem}");
+    let message = problem["errors"][0]["message"].as_str().unwrap_or_default();
+    assert!(
+        message.contains("MDF4") && message.contains("block"),
+        "{message}"
+    );
+    let (_, after) = app
+        .get_json(&format!("/api/v1/traces?tyre_id={}", seed.tyre))
+        .await;
+    assert_eq!(
+        before["items"].as_array().map(Vec::len),
+        after["items"].as_array().map(Vec::len),
+        "a refused file stores nothing"
+    );
+}
+
+/// A vehicle session written independently of rrlab's simulator: spin-up, a powered plateau,
+/// a free coast-down of `m dv/dt = −(f0 + f1 v + f2 v²)` (RK4), re-acceleration, and so on
+/// three times, at 10 Hz with speed noise. Returns the recording and each true coasting window.
+fn vehicle_session(seed: u64) -> (Vec<f64>, Vec<f64>, Vec<[f64; 2]>) {
+    let (m, f0, f1, f2) = (1648.0, 130.0, 1.5, 0.40);
+    let decel = |v: f64| -(f0 + f1 * v + f2 * v * v) / m;
+    let dt = 0.1;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let noise = Normal::new(0.0, 0.02).expect("normal");
+    let (mut t, mut v) = (0.0_f64, 0.0_f64);
+    let (mut times, mut speeds, mut windows) = (Vec::new(), Vec::new(), Vec::new());
+    let mut record = |t: f64, v: f64, times: &mut Vec<f64>, speeds: &mut Vec<f64>| {
+        times.push(t);
+        speeds.push(v + noise.sample(&mut rng));
+    };
+    for (plateau_kmh, hold_s, end_kmh) in
+        [(80.0, 15.0, 25.0), (60.0, 10.0, 20.0), (100.0, 20.0, 30.0)]
+    {
+        let target = plateau_kmh / 3.6;
+        while v < target {
+            v = (v + 1.5 * dt).min(target);
+            t += dt;
+            record(t, v, &mut times, &mut speeds);
+        }
+        let hold_until = t + hold_s;
+        while t < hold_until {
+            t += dt;
+            record(t, v, &mut times, &mut speeds);
+        }
+        let start = t;
+        while v > end_kmh / 3.6 {
+            let k1 = decel(v);
+            let k2 = decel(v + 0.5 * dt * k1);
+            let k3 = decel(v + 0.5 * dt * k2);
+            let k4 = decel(v + dt * k3);
+            v += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+            t += dt;
+            record(t, v, &mut times, &mut speeds);
+        }
+        windows.push([start, t]);
+    }
+    // The driver brakes to a stop at the end.
+    while v > 0.0 {
+        v = (v - 3.0 * dt).max(0.0);
+        t += dt;
+        record(t, v, &mut times, &mut speeds);
+    }
+    (times, speeds, windows)
+}
+
+/// A session recording is split into its three coast-downs: previewed with `dry_run` (nothing
+/// stored), then stored as the recording plus one linked trace per run, in one go; the runs
+/// fitted together give the road load that made them, and a recording without a coast-down
+/// is refused with its phases.
+#[tokio::test]
+async fn a_session_recording_is_split_into_its_coastdowns() {
+    let app = SERVER.app().await;
+    let (tyre, rig) = register_vehicle(&app, "session").await;
+    let (t, v, truth) = vehicle_session(5);
+    let mut csv = String::from("t_s,speed_m_s\n");
+    for (t, v) in t.iter().zip(&v) {
+        csv.push_str(&format!("{t:.3},{v:.4}\n"));
+    }
+    let query = format!("kind=coastdown&tyre_id={tyre}&rig_id={rig}&split=coastdowns");
+    let count = |listing: &Value| listing["items"].as_array().map_or(0, Vec::len);
+    let (_, before) = app
+        .get_json(&format!("/api/v1/traces?tyre_id={tyre}"))
+        .await;
+
+    let (status, preview) = app
+        .upload_file(&format!("{query}&dry_run=true"), "text/csv", csv.clone())
+        .await;
+    assert_eq!(status, 200, "{preview}");
+    let runs = preview["runs"].as_array().cloned().unwrap_or_default();
+    assert_eq!(runs.len(), 3, "{preview}");
+    for (run, [t0, t1]) in runs.iter().zip(&truth) {
+        let (a, b) = (
+            run["t0_s"].as_f64().unwrap_or_default(),
+            run["t1_s"].as_f64().unwrap_or_default(),
+        );
+        assert!(
+            a >= t0 - 0.05 && b <= t1 + 0.05,
+            "run {a}–{b} outside {t0}–{t1}"
+        );
+        assert!(
+            b - a >= 0.85 * (t1 - t0),
+            "run {a}–{b} covers too little of {t0}–{t1}"
+        );
+    }
+    let kinds: Vec<&str> = preview["phases"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|p| p["kind"].as_str())
+        .collect();
+    assert_eq!(
+        kinds.iter().filter(|k| **k == "coasting").count(),
+        3,
+        "{kinds:?}"
+    );
+    assert!(
+        kinds.contains(&"powered") && kinds.contains(&"accelerating"),
+        "{kinds:?}"
+    );
+    let (_, unchanged) = app
+        .get_json(&format!("/api/v1/traces?tyre_id={tyre}"))
+        .await;
+    assert_eq!(
+        count(&unchanged),
+        count(&before),
+        "a dry run stores nothing"
+    );
+
+    let (status, stored) = app.upload_file(&query, "text/csv", csv.clone()).await;
+    assert_eq!(status, 201, "{stored}");
+    let session = &stored["trace"];
+    let session_id = session["trace_id"].as_i64().unwrap_or_default();
+    assert!(stored["fit"].is_null(), "a session gets no fit of its own");
+    let stored_runs = stored["runs"].as_array().cloned().unwrap_or_default();
+    assert_eq!(stored_runs.len(), 3);
+    let mut ids = Vec::new();
+    for (run, proposed) in stored_runs.iter().zip(&runs) {
+        assert_eq!(run["source_trace_id"], session_id);
+        assert_eq!(run["source_window_s"][0], proposed["t0_s"]);
+        assert_eq!(run["source_window_s"][1], proposed["t1_s"]);
+        assert_eq!(
+            run["raw_sha256"], session["raw_sha256"],
+            "one file, one raw blob"
+        );
+        assert_eq!(run["sample_count"], proposed["samples"]);
+        ids.push(run["trace_id"].as_i64().unwrap_or_default());
+    }
+    let (_, after) = app
+        .get_json(&format!("/api/v1/traces?tyre_id={tyre}"))
+        .await;
+    assert_eq!(count(&after), count(&before) + 4);
+
+    let (status, fit) = app
+        .post_json("/api/v1/fits", &json!({"trace_ids": ids}))
+        .await;
+    assert_eq!(status, 201, "{fit}");
+    let value = |name: &str| {
+        parameters(&fit)
+            .into_iter()
+            .find(|p| p.0 == name)
+            .map_or(f64::NAN, |p| p.1)
+    };
+    for speed in [8.0, 15.0, 25.0] {
+        let truth = 130.0 + 1.5 * speed + 0.40 * speed * speed;
+        let got = value("f0") + value("f1") * speed + value("f2") * speed * speed;
+        assert!(
+            (got / truth - 1.0).abs() < 0.01,
+            "road load at {speed} m/s: {got} vs {truth}"
+        );
+    }
+
+    // Plateaus only: no coast-down to store, and the phases say what was found.
+    let mut flat = String::from("t_s,speed_m_s\n");
+    for i in 0..3000 {
+        let t = f64::from(i) * 0.1;
+        flat.push_str(&format!(
+            "{t:.1},{:.3}\n",
+            if t < 150.0 { 22.0 } else { 27.0 }
+        ));
+    }
+    let (status, problem) = app.upload_file(&query, "text/csv", flat).await;
+    assert_eq!(status, 422, "{problem}");
+    assert_eq!(problem["errors"][0]["code"], "no_coastdown_in_session");
+    let (_, last) = app
+        .get_json(&format!("/api/v1/traces?tyre_id={tyre}"))
+        .await;
+    assert_eq!(count(&last), count(&after));
 }
