@@ -742,3 +742,56 @@ async fn a_session_recording_is_split_into_its_coastdowns() {
         .await;
     assert_eq!(count(&last), count(&after));
 }
+
+/// The DAQ examples the README uploads: the text ones are exactly what these tests write
+/// (`RRLAB_WRITE_EXAMPLES=1` writes them again), and the MDF4 and TDMS ones, written by asammdf
+/// and npTDMS from `examples/pendulum.csv` with `tests/fixtures/trace_to_daq.py`, give that
+/// CSV's fit.
+#[tokio::test]
+async fn the_daq_examples_are_the_runs_these_tests_write() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
+    let (t, kmh) = vehicle_run(71);
+    let (st, sv, _) = vehicle_session(5);
+    let mut session = String::from("t_s,speed_m_s\n");
+    for (t, v) in st.iter().zip(&sv) {
+        session.push_str(&format!("{t:.3},{v:.4}\n"));
+    }
+    let coast = ClosedFormCoast {
+        m: 1500.0,
+        f0: 90.0,
+        f2: 0.06,
+        v0: 80.0 / 3.6,
+    };
+    let written = [
+        ("vehicle/coastdown.vbo", vbo_file(&t, &kmh, 86_370.0, true)),
+        ("vehicle/session.csv", session),
+        ("drum/marks.csv", marks_csv(&coast.marks(4, 8.0, 2e-6, 9))),
+    ];
+    for (name, text) in &written {
+        let path = dir.join(name);
+        if std::env::var("RRLAB_WRITE_EXAMPLES").as_deref() == Ok("1") {
+            std::fs::create_dir_all(path.parent().expect("a folder")).expect("folder");
+            std::fs::write(&path, text).expect("write example");
+        }
+        let stored = std::fs::read_to_string(&path).unwrap_or_default();
+        assert!(
+            stored == *text,
+            "examples/{name} is not what this test writes: RRLAB_WRITE_EXAMPLES=1 cargo test --test it formats::the_daq_examples"
+        );
+    }
+
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("examples-").await;
+    let query = format!("{}&contact_patch_m=0.22", seed.pendulum_query());
+    let csv = std::fs::read(dir.join("pendulum.csv")).expect("pendulum.csv");
+    let (status, from_csv) = app.upload_file(&query, "text/csv", csv).await;
+    assert_eq!(status, 201, "{from_csv}");
+    for (name, rel) in [("pendulum.mf4", 1e-12), ("pendulum.tdms", 1e-9)] {
+        let bytes = std::fs::read(dir.join(name)).expect("example");
+        let (status, answer) = app
+            .upload_file(&query, "application/octet-stream", bytes)
+            .await;
+        assert_eq!(status, 201, "{name}: {answer}");
+        assert_same_fit(name, &answer["fit"], &from_csv["fit"], 0.0, rel);
+    }
+}

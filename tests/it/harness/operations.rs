@@ -167,6 +167,19 @@ pub fn expected(f: &Fixture) -> Vec<Case> {
             Need::Reader,
             p("/api/v1/rigs/D1/parasitic-calibration"),
         ),
+        with_json(
+            "POST",
+            "/api/v1/rigs/{rig_id}/channel-map",
+            Need::Admin,
+            p("/api/v1/rigs/D1/channel-map"),
+            json!({"signal": {"channel": "Drum/Speed", "unit": "rpm"}}),
+        ),
+        case(
+            "GET",
+            "/api/v1/rigs/{rig_id}/channel-map",
+            Need::Reader,
+            p("/api/v1/rigs/D1/channel-map"),
+        ),
         case("GET", "/api/v1/traces", Need::Reader, p("/api/v1/traces")),
         Case {
             body: Some(("text/csv", pendulum_csv(100))),
