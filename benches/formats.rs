@@ -2,6 +2,7 @@
 //! memory, and a 200 MB MDF4 pendulum upload with its default fit over HTTP into SQLite.
 //! Figures and the commands that reproduce them are in `benches/README.md`.
 
+mod common;
 #[path = "../tests/daq/mdf4_writer.rs"]
 mod mdf4_writer;
 
@@ -179,39 +180,36 @@ fn upload(c: &mut Criterion) {
     };
     let Ok(dir) = tempfile::tempdir() else { return };
     let config = Config::for_database(dir.path().join("bench.sqlite"));
-    let base = runtime.block_on(async {
+    let token_file = rrlab::app::admin_token_file(&config);
+    let started = runtime.block_on(async {
         let listener = tokio::net::TcpListener::bind(SocketAddr::from(([127, 0, 0, 1], 0)))
             .await
             .ok()?;
         let base = format!("http://{}", listener.local_addr().ok()?);
         tokio::spawn(rrlab::app::serve(listener, config, std::future::pending()));
-        let client = reqwest::Client::new();
+        let probe = reqwest::Client::new();
         for _ in 0..200 {
-            if client.get(format!("{base}/api/v1/health")).send().await.is_ok() {
+            if probe
+                .get(format!("{base}/api/v1/health"))
+                .send()
+                .await
+                .is_ok()
+            {
                 break;
             }
             tokio::time::sleep(std::time::Duration::from_millis(10)).await;
         }
-        client
-            .post(format!("{base}/api/v1/tyres"))
-            .json(&serde_json::json!({"tyre_id": "T1", "class": "C3"}))
-            .send()
-            .await
-            .ok()?;
-        client
-            .post(format!("{base}/api/v1/rigs"))
-            .json(&serde_json::json!({"rig_id": "P1", "kind": "pendulum", "mass_kg": 8000.0, "cg_offset_m": 0.25,
-                "inertia_cm_kg_m2": 800.0, "rolling_radius_m": 0.52, "test_tyres": 2}))
-            .send()
-            .await
-            .ok()?;
-        Some(base)
+        let client = common::token_client(&token_file).ok()?;
+        common::register(&client, &base).await.ok()?;
+        Some((base, client))
     });
-    let (Some(base), Some(file)) = (base, pendulum_mdf4()) else {
+    let Some((base, client)) = started else {
+        return;
+    };
+    let Some(file) = pendulum_mdf4() else {
         return;
     };
     let file = bytes::Bytes::from(file);
-    let client = reqwest::Client::new();
     let url =
         format!("{base}/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1&contact_patch_m=0.22");
     let mut group = c.benchmark_group("daq_upload");
@@ -220,22 +218,76 @@ fn upload(c: &mut Criterion) {
     group.bench_function("mdf4_200mb_pendulum_with_default_fit", |b| {
         b.iter(|| {
             runtime.block_on(async {
-                let answer = client
+                let answer = match client
                     .post(&url)
                     .header("content-type", "application/octet-stream")
                     .body(file.clone())
                     .send()
                     .await
-                    .ok()?
-                    .json::<serde_json::Value>()
-                    .await
-                    .ok()?;
-                answer["fit"]["fit_id"].as_i64()
+                {
+                    Ok(response) => response.json::<serde_json::Value>().await.ok(),
+                    Err(_) => None,
+                };
+                // A refused upload would time nothing worth knowing: say so and stop.
+                let fitted = answer.as_ref().and_then(|a| a["fit"]["fit_id"].as_i64());
+                assert!(fitted.is_some(), "the upload was not fitted: {answer:?}");
+                fitted
             })
         })
     });
     group.finish();
 }
 
-criterion_group!(benches, parse, upload);
+/// An hour of a 60-mark drum encoder slowing from 25 to 12 m/s on a 1 m drum (about 620,000
+/// marks),
+/// and an hour of 1 kHz speed with a coast-down every 90 s between powered plateaus.
+fn events(c: &mut Criterion) {
+    use rrlab::trace::events::{MarkOptions, speed_from_marks};
+    use rrlab::trace::session::{SplitOptions, split_coastdowns};
+    let (v0, decel) = (25.0_f64, 0.000_2_f64);
+    let pitch = std::f64::consts::TAU / 60.0;
+    let mut marks = Vec::new();
+    let (mut t, mut angle) = (0.0_f64, 0.0_f64);
+    while t < 3600.0 {
+        // Surface speed v0·exp(−decel·t) on a 1 m drum: the next mark by one explicit step is
+        // close enough for a timing.
+        let omega = v0 * (-decel * t).exp();
+        t += pitch / omega;
+        angle += pitch;
+        marks.push(t);
+    }
+    let mut group = c.benchmark_group("events");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(marks.len() as u64));
+    group.bench_function("marks_one_hour_60_per_rev", |b| {
+        b.iter(|| {
+            speed_from_marks(black_box(&marks), &MarkOptions::new(60)).map(|s| s.time_s.len())
+        })
+    });
+    let n = 3_600_000;
+    let (mut times, mut speeds) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for i in 0..n {
+        let t = i as f64 * 1e-3;
+        let phase = t % 90.0;
+        let v = if phase < 20.0 {
+            25.0
+        } else {
+            25.0 - 0.15 * (phase - 20.0)
+        };
+        times.push(t);
+        speeds.push(v + 0.01 * ((i * 7919) % 13) as f64 / 13.0);
+    }
+    group.throughput(Throughput::Elements(n as u64));
+    group.bench_function("session_split_one_hour_1khz", |b| {
+        b.iter(|| {
+            split_coastdowns(black_box(&times), &speeds, &SplitOptions::default())
+                .runs
+                .len()
+        })
+    });
+    group.finish();
+    black_box(angle);
+}
+
+criterion_group!(benches, parse, upload, events);
 criterion_main!(benches);
