@@ -381,6 +381,12 @@ pub async fn ingest(
     principal: &Principal,
     lease: Option<&Lease>,
 ) -> ApiResult<UploadResponse> {
+    if upload.meta.dry_run == Some(true) {
+        return Err(refused(vec![Issue::field(
+            "dry_run",
+            "a dry run stores nothing: it is answered by POST /api/v1/traces with split=coastdowns&dry_run=true",
+        )]));
+    }
     let file_name = upload.file_name.clone();
     let format = upload.format;
     let Prepared {

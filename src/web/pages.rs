@@ -309,8 +309,8 @@ pub fn upload_form(
             (general_errors(issues, crate::trace::meta::FIELDS))
             form.stack id="upload" method="post" action="/upload" enctype="multipart/form-data" {
                 input type="hidden" name="csrf" value=(csrf);
-                label for="file" { "Trace file (CSV with a header naming units, e.g. t_s,angle_rad)" }
-                input id="file" type="file" name="file" accept=".csv,text/csv" required;
+                label for="file" { "Trace file: CSV with a header naming units (e.g. t_s,angle_rad), or the DAQ's MDF4, TDMS or VBO file as written" }
+                input id="file" type="file" name="file" accept=".csv,.txt,.mf4,.mdf,.tdms,.vbo,text/csv,application/octet-stream" required;
                 @if !issues.is_empty() { span.muted { " choose the file again after fixing the problems" } }
                 (select("kind", "Kind", &kinds, values, issues))
                 (select("tyre_id", "Tyre", &tyre_options, values, issues))
@@ -325,6 +325,10 @@ pub fn upload_form(
                 (input("direction", "Direction", values, issues, "vehicle coast-down"))
                 (input("operator", "Operator", values, issues, ""))
                 (input("notes", "Notes", values, issues, ""))
+                (input("signal_channel", "Signal channel", values, issues, "DAQ files: the angle, speed or mark channel, when the rig's channel map does not say"))
+                (input("time_channel", "Time channel", values, issues, "DAQ files: when the signal's own time is not the one"))
+                (input("marks_per_rev", "Marks per revolution", values, issues, "a mark log: the drum's speed from the times of its encoder marks"))
+                (input("split", "Split", values, issues, "coastdowns: a session recording, stored with each coast-down as a trace of its own"))
                 button type="submit" { "Upload and fit" }
             }
         },

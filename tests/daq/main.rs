@@ -12,6 +12,7 @@ mod mdf4_robust;
 pub mod mdf4_writer;
 mod tdms_reference;
 mod tdms_robust;
+mod vbo_robust;
 
 #[path = "../common/fixture.rs"]
 mod fixture;
