@@ -20,7 +20,7 @@ use crate::service::analysis::FitTrace;
 use crate::service::fits::{self, FitJob};
 use crate::state::AppState;
 use crate::trace::daq::{ChannelMap, FileFormat, MarkRepair};
-use crate::trace::meta::{RawMeta, TraceMeta};
+use crate::trace::meta::{RawMeta, SplitKind, TraceMeta};
 use crate::trace::units::Quantity;
 use crate::trace::{self, ParsedColumns, SampleLocator, Trace, TraceKind};
 
@@ -509,14 +509,12 @@ async fn prepare(state: &AppState, upload: Upload, mut issues: Issues) -> ApiRes
         },
     };
     let rig_for_fit = rig.clone();
-    if split_wanted
-        && meta
-            .as_ref()
-            .is_some_and(|m| m.kind != TraceKind::Coastdown)
+    if let (Some(split), Some(meta)) = (split_wanted, &meta)
+        && meta.kind != split.kind()
     {
         issues.push(Issue::field(
             "split",
-            "split=coastdowns cuts a coast-down session into its runs: use kind=coastdown",
+            "split=coastdowns cuts a coast-down session into its runs (kind=coastdown), split=releases a pendulum session into its releases (kind=pendulum)",
         ));
     }
     let Some(kind) = meta.as_ref().map(|m| m.kind) else {
@@ -536,10 +534,10 @@ async fn prepare(state: &AppState, upload: Upload, mut issues: Issues) -> ApiRes
     let (Some(meta), Some(trace), true) = (meta, trace, issues.is_empty()) else {
         return Err(refused(issues.into_vec()));
     };
-    let split = if split_wanted {
-        Some(split_session(&trace)?)
-    } else {
-        None
+    let split = match split_wanted {
+        Some(SplitKind::Coastdowns) => Some(split_session(&trace)?),
+        Some(SplitKind::Releases) => Some(split_releases(&trace)?),
+        None => None,
     };
     Ok(Prepared {
         meta,
@@ -629,17 +627,22 @@ pub struct SessionPreview {
     pub phases: Vec<ProposedPhase>,
 }
 
-/// One coast-down of a session.
+/// One run of a session: a coast-down, or a pendulum release.
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct ProposedRun {
     /// Start of the run, s (the recording's time).
     pub t0_s: f64,
     /// End of the run, s.
     pub t1_s: f64,
-    /// Speed at its start, m/s.
-    pub v_start_m_s: f64,
-    /// Speed at its end, m/s.
-    pub v_end_m_s: f64,
+    /// A coast-down: speed at its start, m/s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub v_start_m_s: Option<f64>,
+    /// A coast-down: speed at its end, m/s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub v_end_m_s: Option<f64>,
+    /// A release: its largest |angle|, rad.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub amplitude_rad: Option<f64>,
     /// Samples in it.
     pub samples: usize,
 }
@@ -680,8 +683,9 @@ fn split_session(trace: &Trace) -> ApiResult<SessionSplit> {
         proposed.push(ProposedRun {
             t0_s: run.t0_s,
             t1_s: run.t1_s,
-            v_start_m_s: run.v_start,
-            v_end_m_s: run.v_end,
+            v_start_m_s: Some(run.v_start),
+            v_end_m_s: Some(run.v_end),
+            amplitude_rad: None,
             samples: cut.len(),
         });
         runs.push((cut, [run.t0_s, run.t1_s]));
@@ -708,6 +712,44 @@ fn split_session(trace: &Trace) -> ApiResult<SessionSplit> {
         preview: SessionPreview {
             runs: proposed,
             phases,
+        },
+    })
+}
+
+/// Splits a pendulum session into its releases (docs/formats.md); refused when it has none.
+fn split_releases(trace: &Trace) -> ApiResult<SessionSplit> {
+    let releases = trace::session::split_releases(
+        trace.time_s(),
+        trace.signal(),
+        &trace::session::ReleaseOptions::default(),
+    );
+    let mut runs = Vec::new();
+    let mut proposed = Vec::new();
+    for release in &releases {
+        let Some(cut) = trace.window(release.t0_s, release.t1_s) else {
+            continue;
+        };
+        proposed.push(ProposedRun {
+            t0_s: release.t0_s,
+            t1_s: release.t1_s,
+            v_start_m_s: None,
+            v_end_m_s: None,
+            amplitude_rad: Some(release.amplitude_rad),
+            samples: cut.len(),
+        });
+        runs.push((cut, [release.t0_s, release.t1_s]));
+    }
+    if runs.is_empty() {
+        return Err(refused(vec![Issue::coded(
+            "no_release_in_session",
+            "split=releases found no release (a stretch of decaying swings between rests) in the recording: upload it without split to store it as one trace",
+        )]));
+    }
+    Ok(SessionSplit {
+        runs,
+        preview: SessionPreview {
+            runs: proposed,
+            phases: Vec::new(),
         },
     })
 }

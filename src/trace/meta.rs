@@ -57,10 +57,30 @@ pub struct RawMeta {
     pub marks_per_rev: Option<u32>,
     /// `coastdowns`: the file is a session recording holding several coast-downs with
     /// powered phases between; each coast-down is stored as a trace of its own, linked to
-    /// the whole recording's trace (docs/formats.md).
+    /// the whole recording's trace (docs/formats.md). `releases`: a pendulum session, cut into
+    /// its releases.
     pub split: Option<String>,
     /// With `split`: answer the proposed runs and store nothing.
     pub dry_run: Option<bool>,
+}
+
+/// How a session recording is cut into runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SplitKind {
+    /// Coast-downs between powered phases (a coast-down trace).
+    Coastdowns,
+    /// Pendulum releases between rests (a pendulum trace).
+    Releases,
+}
+
+impl SplitKind {
+    /// The trace kind it cuts.
+    pub fn kind(self) -> TraceKind {
+        match self {
+            Self::Coastdowns => TraceKind::Coastdown,
+            Self::Releases => TraceKind::Pendulum,
+        }
+    }
 }
 
 /// Validated metadata of a trace.
@@ -261,25 +281,26 @@ impl RawMeta {
         map
     }
 
-    /// Whether the upload asks for a session split (`split=coastdowns`), checked.
-    pub fn split_choice(&self, issues: &mut Issues) -> bool {
+    /// The session split the upload asks for (`split=coastdowns` or `split=releases`), checked.
+    pub fn split_choice(&self, issues: &mut Issues) -> Option<SplitKind> {
         match self.split.as_deref() {
             None => {
                 if self.dry_run == Some(true) {
                     issues.push(Issue::field(
                         "dry_run",
-                        "dry_run=true previews the split of a session recording: give split=coastdowns with it",
+                        "dry_run=true previews the split of a session recording: give split=coastdowns (or split=releases) with it",
                     ));
                 }
-                false
+                None
             }
-            Some("coastdowns") => true,
+            Some("coastdowns") => Some(SplitKind::Coastdowns),
+            Some("releases") => Some(SplitKind::Releases),
             Some(other) => {
                 issues.push(Issue::field(
                     "split",
-                    format!("'{other}' is not a split: split=coastdowns cuts a session recording into its coast-downs"),
+                    format!("'{other}' is not a split: split=coastdowns cuts a coast-down session into its runs, split=releases a pendulum session into its releases"),
                 ));
-                false
+                None
             }
         }
     }

@@ -23,7 +23,11 @@ fn exercise(bytes: &[u8]) {
 #[test]
 fn the_sample_file_reads() {
     let file = vbo::open(FILE.as_bytes()).expect("reads");
-    assert_eq!(file.channels()[2].unit, "km/h", "[channel units] wins over the header");
+    assert_eq!(
+        file.channels()[2].unit,
+        "km/h",
+        "[channel units] wins over the header"
+    );
     assert_eq!(file.read(2).ok(), Some(vec![81.512, 81.5, 81.488]));
 }
 

@@ -795,3 +795,89 @@ async fn the_daq_examples_are_the_runs_these_tests_write() {
         assert_same_fit(name, &answer["fit"], &from_csv["fit"], 0.0, rel);
     }
 }
+
+/// A pendulum session of two releases with the axle at rest between them is cut into its two
+/// releases, and a release fitted alone gives the simulated coefficient.
+#[tokio::test]
+async fn a_pendulum_session_is_split_into_its_releases() {
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("releases-").await;
+    let sim =
+        rrlab::sim::pendulum::simulate(&rrlab::sim::pendulum::PendulumSimConfig::reference(21))
+            .expect("sim");
+    let dt = sim.t_s[1] - sim.t_s[0];
+    let span = sim.t_s[sim.t_s.len() - 1] - sim.t_s[0];
+    let mut csv = String::from("t_s,angle_rad\n");
+    let mut t = 0.0;
+    let mut windows = Vec::new();
+    for _ in 0..2 {
+        // 10 s at rest (the encoder's last count), then the release.
+        for _ in 0..(10.0 / dt) as usize {
+            csv.push_str(&format!("{t:.6},0\n"));
+            t += dt;
+        }
+        let start = t;
+        for angle in &sim.angle_rad {
+            csv.push_str(&format!("{t:.6},{angle}\n"));
+            t += dt;
+        }
+        windows.push([start, start + span]);
+    }
+    let query = format!("{}&split=releases", seed.pendulum_query());
+    let (status, preview) = app
+        .upload_file(&format!("{query}&dry_run=true"), "text/csv", csv.clone())
+        .await;
+    assert_eq!(status, 200, "{preview}");
+    let runs = preview["runs"].as_array().cloned().unwrap_or_default();
+    assert_eq!(runs.len(), 2, "{preview}");
+    for (run, [t0, t1]) in runs.iter().zip(&windows) {
+        let (a, b) = (
+            run["t0_s"].as_f64().unwrap_or_default(),
+            run["t1_s"].as_f64().unwrap_or_default(),
+        );
+        assert!(
+            a >= t0 - 2.0 && b <= t1 + 2.0,
+            "release {a}–{b} against {t0}–{t1}"
+        );
+        assert!(
+            b - a >= 0.8 * (t1 - t0),
+            "release {a}–{b} covers too little of {t0}–{t1}"
+        );
+        assert!(
+            run["amplitude_rad"].as_f64().unwrap_or_default() > 0.1,
+            "{run}"
+        );
+    }
+    let (status, stored) = app.upload_file(&query, "text/csv", csv).await;
+    assert_eq!(status, 201, "{stored}");
+    let first = stored["runs"][0]["trace_id"].as_i64().unwrap_or_default();
+    let (status, fit) = app
+        .post_json(
+            "/api/v1/fits",
+            &json!({"trace_ids": [first], "options": {"contact_patch_m": 0.22}}),
+        )
+        .await;
+    assert_eq!(status, 201, "{fit}");
+    let cr1 = parameters(&fit)
+        .into_iter()
+        .find(|p| p.0 == "cr1")
+        .map_or(f64::NAN, |p| p.1);
+    assert!(
+        (cr1 / 0.005 - 1.0).abs() < 0.01,
+        "cr1 {cr1} from the first release"
+    );
+
+    // A coast-down split asked of a pendulum trace is refused at the field.
+    let (status, problem) = app
+        .upload_file(
+            &format!("{}&split=coastdowns", seed.pendulum_query()),
+            "text/csv",
+            "t_s,angle_rad\n0,0\n".to_owned(),
+        )
+        .await;
+    assert_eq!(status, 422, "{problem}");
+    assert!(
+        problem.to_string().contains("\"field\":\"split\""),
+        "{problem}"
+    );
+}
