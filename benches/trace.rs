@@ -4,6 +4,8 @@
 use std::hint::black_box;
 use std::net::SocketAddr;
 
+mod common;
+
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use rrlab::config::Config;
 use rrlab::trace::TraceKind;
@@ -40,35 +42,34 @@ fn upload(c: &mut Criterion) {
     };
     let Ok(dir) = tempfile::tempdir() else { return };
     let config = Config::for_database(dir.path().join("bench.sqlite"));
-    let base = runtime.block_on(async {
-        let listener = tokio::net::TcpListener::bind(SocketAddr::from(([127, 0, 0, 1], 0))).await.ok()?;
+    let token_file = rrlab::app::admin_token_file(&config);
+    let started = runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind(SocketAddr::from(([127, 0, 0, 1], 0)))
+            .await
+            .ok()?;
         let base = format!("http://{}", listener.local_addr().ok()?);
         tokio::spawn(rrlab::app::serve(listener, config, std::future::pending()));
-        let client = reqwest::Client::new();
+        let probe = reqwest::Client::new();
         for _ in 0..200 {
-            if client.get(format!("{base}/api/v1/health")).send().await.is_ok() {
+            if probe
+                .get(format!("{base}/api/v1/health"))
+                .send()
+                .await
+                .is_ok()
+            {
                 break;
             }
             tokio::time::sleep(std::time::Duration::from_millis(10)).await;
         }
-        client
-            .post(format!("{base}/api/v1/tyres"))
-            .json(&serde_json::json!({"tyre_id": "T1", "class": "C3"}))
-            .send()
-            .await
-            .ok()?;
-        client
-            .post(format!("{base}/api/v1/rigs"))
-            .json(&serde_json::json!({"rig_id": "P1", "kind": "pendulum", "mass_kg": 8000.0, "cg_offset_m": 0.25,
-                "inertia_cm_kg_m2": 800.0, "rolling_radius_m": 0.52, "test_tyres": 2}))
-            .send()
-            .await
-            .ok()?;
-        Some(base)
+        // Every API route needs a token: the server's first-start admin token.
+        let client = common::token_client(&token_file).ok()?;
+        common::register(&client, &base).await.ok()?;
+        Some((base, client))
     });
-    let Some(base) = base else { return };
+    let Some((base, client)) = started else {
+        return;
+    };
     let csv = bytes::Bytes::from(big_csv(1_000_000));
-    let client = reqwest::Client::new();
     let url = format!("{base}/api/v1/traces?kind=pendulum&tyre_id=T1&rig_id=P1");
     let mut group = c.benchmark_group("upload");
     group.throughput(Throughput::Bytes(csv.len() as u64));
