@@ -19,6 +19,7 @@
 //! Run these under `spawn_blocking`: a fit is CPU-bound.
 
 pub mod adequacy;
+pub mod alignment;
 pub mod coastdown;
 mod codes;
 pub mod comparison;
