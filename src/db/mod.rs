@@ -12,6 +12,7 @@
 //! use: each engine gets its own compiled copy, so every query is type-checked against both
 //! drivers, and the integration suite runs on both engines.
 
+pub mod alignment;
 mod blob;
 pub mod blobs;
 pub mod fits;

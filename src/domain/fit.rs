@@ -277,6 +277,30 @@ pub struct StandardsSummary {
     pub label_class_indicative: standards::LabelClass,
     /// What was and was not applied, in plain words.
     pub notes: Vec<String>,
+    /// On an aligned machine: the value mapped onto the network by the machine's alignment
+    /// valid when the trace was measured (docs/standards.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub aligned: Option<AlignedValue>,
+}
+
+/// A value aligned by the machine's campaign.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct AlignedValue {
+    /// The campaign used.
+    pub alignment_id: i64,
+    /// The value measured on the machine that was aligned (2 m drum and 25 °C where known),
+    /// N/kN.
+    pub machine_value_n_per_kn: f64,
+    /// `(A1·A2)·RRC_m + (A1·B2 + B1)`, N/kN.
+    pub value_n_per_kn: f64,
+    /// Its standard uncertainty (the fit's, and the alignment line's), N/kN.
+    pub std_uncertainty_n_per_kn: f64,
+    /// Rounded to 0.1 N/kN.
+    pub reported_n_per_kn: f64,
+    /// The alignment equation in words.
+    pub equation: String,
+    /// Until when the campaign applies.
+    pub valid_until: crate::timestamp::Timestamp,
 }
 
 /// A fit that was made.

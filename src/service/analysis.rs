@@ -184,6 +184,7 @@ pub fn summarise(
         reported_n_per_kn: (reported * 10.0).round() / 10.0,
         label_class_indicative: standards::label_class(tyre.class, reported),
         notes,
+        aligned: None,
     }
 }
 

@@ -121,7 +121,14 @@ async fn fit_and_store_on(
     state
         .metrics
         .fit(model.as_str(), started.elapsed().as_secs_f64());
-    let outcome = outcome.map_err(refusal_error)?;
+    let mut outcome = outcome.map_err(refusal_error)?;
+    // On an aligned machine the value is also reported on the network's scale, with the
+    // campaign that applied when the trace was measured.
+    if let Some(standards) = outcome.standards.as_mut() {
+        standards.aligned =
+            crate::service::alignment::aligned_for(state, &rig.rig_id, measured_at, standards)
+                .await?;
+    }
     let fit = db::fits::insert(
         &state.db,
         NewFit {

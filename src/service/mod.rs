@@ -4,6 +4,7 @@
 //! through [`crate::db`], runs maths from [`crate::estimate`] on a fit worker, and answers
 //! with domain types or an [`ApiError`](crate::error::ApiError).
 
+pub mod alignment;
 pub mod analysis;
 pub mod calibration;
 pub mod figures;

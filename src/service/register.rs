@@ -85,8 +85,9 @@ pub async fn set_channel_map(
     map: ChannelMap,
     by: &str,
 ) -> ApiResult<RigChannelMap> {
-    rig(state, rig_id).await?;
+    let rig = rig(state, rig_id).await?;
     let mut issues = map.check("map");
+    issues.extend(map.check_for(rig.calibration.kind()));
     if map.signal.is_none() && map.time.is_none() && map.marks_per_rev.is_none() {
         issues.push(Issue::field(
             "map",

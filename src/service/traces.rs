@@ -302,23 +302,44 @@ fn check_channel_fields(meta: &RawMeta, body: &Body, issues: &mut Issues) {
 }
 
 /// The columns of a CSV mark log turned into drum speed: the marks are the time column's
-/// values, or come from a mark-count column.
+/// values, or come from a mark-count column. Problems name their file line and column.
 fn csv_marks(
     raw: &[u8],
     kind: TraceKind,
     marks_per_rev: u32,
 ) -> Result<(ParsedColumns, SampleLocator, Vec<MarkRepair>), Vec<Issue>> {
-    let (columns, _) = trace::csv::parse_with(raw, kind, true)?;
+    if kind != TraceKind::Coastdown {
+        return Err(vec![Issue::field(
+            "marks_per_rev",
+            "a mark log gives a drum's speed: it belongs to a coast-down trace",
+        )]);
+    }
+    let (columns, locator) = trace::csv::parse_with(raw, kind, true)?;
+    let locate = |row: usize| locator.locate(row, true);
     let counted = columns.signal_header.unit.quantity == Quantity::Count;
     let (marks, source) = if counted {
-        (
-            trace::daq::marks_from_count(&columns.time_s, &columns.signal),
-            columns.signal_header.header.clone(),
-        )
+        let marks = trace::daq::Marks::from_count(&columns.time_s, &columns.signal).map_err(
+            |(row, message)| {
+                vec![Issue {
+                    message,
+                    ..locate(row)
+                }]
+            },
+        )?;
+        (marks, columns.signal_header.header.clone())
     } else {
-        (columns.time_s, columns.time_header.header.clone())
+        (
+            trace::daq::Marks::of_times(columns.time_s),
+            columns.time_header.header.clone(),
+        )
     };
-    let selected = trace::daq::from_marks(marks, marks_per_rev, &source, columns.ignored_columns)?;
+    let selected = trace::daq::from_marks(
+        marks,
+        marks_per_rev,
+        &source,
+        &locate,
+        columns.ignored_columns,
+    )?;
     Ok((selected.columns, selected.locator, selected.repairs))
 }
 
@@ -330,10 +351,11 @@ fn parse_samples(
     channels: &Channels,
 ) -> (Result<Option<Trace>, Vec<Issue>>, Body, String) {
     let sha256 = hex::encode(Sha256::digest(body.raw()));
-    let no_repairs = |(columns, locator)| (columns, locator, Vec::new());
+    let no_repairs = |(columns, locator)| (columns, locator, Vec::new(), Vec::new());
     let parsed = match (&body, channels.map.marks_per_rev) {
         (Body::Csv(raw), None) => trace::csv::parse(raw, kind).map(no_repairs),
-        (Body::Csv(raw), Some(marks)) => csv_marks(raw, kind, marks),
+        (Body::Csv(raw), Some(marks)) => csv_marks(raw, kind, marks)
+            .map(|(columns, locator, repairs)| (columns, locator, repairs, Vec::new())),
         (Body::Json { columns, .. }, _) => {
             trace::json::columns(kind, columns.clone()).map(no_repairs)
         }
@@ -350,7 +372,7 @@ fn parse_samples(
                 )]
             })
             .and_then(|recording| trace::daq::select(kind, recording.as_ref(), &channels.map))
-            .map(|s| (s.columns, s.locator, s.repairs)),
+            .map(|s| (s.columns, s.locator, s.repairs, s.aux)),
     };
     let version = matches!(body, Body::File { .. })
         .then_some(channels.version)
@@ -358,9 +380,9 @@ fn parse_samples(
     let result = match (parsed, rig) {
         (Err(issues), _) => Err(issues),
         (Ok(_), None) => Ok(None),
-        (Ok((columns, locator, repairs)), Some(rig)) => {
+        (Ok((columns, locator, repairs, aux)), Some(rig)) => {
             Trace::build(kind, columns, &rig.calibration, &locator)
-                .map(|trace| Some(trace.with_provenance(repairs, version)))
+                .map(|trace| Some(trace.with_provenance(repairs, version, aux)))
         }
     };
     (result, body, sha256)
@@ -493,10 +515,13 @@ async fn prepare(state: &AppState, upload: Upload, mut issues: Issues) -> ApiRes
     let channels = match (&rig, &upload.body) {
         (Some(rig), Body::File { .. }) => {
             match db::rigs::channel_map(&state.db, &rig.rig_id, None).await? {
-                Some(stored) => Channels {
-                    map: stored.map.overlaid(&choice),
-                    version: Some(stored.version),
-                },
+                Some(stored) => {
+                    let (map, used) = stored.map.overlaid(&choice);
+                    Channels {
+                        map,
+                        version: used.then_some(stored.version),
+                    }
+                }
                 None => Channels {
                     map: choice,
                     version: None,

@@ -176,18 +176,111 @@ impl ChannelMap {
         issues
     }
 
-    /// This map with the upload's own choices laid over it (an upload's `signal_channel`
-    /// wins over the rig's map).
-    pub fn overlaid(&self, upload: &ChannelMap) -> ChannelMap {
-        ChannelMap {
-            time: upload.time.clone().or_else(|| self.time.clone()),
-            signal: upload.signal.clone().or_else(|| self.signal.clone()),
-            marks_per_rev: upload.marks_per_rev.or(self.marks_per_rev),
-            aux: if upload.aux.is_empty() {
-                self.aux.clone()
-            } else {
-                upload.aux.clone()
-            },
+    /// Checks the map against the kind of rig it is stored on: a pendulum's signal is an
+    /// angle, a drum's a speed (or marks, with `marks_per_rev`), a vehicle's a speed; a time
+    /// channel's unit is a time.
+    pub fn check_for(&self, rig: crate::domain::RigKind) -> Vec<Issue> {
+        use crate::domain::RigKind;
+        let mut issues = Vec::new();
+        if let Some(unit) = self.time.as_ref().and_then(|t| t.unit.as_deref())
+            && parse_unit(unit).is_some_and(|u| u.quantity != Quantity::Time || u.timestamp)
+        {
+            issues.push(Issue::field(
+                "map.time.unit",
+                format!("'{unit}' is not a time unit: use s, ms, us or ns"),
+            ));
+        }
+        if self.marks_per_rev.is_some() && rig != RigKind::Drum {
+            issues.push(Issue::field(
+                "map.marks_per_rev",
+                format!(
+                    "a mark log gives a drum's speed; this is a {} rig",
+                    rig.as_str()
+                ),
+            ));
+        }
+        if let Some(unit) = self.signal.as_ref().and_then(|s| s.unit.as_deref())
+            && let Some(parsed) = parse_unit(unit)
+        {
+            let fits = match (rig, self.marks_per_rev.is_some()) {
+                (RigKind::Pendulum, _) => parsed.quantity == Quantity::Angle,
+                (RigKind::Drum, true) => {
+                    matches!(parsed.quantity, Quantity::Time | Quantity::Count)
+                }
+                (RigKind::Drum, false) => {
+                    matches!(parsed.quantity, Quantity::Speed | Quantity::AngularSpeed)
+                }
+                (RigKind::Vehicle, _) => parsed.quantity == Quantity::Speed,
+            };
+            if !fits {
+                issues.push(Issue::field(
+                    "map.signal.unit",
+                    format!(
+                        "'{unit}' is not a signal of a {} rig (a pendulum's is an angle, a drum's a speed or, with marks_per_rev, mark times or counts, a vehicle's a speed)",
+                        rig.as_str()
+                    ),
+                ));
+            }
+        }
+        issues
+    }
+
+    /// This (the rig's) map with the upload's own choices laid over it, and whether anything
+    /// of the rig's map is still used. An upload that names the map's own signal channel
+    /// overrides it field by field (its unit, scale, offset; the map's time and marks stay).
+    /// An upload that names another signal channel takes nothing of the map's about the
+    /// signal: not its time channel, scale, offset or marks, which belong to the map's signal;
+    /// the map's auxiliary channels are still noted.
+    pub fn overlaid(&self, upload: &ChannelMap) -> (ChannelMap, bool) {
+        let same_signal = match (&self.signal, &upload.signal) {
+            (Some(mine), Some(theirs)) => mine.channel == theirs.channel,
+            _ => false,
+        };
+        let aux = if upload.aux.is_empty() {
+            self.aux.clone()
+        } else {
+            upload.aux.clone()
+        };
+        let aux_used = upload.aux.is_empty() && !self.aux.is_empty();
+        match (&upload.signal, same_signal) {
+            (None, _) => (
+                ChannelMap {
+                    time: upload.time.clone().or_else(|| self.time.clone()),
+                    signal: self.signal.clone(),
+                    marks_per_rev: upload.marks_per_rev.or(self.marks_per_rev),
+                    aux,
+                },
+                self.signal.is_some()
+                    || self.time.is_some()
+                    || self.marks_per_rev.is_some()
+                    || aux_used,
+            ),
+            (Some(theirs), true) => {
+                let mine = self.signal.clone().unwrap_or_default();
+                (
+                    ChannelMap {
+                        time: upload.time.clone().or_else(|| self.time.clone()),
+                        signal: Some(ChannelSpec {
+                            channel: theirs.channel.clone(),
+                            unit: theirs.unit.clone().or(mine.unit),
+                            scale: theirs.scale.or(mine.scale),
+                            offset: theirs.offset.or(mine.offset),
+                        }),
+                        marks_per_rev: upload.marks_per_rev.or(self.marks_per_rev),
+                        aux,
+                    },
+                    true,
+                )
+            }
+            (Some(_), false) => (
+                ChannelMap {
+                    time: upload.time.clone(),
+                    signal: upload.signal.clone(),
+                    marks_per_rev: upload.marks_per_rev,
+                    aux,
+                },
+                aux_used,
+            ),
         }
     }
 }
@@ -256,8 +349,11 @@ pub struct MarkRepair {
     /// `missed` (marks inserted into a long interval), `spurious` (a mark removed) or
     /// `time_reset` (the logger's clock restarted).
     pub kind: String,
-    /// The 0-based position of the mark in the uploaded log.
+    /// The 0-based position of the mark among the log's marks.
     pub mark: usize,
+    /// The 0-based upload row it came from (the same as `mark` for a log of mark times; for
+    /// a mark count, the sample whose interval held it).
+    pub row: usize,
     /// Its time, s.
     pub time_s: f64,
     /// What was done, in words.
@@ -269,6 +365,7 @@ impl From<events::Repair> for MarkRepair {
         Self {
             kind: repair.kind.as_str().to_owned(),
             mark: repair.index,
+            row: repair.index,
             time_s: repair.time_s,
             note: repair.note,
         }
@@ -285,6 +382,8 @@ pub struct Selected {
     pub locator: SampleLocator,
     /// Repairs made to a mark log (missed and spurious marks).
     pub repairs: Vec<MarkRepair>,
+    /// The auxiliary channels the map names.
+    pub aux: Vec<AuxChannel>,
 }
 
 /// Picks the time and signal channels of `recording` for a trace of `kind` and reads them in SI.
@@ -404,11 +503,13 @@ pub fn select(
     affine(&mut values, map.signal.as_ref(), signal_unit.to_si);
 
     // The signal's own time, or the named time channel (which must match it sample for sample).
-    let (time_index, mut time_s, time_unit) = match &map.time {
-        Some(spec) => {
+    // A mark-time log is its own time: a time channel of the map is not looked for.
+    let marks_are_times = marks.is_some() && signal_unit.quantity == Quantity::Time;
+    let (time_index, time_s, time_unit) = match &map.time {
+        Some(spec) if !marks_are_times => {
             let t = find(channels, &spec.channel, "time_channel").map_err(|i| vec![i])?;
             let t_info = &channels[t];
-            if t_info.len != info.len && signal_unit.quantity != Quantity::Time {
+            if t_info.len != info.len {
                 return Err(vec![Issue::field(
                     "time_channel",
                     format!(
@@ -420,26 +521,30 @@ pub fn select(
                     ),
                 )]);
             }
-            let unit = unit_of(t_info, Some(spec))
-                .or_else(|| t_info.unit.is_empty().then(|| parse_unit("s")).flatten())
-                .filter(|u| u.quantity == Quantity::Time && !u.timestamp)
-                .ok_or_else(|| {
-                    vec![Issue::field(
-                        "time_unit",
-                        format!(
-                            "time channel {} is not in s, ms, us or ns: say which with time_unit",
-                            describe(t_info)
-                        ),
-                    )]
-                })?;
+            // A VBO file's `time` is read as seconds of day already; a channel without a unit
+            // is taken as seconds.
+            let seconds_already = t_info.unit.is_empty() || t_info.unit == vbo::HHMMSS;
+            let unit = match spec.unit.as_deref() {
+                Some(unit) => parse_unit(unit),
+                None if seconds_already => parse_unit("s"),
+                None => parse_unit(&t_info.unit),
+            }
+            .filter(|u| u.quantity == Quantity::Time && !u.timestamp)
+            .ok_or_else(|| {
+                vec![Issue::field(
+                    "time_unit",
+                    format!(
+                        "time channel {} is not in s, ms, us or ns: say which with time_unit",
+                        describe(t_info)
+                    ),
+                )]
+            })?;
             let mut t_values = read(t, "time_channel")?;
             affine(&mut t_values, Some(spec), unit.to_si);
             (Some(t), t_values, unit)
         }
-        None if signal_unit.quantity == Quantity::Time => {
-            (None, Vec::new(), signal_unit) // a mark-time log is its own time
-        }
-        None => {
+        _ if marks_are_times => (None, Vec::new(), signal_unit),
+        _ => {
             let seconds = parse_unit("s").ok_or_else(|| vec![Issue::general("no unit s")])?;
             match recording.times(signal) {
                 Some(Ok(t)) => {
@@ -480,6 +585,7 @@ pub fn select(
         .map(|(_, c)| format!("{}/{}", c.group, c.name))
         .collect();
 
+    let aux = aux_channels(recording, map)?;
     let Some(marks_per_rev) = marks else {
         return Ok(Selected {
             columns: ParsedColumns {
@@ -499,57 +605,185 @@ pub fn select(
                 names: [time_name, signal_name],
             },
             repairs: Vec::new(),
+            aux,
         });
     };
-    let mark_times = if signal_unit.quantity == Quantity::Time {
-        values
+    let channel = signal_name.clone();
+    let locate = move |row: usize| Issue::field(format!("{channel}[{row}]"), String::new());
+    let marks = if signal_unit.quantity == Quantity::Time {
+        Marks::of_times(values)
     } else {
-        marks_from_count(&time_s, &values)
+        Marks::from_count(&time_s, &values).map_err(|(row, message)| {
+            vec![Issue {
+                message,
+                ..locate(row)
+            }]
+        })?
     };
-    time_s.clear();
-    from_marks(mark_times, marks_per_rev, &signal_name, ignored_columns)
+    let mut selected = from_marks(marks, marks_per_rev, &signal_name, &locate, ignored_columns)?;
+    selected.aux = aux;
+    Ok(selected)
 }
 
-/// Mark times from a running count of marks sampled at `time_s`: each increment is a mark
-/// passing during the sample interval that ends at its sample, placed at that sample's time
-/// (a count of k in one interval spreads k marks evenly across it). The time resolution is
-/// the sample interval; a logger that timestamps each mark is better, and rrlab takes both.
-pub fn marks_from_count(time_s: &[f64], count: &[f64]) -> Vec<f64> {
-    let mut marks = Vec::new();
-    for i in 1..time_s.len().min(count.len()) {
-        let step = (count[i] - count[i - 1]).round();
-        if (1.0..=1.0e6).contains(&step) {
+/// An auxiliary channel a rig's map names (a temperature, the load, the pressure), as the
+/// trace summary notes it: its range and mean over the file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct AuxChannel {
+    /// `group/name`.
+    pub channel: String,
+    /// Its unit as the file writes it.
+    pub unit: String,
+    /// Samples.
+    pub samples: usize,
+    /// Smallest value (after the file's conversion); absent when the file has no such
+    /// channel or no finite value in it.
+    pub min: Option<f64>,
+    /// Largest value.
+    pub max: Option<f64>,
+    /// Mean value.
+    pub mean: Option<f64>,
+}
+
+/// The auxiliary channels `map.aux` names, read and summarised; a name the file does not
+/// have is listed with no samples rather than refusing the trace (it is a note, not a signal).
+fn aux_channels(
+    recording: &dyn Recording,
+    map: &ChannelMap,
+) -> Result<Vec<AuxChannel>, Vec<Issue>> {
+    let channels = recording.channels();
+    let mut out = Vec::with_capacity(map.aux.len());
+    for name in &map.aux {
+        let Ok(index) = find(channels, name, "aux") else {
+            out.push(AuxChannel {
+                channel: name.clone(),
+                unit: String::new(),
+                samples: 0,
+                min: None,
+                max: None,
+                mean: None,
+            });
+            continue;
+        };
+        let info = &channels[index];
+        let values = recording.read(index).map_err(|err| {
+            vec![Issue::field(
+                "aux",
+                format!("reading channel {}: {err}", describe(info)),
+            )]
+        })?;
+        let finite: Vec<f64> = values.into_iter().filter(|v| v.is_finite()).collect();
+        let n = finite.len();
+        out.push(AuxChannel {
+            channel: format!("{}/{}", info.group, info.name),
+            unit: info.unit.clone(),
+            samples: n,
+            min: finite.iter().copied().reduce(f64::min),
+            max: finite.iter().copied().reduce(f64::max),
+            mean: (n > 0).then(|| finite.iter().sum::<f64>() / n as f64),
+        });
+    }
+    Ok(out)
+}
+
+/// Most marks one log may give: ten million (an hour of a 2,800-mark encoder at one
+/// revolution a second). A count that claims more (a counter that jumps by millions between
+/// samples) is refused, never expanded.
+pub const MAX_MARKS: usize = 10_000_000;
+
+/// The marks of a log, each with the upload row it came from.
+#[derive(Debug, Clone, Default)]
+pub struct Marks {
+    /// Mark times, s.
+    pub times: Vec<f64>,
+    /// The 0-based upload row of each mark: the row itself for a log of mark times, the
+    /// sample whose interval held it for a mark count.
+    pub rows: Vec<usize>,
+}
+
+impl Marks {
+    /// A log of mark times: one mark per row.
+    pub fn of_times(times: Vec<f64>) -> Self {
+        let rows = (0..times.len()).collect();
+        Self { times, rows }
+    }
+
+    /// Mark times from a running count of marks sampled at `time_s`: each increment is a
+    /// mark passing during the sample interval that ends at its sample, placed at that
+    /// sample's time (an increase of k in one interval spreads k marks evenly across it). The
+    /// time resolution is the sample interval; a logger that stamps each mark's time is more
+    /// precise, and rrlab takes both. A count that is not a whole number, goes back (a wrapped
+    /// or reset counter), or would give more than [`MAX_MARKS`] is refused at its row.
+    pub fn from_count(time_s: &[f64], count: &[f64]) -> Result<Self, (usize, String)> {
+        let mut marks = Self::default();
+        let n = time_s.len().min(count.len());
+        for i in 0..n {
+            let c = count[i];
+            if !c.is_finite() || (c - c.round()).abs() > 1e-6 {
+                return Err((i, format!("mark count {c} is not a whole number")));
+            }
+            if i == 0 {
+                continue;
+            }
+            let step = c.round() - count[i - 1].round();
+            if step < 0.0 {
+                return Err((
+                    i,
+                    format!(
+                        "the mark count goes back from {} to {c}: a wrapped or reset counter; cut the log there or unwrap it",
+                        count[i - 1]
+                    ),
+                ));
+            }
+            if marks.times.len() as f64 + step > MAX_MARKS as f64 {
+                return Err((
+                    i,
+                    format!(
+                        "the count reaches more than {MAX_MARKS} marks: check the channel (is it a mark count?) and its scale"
+                    ),
+                ));
+            }
             let k = step as usize;
             let (t0, t1) = (time_s[i - 1], time_s[i]);
-            marks.extend((1..=k).map(|j| t0 + (t1 - t0) * j as f64 / k as f64));
+            marks
+                .times
+                .extend((1..=k).map(|j| t0 + (t1 - t0) * j as f64 / k as f64));
+            marks.rows.extend(std::iter::repeat_n(i, k));
         }
+        Ok(marks)
     }
-    marks
 }
 
 /// Angular speed at the mid-time of each interval of a mark log, with missed and spurious
-/// marks repaired (docs/formats.md).
+/// marks repaired (docs/formats.md). `locate(row)` names the place of an upload row.
 pub fn from_marks(
-    mark_times_s: Vec<f64>,
+    marks: Marks,
     marks_per_rev: u32,
     source: &str,
+    locate: &dyn Fn(usize) -> Issue,
     ignored_columns: Vec<String>,
 ) -> Result<Selected, Vec<Issue>> {
+    if marks.times.len() > MAX_MARKS {
+        return Err(vec![Issue::general(format!(
+            "{} marks: a log may hold at most {MAX_MARKS}",
+            marks.times.len()
+        ))]);
+    }
     let options = MarkOptions::new(marks_per_rev);
-    let speed = events::speed_from_marks(&mark_times_s, &options).map_err(|problems| {
+    let row_of = |index: usize| marks.rows.get(index).copied().unwrap_or(index);
+    let speed = events::speed_from_marks(&marks.times, &options).map_err(|problems| {
         problems
             .into_iter()
             .take(super::MAX_ISSUES)
             .map(|p| {
-                Issue::field(
-                    format!("{source}[{}]", p.index),
-                    format!(
-                        "mark {} at {} s: {}",
-                        p.index,
-                        mark_times_s.get(p.index).copied().unwrap_or(f64::NAN),
-                        p.message
-                    ),
-                )
+                if p.whole {
+                    return Issue::general(format!("the mark log of {source}: {}", p.message));
+                }
+                let row = row_of(p.index);
+                let at = marks.times.get(p.index).copied().unwrap_or(f64::NAN);
+                Issue {
+                    message: format!("mark {} at {at} s (row {row}): {}", p.index, p.message),
+                    ..locate(row)
+                }
             })
             .collect::<Vec<_>>()
     })?;
@@ -557,6 +791,14 @@ pub fn from_marks(
     let seconds = parse_unit("s").ok_or_else(|| vec![Issue::general("no unit s")])?;
     let signal_name =
         format!("angular speed from the marks of {source} ({marks_per_rev} per revolution)");
+    let repairs = speed
+        .repairs
+        .into_iter()
+        .map(|repair| MarkRepair {
+            row: row_of(repair.index),
+            ..MarkRepair::from(repair)
+        })
+        .collect();
     Ok(Selected {
         columns: ParsedColumns {
             time_s: speed.time_s,
@@ -574,6 +816,7 @@ pub fn from_marks(
         locator: SampleLocator::Channels {
             names: [format!("{source} (interval)"), signal_name],
         },
-        repairs: speed.repairs.into_iter().map(MarkRepair::from).collect(),
+        repairs,
+        aux: Vec::new(),
     })
 }

@@ -213,8 +213,11 @@ pub struct Speed {
 /// Why the marks were refused, at the input row `index`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct MarkProblem {
-    /// Input row.
+    /// Input row (0 for a problem of the whole log).
     pub index: usize,
+    /// The problem is with the whole log (too few marks, too many repairs, an option), not
+    /// with the row.
+    pub whole: bool,
     /// What is wrong and what to do.
     pub message: String,
 }
@@ -228,6 +231,16 @@ impl fmt::Display for MarkProblem {
 fn problem(index: usize, message: impl Into<String>) -> MarkProblem {
     MarkProblem {
         index,
+        whole: false,
+        message: message.into(),
+    }
+}
+
+/// A problem of the whole log.
+fn whole(message: impl Into<String>) -> MarkProblem {
+    MarkProblem {
+        index: 0,
+        whole: true,
         message: message.into(),
     }
 }
@@ -259,13 +272,10 @@ pub fn speed_from_marks(times_s: &[f64], opts: &MarkOptions) -> Result<Speed, Ve
         return Err(problems);
     }
     if times_s.len() < MIN_MARKS {
-        return Err(vec![problem(
-            0,
-            format!(
-                "{} marks: at least {MIN_MARKS} are needed for a speed",
-                times_s.len()
-            ),
-        )]);
+        return Err(vec![whole(format!(
+            "{} marks: at least {MIN_MARKS} are needed for a speed",
+            times_s.len()
+        ))]);
     }
     let (t, mut repairs) = unwrap_resets(times_s, opts)?;
     let theta = TAU / f64::from(opts.marks_per_rev);
@@ -324,16 +334,13 @@ pub fn speed_from_marks(times_s: &[f64], opts: &MarkOptions) -> Result<Speed, Ve
                 .filter(|r| r.kind != RepairKind::TimeReset)
                 .map(|r| problem(r.index, format!("would need repair: {}", r.note))),
         );
-        problems.push(problem(
-            0,
-            format!(
-                "{repaired} of {} marks ({:.1} %) need repair, more than {:.1} %: the sensor's \
+        problems.push(whole(format!(
+            "{repaired} of {} marks ({:.1} %) need repair, more than {:.1} %: the sensor's \
                  threshold, gap or wiring is at fault; fix it rather than trust the repairs",
-                times_s.len(),
-                100.0 * share,
-                100.0 * opts.max_repair_fraction
-            ),
-        ));
+            times_s.len(),
+            100.0 * share,
+            100.0 * opts.max_repair_fraction
+        )));
     }
     if !problems.is_empty() {
         problems.sort_by_key(|p| p.index);
@@ -363,13 +370,10 @@ pub fn speed_from_marks(times_s: &[f64], opts: &MarkOptions) -> Result<Speed, Ve
         }
     }
     if time.is_empty() {
-        return Err(vec![problem(
-            0,
-            format!(
-                "no stretch of at least {MIN_SEGMENT_INTERVALS} intervals (and one revolution) \
+        return Err(vec![whole(format!(
+            "no stretch of at least {MIN_SEGMENT_INTERVALS} intervals (and one revolution) \
                  between standstills: record longer"
-            ),
-        )]);
+        ))]);
     }
     Ok(Speed {
         time_s: time,
@@ -389,22 +393,19 @@ fn push_speed(time: &mut Vec<f64>, omega: &mut Vec<f64>, t0: f64, t1: f64, angle
 fn check_options(opts: &MarkOptions) -> Result<(), Vec<MarkProblem>> {
     let mut problems = Vec::new();
     if opts.marks_per_rev == 0 {
-        problems.push(problem(0, "marks_per_rev must be at least 1"));
+        problems.push(whole("marks_per_rev must be at least 1"));
     }
     if !(opts.ratio_tolerance > 0.0 && opts.ratio_tolerance < 0.5) {
         // At 0.5 or more "one pitch" and "two pitches" overlap.
-        problems.push(problem(0, "ratio_tolerance must be in (0, 0.5)"));
+        problems.push(whole("ratio_tolerance must be in (0, 0.5)"));
     }
     if !(0.0..=1.0).contains(&opts.max_repair_fraction) {
-        problems.push(problem(0, "max_repair_fraction must be in [0, 1]"));
+        problems.push(whole("max_repair_fraction must be in [0, 1]"));
     }
     if let Some(p) = opts.counter_wrap_s
         && !(p.is_finite() && p > 0.0)
     {
-        problems.push(problem(
-            0,
-            "counter_wrap_s must be a positive number of seconds",
-        ));
+        problems.push(whole("counter_wrap_s must be a positive number of seconds"));
     }
     if problems.is_empty() {
         Ok(())

@@ -199,6 +199,22 @@ impl ColumnChoice {
         };
         let (times, counts) = (of(Quantity::Time), of(Quantity::Count));
         let mut issues = Vec::new();
+        // A file that already holds the signal is not a mark log: reading its time column
+        // as marks would store a constant, meaningless speed.
+        if let Some(signal) = headers.iter().position(|h| {
+            matches!(
+                h.unit.quantity,
+                Quantity::Speed | Quantity::AngularSpeed | Quantity::Angle
+            )
+        }) {
+            issues.push(Issue {
+                message: format!(
+                    "column '{}' is already a signal: this file is not a mark log; leave out marks_per_rev",
+                    headers[signal].header
+                ),
+                ..locate(signal)
+            });
+        }
         if times.len() != 1 {
             issues.push(Issue {
                 message: format!(
@@ -324,6 +340,9 @@ pub struct SourceColumns {
     /// A DAQ file read with its rig's channel map: the map's version.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub channel_map_version: Option<i64>,
+    /// The auxiliary channels the rig's map names, with their range over the file.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub aux_channels: Vec<daq::AuxChannel>,
 }
 
 impl Trace {
@@ -371,6 +390,7 @@ impl Trace {
                 surface_speed_from_drum_radius_m: from_radius,
                 mark_repairs: Vec::new(),
                 channel_map_version: None,
+                aux_channels: Vec::new(),
             },
         })
     }
@@ -381,9 +401,11 @@ impl Trace {
         mut self,
         mark_repairs: Vec<daq::MarkRepair>,
         channel_map_version: Option<i64>,
+        aux_channels: Vec<daq::AuxChannel>,
     ) -> Self {
         self.source.mark_repairs = mark_repairs;
         self.source.channel_map_version = channel_map_version;
+        self.source.aux_channels = aux_channels;
         self
     }
 
@@ -407,11 +429,17 @@ impl Trace {
     pub fn window(&self, t0: f64, t1: f64) -> Option<Self> {
         let start = self.time_s.partition_point(|&t| t < t0);
         let end = self.time_s.partition_point(|&t| t <= t1);
+        // A window keeps the repairs made to its own stretch of a mark log, not the whole
+        // log's.
+        let mut source = self.source.clone();
+        source
+            .mark_repairs
+            .retain(|r| (t0..=t1).contains(&r.time_s));
         (end.saturating_sub(start) >= MIN_SAMPLES).then(|| Self {
             kind: self.kind,
             time_s: self.time_s[start..end].to_vec(),
             signal: self.signal[start..end].to_vec(),
-            source: self.source.clone(),
+            source,
         })
     }
 

@@ -245,6 +245,11 @@ async fn a_rig_channel_map_chooses_among_candidate_channels_and_is_versioned() {
     let source = &first["trace"]["source_columns"];
     assert_eq!(source["signal_header"], "data/velocity");
     assert_eq!(source["channel_map_version"], 1);
+    // The map's auxiliary channel is noted with its range.
+    let aux = &source["aux_channels"][0];
+    assert_eq!(aux["channel"], "data/lat", "{source}");
+    assert_eq!(aux["samples"], t.len());
+    assert!(aux["min"].as_f64() < aux["max"].as_f64(), "{aux}");
 
     let (status, v2) = app
         .post_json(
@@ -465,6 +470,45 @@ async fn a_mark_log_gives_the_drum_speed_with_its_repairs_listed() {
     assert_eq!(status, 422, "{problem}");
     let text = problem.to_string();
     assert!(text.contains("mark 70"), "{problem}");
+    // A CSV mark log's problem names its file line: the header is line 1, mark 700 line 702.
+    let lines: Vec<i64> = problem["errors"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|e| e["line"].as_i64())
+        .collect();
+    assert!(lines.iter().any(|l| (701..=704).contains(l)), "{problem}");
+
+    // A mark count that jumps by millions is refused at its row, never expanded; one that
+    // goes back (a wrapped counter) is refused too.
+    let mut huge = String::from("t_s,count [pulses]\n");
+    for i in 0..40 {
+        huge.push_str(&format!(
+            "{},{}\n",
+            f64::from(i) * 0.001,
+            i64::from(i) * 1_000_000
+        ));
+    }
+    let (status, problem) = app.upload_file(&query, "text/csv", huge).await;
+    assert_eq!(status, 422, "{problem}");
+    assert!(
+        problem.to_string().contains("more than 10000000 marks"),
+        "{problem}"
+    );
+    let back = "t_s,count [pulses]\n0,5\n0.001,7\n0.002,3\n".to_owned();
+    let (status, problem) = app.upload_file(&query, "text/csv", back).await;
+    assert_eq!(status, 422, "{problem}");
+    assert_eq!(problem["errors"][0]["line"], 4, "{problem}");
+    // A file that already has a speed is not a mark log.
+    let (status, problem) = app
+        .upload_file(
+            &query,
+            "text/csv",
+            "t_s,speed_kmh\n0,80\n0.01,79.9\n".to_owned(),
+        )
+        .await;
+    assert_eq!(status, 422, "{problem}");
+    assert!(problem.to_string().contains("not a mark log"), "{problem}");
 }
 
 /// A pendulum trace written by asammdf (MDF4, plain and with transposed deflate, beside a

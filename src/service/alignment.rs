@@ -1,0 +1,201 @@
+//! Machine alignment: campaigns fitted and stored, machine changes recorded, and the aligned
+//! value of a fit on an aligned machine (docs/standards.md, `estimate::alignment`).
+
+use serde::Deserialize;
+use utoipa::ToSchema;
+
+use crate::db::alignment::{Campaign, MachineChange, NewAlignment, StoredAlignment};
+use crate::db::{self};
+use crate::domain::fit::{AlignedValue, StandardsSummary};
+use crate::error::{ApiError, ApiResult};
+use crate::estimate::alignment::{self, AlignmentTyre};
+use crate::estimate::standards::TyreClass;
+use crate::issue::Issue;
+use crate::state::AppState;
+use crate::timestamp::Timestamp;
+
+/// An alignment campaign as a lab sends it.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct AlignmentRequest {
+    /// The class of the alignment tyres: C1, C2 or C3 (the σm limit and γ follow from it).
+    pub tyre_class: TyreClass,
+    /// At least five alignment tyres, each with the machine's repeated values and the
+    /// reference laboratory's value, N/kN.
+    pub tyres: Vec<AlignmentTyre>,
+    /// The reference laboratory's network slope A1.
+    pub a1: f64,
+    /// The reference laboratory's network intercept B1, N/kN.
+    pub b1: f64,
+    /// The reference laboratory.
+    #[serde(default)]
+    pub reference_lab: Option<String>,
+    /// When the campaign was measured (RFC 3339); now when absent. It applies from then for
+    /// two years.
+    #[serde(default)]
+    pub measured_at: Option<Timestamp>,
+}
+
+/// A machine change as a lab records it.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ChangeRequest {
+    /// What changed (a new drum surface, a rebuilt spindle, a new load cell).
+    pub note: String,
+    /// When (RFC 3339); now when absent.
+    #[serde(default)]
+    pub changed_at: Option<Timestamp>,
+}
+
+/// Two calendar years after `t`, in UTC.
+fn two_years_after(t: Timestamp) -> Timestamp {
+    use jiff::ToSpan;
+    t.as_jiff()
+        .to_zoned(jiff::tz::TimeZone::UTC)
+        .checked_add(2.years())
+        .map_or(t.plus_seconds(2 * 365 * 86_400), |z| {
+            Timestamp::from_jiff(z.timestamp())
+        })
+}
+
+/// Fits and stores a campaign of machine `rig_id`.
+pub async fn record(
+    state: &AppState,
+    rig_id: &str,
+    request: AlignmentRequest,
+    by: &str,
+) -> ApiResult<StoredAlignment> {
+    crate::service::register::rig(state, rig_id).await?;
+    if request.tyre_class == TyreClass::Other {
+        return Err(ApiError::invalid(
+            "The campaign was not stored.",
+            Issue::field(
+                "tyre_class",
+                "alignment applies to C1, C2 and C3 tyres: give the alignment tyres' class",
+            ),
+        ));
+    }
+    let fit = alignment::fit_alignment(&request.tyres, request.a1, request.b1, request.tyre_class)
+        .map_err(|err| {
+            let field = match &err {
+                alignment::AlignmentError::BadNetwork { .. } => "a1",
+                _ => "tyres",
+            };
+            ApiError::invalid(
+                "The campaign was not stored.",
+                Issue::field(field, err.to_string()),
+            )
+        })?;
+    let measured_at = request.measured_at.unwrap_or_else(Timestamp::now);
+    let campaign = Campaign {
+        tyres: request.tyres,
+        a1: request.a1,
+        b1: request.b1,
+        reference_lab: request.reference_lab,
+    };
+    Ok(db::alignment::insert(
+        &state.db,
+        NewAlignment {
+            rig_id,
+            tyre_class: request.tyre_class.as_str(),
+            campaign: &campaign,
+            fit: &fit,
+            measured_at,
+            valid_until: two_years_after(measured_at),
+            created_by: by,
+        },
+    )
+    .await?)
+}
+
+/// The campaign that applies to machine `rig_id` at `at` (now when `None`).
+pub async fn current(
+    state: &AppState,
+    rig_id: &str,
+    at: Option<Timestamp>,
+) -> ApiResult<StoredAlignment> {
+    crate::service::register::rig(state, rig_id).await?;
+    db::alignment::valid_at(&state.db, rig_id, at.unwrap_or_else(Timestamp::now))
+        .await?
+        .ok_or(ApiError::NotFound {
+            what: "valid alignment of machine",
+            id: rig_id.to_owned(),
+        })
+}
+
+/// Every campaign of a machine.
+pub async fn list(state: &AppState, rig_id: &str) -> ApiResult<Vec<StoredAlignment>> {
+    crate::service::register::rig(state, rig_id).await?;
+    Ok(db::alignment::list(&state.db, rig_id).await?)
+}
+
+/// Records a machine change.
+pub async fn record_change(
+    state: &AppState,
+    rig_id: &str,
+    request: ChangeRequest,
+    by: &str,
+) -> ApiResult<MachineChange> {
+    crate::service::register::rig(state, rig_id).await?;
+    let note = request.note.trim();
+    if note.is_empty() || note.chars().count() > 2000 {
+        return Err(ApiError::invalid(
+            "The change was not recorded.",
+            Issue::field("note", "say what changed, in at most 2000 characters"),
+        ));
+    }
+    Ok(db::alignment::insert_change(
+        &state.db,
+        rig_id,
+        request.changed_at.unwrap_or_else(Timestamp::now),
+        note,
+        by,
+    )
+    .await?)
+}
+
+/// The aligned value of a fit's standards summary on machine `rig_id`, measured at `at`, when
+/// a campaign applies then. The value aligned is the ISO-comparable one (2 m drum and 25 °C
+/// where known), its standard uncertainty the fit's, carried through those corrections.
+pub async fn aligned_for(
+    state: &AppState,
+    rig_id: &str,
+    at: Timestamp,
+    standards: &StandardsSummary,
+) -> ApiResult<Option<AlignedValue>> {
+    let Some(stored) = db::alignment::valid_at(&state.db, rig_id, at).await? else {
+        return Ok(None);
+    };
+    let value_m = standards
+        .corrected_25c_n_per_kn
+        .or(standards.drum_2m_n_per_kn)
+        .unwrap_or(standards.cr_n_per_kn);
+    let u_m = if standards.cr_n_per_kn.abs() > 0.0 {
+        standards.cr_n_per_kn_std_error * (value_m / standards.cr_n_per_kn).abs()
+    } else {
+        standards.cr_n_per_kn_std_error
+    };
+    let (value, u) = alignment::aligned(&stored.fit, value_m, u_m);
+    Ok(Some(AlignedValue {
+        alignment_id: stored.alignment_id,
+        machine_value_n_per_kn: value_m,
+        value_n_per_kn: value,
+        std_uncertainty_n_per_kn: u,
+        reported_n_per_kn: (value * 10.0).round() / 10.0,
+        equation: format!(
+            "RRC = {:.6} · RRC_m {} {:.6} N/kN (A1 {:.6}, B1 {:.6}; A2 {:.6}, B2 {:.6})",
+            stored.fit.combined_slope,
+            if stored.fit.combined_intercept_n_per_kn < 0.0 {
+                "−"
+            } else {
+                "+"
+            },
+            stored.fit.combined_intercept_n_per_kn.abs(),
+            stored.fit.a1,
+            stored.fit.b1,
+            stored.fit.a2,
+            stored.fit.b2
+        ),
+        valid_until: stored.valid_until,
+    }))
+}
