@@ -98,12 +98,20 @@ pub async fn insert(db: &Db, new: NewAlignment<'_>) -> DbResult<StoredAlignment>
 }
 
 /// The campaign that applies to a measurement on `rig_id` at `at`: the newest measured at or
-/// before `at`, still valid then, with no machine change recorded between it and `at`.
-pub async fn valid_at(db: &Db, rig_id: &str, at: Timestamp) -> DbResult<Option<StoredAlignment>> {
+/// before `at`, still valid then, with no machine change recorded between it and `at`; with
+/// `classes`, only a campaign of those tyre classes (C1 and C2 share one, C3 has its own).
+pub async fn valid_at(
+    db: &Db,
+    rig_id: &str,
+    at: Timestamp,
+    classes: Option<&[&str]>,
+) -> DbResult<Option<StoredAlignment>> {
+    let classes = classes.map(|c| c.join(","));
     on_db!(db, pool => {
         let row = sqlx::query(
             "select * from machine_alignment a
               where a.rig_id = $1 and a.measured_at <= $2 and a.valid_until > $2
+                and ($3 is null or (',' || $3 || ',') like ('%,' || a.tyre_class || ',%'))
                 and not exists (select 1 from machine_change c
                                  where c.rig_id = a.rig_id and c.changed_at > a.measured_at
                                    and c.changed_at <= $2)
@@ -111,6 +119,7 @@ pub async fn valid_at(db: &Db, rig_id: &str, at: Timestamp) -> DbResult<Option<S
         )
         .bind(rig_id)
         .bind(at)
+        .bind(classes.as_deref())
         .fetch_optional(pool)
         .await?;
         Ok(row.as_ref().map(from_row).transpose()?)

@@ -21,7 +21,11 @@ pub fn required_role(method: &Method, route: &str) -> Option<Role> {
         (_, "/tokens" | "/tokens/{token_id}") => Some(Role::Admin),
         (
             "POST",
-            "/rigs" | "/rigs/{rig_id}/parasitic-calibration" | "/rigs/{rig_id}/channel-map",
+            "/rigs"
+            | "/rigs/{rig_id}/parasitic-calibration"
+            | "/rigs/{rig_id}/channel-map"
+            | "/rigs/{rig_id}/alignments"
+            | "/rigs/{rig_id}/machine-changes",
         ) => Some(Role::Admin),
         ("DELETE", _) => Some(Role::Admin),
         ("POST", _) => Some(Role::Technician),

@@ -1,6 +1,7 @@
 //! HTTP handlers, one file per resource. A handler extracts, validates, calls and responds:
 //! no SQL (that is `db`) and no maths (that is `estimate`).
 
+pub mod alignment;
 pub mod auth;
 pub mod figures;
 pub mod fits;
@@ -114,6 +115,9 @@ pub fn routes() -> (OpenApiRouter<AppState>, OpenApiRouter<AppState>) {
         .routes(routes!(rigs::get))
         .routes(routes!(rigs::current_calibration, rigs::calibrate))
         .routes(routes!(rigs::channel_map, rigs::set_channel_map))
+        .routes(routes!(alignment::list, alignment::record))
+        .routes(routes!(alignment::current))
+        .routes(routes!(alignment::record_change))
         .routes(routes!(traces::get, traces::delete_trace))
         .routes(routes!(traces::samples))
         .routes(routes!(traces::raw))

@@ -115,7 +115,7 @@ pub async fn current(
     at: Option<Timestamp>,
 ) -> ApiResult<StoredAlignment> {
     crate::service::register::rig(state, rig_id).await?;
-    db::alignment::valid_at(&state.db, rig_id, at.unwrap_or_else(Timestamp::now))
+    db::alignment::valid_at(&state.db, rig_id, at.unwrap_or_else(Timestamp::now), None)
         .await?
         .ok_or(ApiError::NotFound {
             what: "valid alignment of machine",
@@ -154,16 +154,23 @@ pub async fn record_change(
     .await?)
 }
 
-/// The aligned value of a fit's standards summary on machine `rig_id`, measured at `at`, when
-/// a campaign applies then. The value aligned is the ISO-comparable one (2 m drum and 25 °C
+/// The aligned value of a fit's standards summary on machine `rig_id` for a tyre of `class`,
+/// measured at `at`, when a campaign of that class applies then. The value aligned is the ISO-comparable one (2 m drum and 25 °C
 /// where known), its standard uncertainty the fit's, carried through those corrections.
 pub async fn aligned_for(
     state: &AppState,
     rig_id: &str,
+    class: TyreClass,
     at: Timestamp,
     standards: &StandardsSummary,
 ) -> ApiResult<Option<AlignedValue>> {
-    let Some(stored) = db::alignment::valid_at(&state.db, rig_id, at).await? else {
+    // C1 and C2 tyres share a campaign, C3 tyres have their own; other tyres have none.
+    let classes: &[&str] = match class {
+        TyreClass::C1 | TyreClass::C2 => &["C1", "C2"],
+        TyreClass::C3 => &["C3"],
+        TyreClass::Other => return Ok(None),
+    };
+    let Some(stored) = db::alignment::valid_at(&state.db, rig_id, at, Some(classes)).await? else {
         return Ok(None);
     };
     let value_m = standards

@@ -125,9 +125,14 @@ async fn fit_and_store_on(
     // On an aligned machine the value is also reported on the network's scale, with the
     // campaign that applied when the trace was measured.
     if let Some(standards) = outcome.standards.as_mut() {
-        standards.aligned =
-            crate::service::alignment::aligned_for(state, &rig.rig_id, measured_at, standards)
-                .await?;
+        standards.aligned = crate::service::alignment::aligned_for(
+            state,
+            &rig.rig_id,
+            tyre.class,
+            measured_at,
+            standards,
+        )
+        .await?;
     }
     let fit = db::fits::insert(
         &state.db,

@@ -10,6 +10,7 @@
 mod harness;
 
 mod access;
+mod alignment;
 mod backup;
 mod blobs;
 mod browser;

@@ -180,6 +180,37 @@ pub fn expected(f: &Fixture) -> Vec<Case> {
             Need::Reader,
             p("/api/v1/rigs/D1/channel-map"),
         ),
+        with_json(
+            "POST",
+            "/api/v1/rigs/{rig_id}/alignments",
+            Need::Admin,
+            p("/api/v1/rigs/D1/alignments"),
+            json!({"tyre_class": "C3", "a1": 1.0, "b1": 0.0, "tyres": [
+                {"tyre_id": "A", "candidate_n_per_kn": [5.0, 5.1], "reference_n_per_kn": 5.2},
+                {"tyre_id": "B", "candidate_n_per_kn": [6.0, 6.1], "reference_n_per_kn": 6.1},
+                {"tyre_id": "C", "candidate_n_per_kn": [7.0, 7.1], "reference_n_per_kn": 7.3},
+                {"tyre_id": "D", "candidate_n_per_kn": [8.0, 8.1], "reference_n_per_kn": 8.1},
+                {"tyre_id": "E", "candidate_n_per_kn": [9.0, 9.1], "reference_n_per_kn": 9.2}]}),
+        ),
+        case(
+            "GET",
+            "/api/v1/rigs/{rig_id}/alignments",
+            Need::Reader,
+            p("/api/v1/rigs/D1/alignments"),
+        ),
+        case(
+            "GET",
+            "/api/v1/rigs/{rig_id}/alignment",
+            Need::Reader,
+            p("/api/v1/rigs/D1/alignment"),
+        ),
+        with_json(
+            "POST",
+            "/api/v1/rigs/{rig_id}/machine-changes",
+            Need::Admin,
+            p("/api/v1/rigs/D1/machine-changes"),
+            json!({"note": "new drum surface"}),
+        ),
         case("GET", "/api/v1/traces", Need::Reader, p("/api/v1/traces")),
         Case {
             body: Some(("text/csv", pendulum_csv(100))),

@@ -1,0 +1,134 @@
+//! Machine alignment through HTTP: a campaign is fitted and stored, fits on the machine report
+//! their aligned value with the campaign used, a machine change ends it, and a campaign that
+//! cannot be fitted says why.
+
+use crate::harness::SharedServer;
+use serde_json::{Value, json};
+
+/// The module's server; each test registers ids of its own.
+static SERVER: SharedServer = SharedServer::new();
+
+/// Six alignment tyres on the line `ref = 1.03 · cand − 0.15` with a little scatter, each
+/// measured three times on the machine.
+fn campaign(measured_at: &str) -> Value {
+    let tyres: Vec<Value> = [5.1, 6.3, 7.2, 8.4, 9.5, 10.8]
+        .iter()
+        .enumerate()
+        .map(|(i, &m): (usize, &f64)| {
+            let wobble = [0.02, -0.015, 0.01, -0.02, 0.015, -0.01][i];
+            json!({
+                "tyre_id": format!("AT-{i}"),
+                "candidate_n_per_kn": [m - 0.03, m, m + 0.03],
+                "reference_n_per_kn": 1.03 * m - 0.15 + wobble,
+            })
+        })
+        .collect();
+    json!({"tyre_class": "C3", "a1": 0.99, "b1": 0.04, "reference_lab": "Network reference lab",
+           "measured_at": measured_at, "tyres": tyres})
+}
+
+fn parameter(fit: &Value, key: &str) -> f64 {
+    fit["standards"]["aligned"][key]
+        .as_f64()
+        .unwrap_or(f64::NAN)
+}
+
+#[tokio::test]
+async fn an_aligned_machine_reports_aligned_values_until_it_changes() {
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("align-").await;
+    let (status, stored) = app
+        .post_json(
+            &format!("/api/v1/rigs/{}/alignments", seed.pendulum),
+            &campaign("2026-01-05T08:00:00Z"),
+        )
+        .await;
+    assert_eq!(status, 201, "{stored}");
+    let fit = &stored["fit"];
+    assert!(
+        (fit["a2"].as_f64().unwrap_or_default() - 1.03).abs() < 0.02,
+        "{fit}"
+    );
+    assert_eq!(
+        fit["sigma_m_ok"], true,
+        "σm of ±0.03 repeats is within C3's 0.06"
+    );
+    assert_eq!(fit["repetitions"], 1);
+    assert_eq!(stored["valid_until"], "2028-01-05T08:00:00.000Z");
+
+    // A pendulum run of the truck tyre (C3) on that machine, measured now: its fit carries
+    // the aligned value by the campaign.
+    let csv = rrlab::sim::reference_pendulum_csv(31).expect("sim");
+    let query = format!(
+        "{}&contact_patch_m=0.22&ambient_c=25&tyre_rolling_radius_m=0.52",
+        seed.pendulum_query()
+    );
+    let (status, answer) = app.upload_file(&query, "text/csv", csv.clone()).await;
+    assert_eq!(status, 201, "{answer}");
+    let fit = &answer["fit"];
+    assert_eq!(
+        fit["standards"]["aligned"]["alignment_id"], stored["alignment_id"],
+        "{fit}"
+    );
+    let machine = parameter(fit, "machine_value_n_per_kn");
+    let slope = stored["fit"]["combined_slope"].as_f64().unwrap_or_default();
+    let intercept = stored["fit"]["combined_intercept_n_per_kn"]
+        .as_f64()
+        .unwrap_or_default();
+    assert!(
+        (parameter(fit, "value_n_per_kn") - (slope * machine + intercept)).abs() < 1e-9,
+        "{fit}"
+    );
+    assert!(parameter(fit, "std_uncertainty_n_per_kn") > 0.0);
+
+    // The campaign applies now; a machine change ends it for later measurements.
+    let (status, _) = app
+        .get_json(&format!("/api/v1/rigs/{}/alignment", seed.pendulum))
+        .await;
+    assert_eq!(status, 200);
+    let (status, change) = app
+        .post_json(
+            &format!("/api/v1/rigs/{}/machine-changes", seed.pendulum),
+            &json!({"note": "floor plate replaced"}),
+        )
+        .await;
+    assert_eq!(status, 201, "{change}");
+    let (status, _) = app
+        .get_json(&format!("/api/v1/rigs/{}/alignment", seed.pendulum))
+        .await;
+    assert_eq!(status, 404, "no campaign applies after the change");
+    let (status, earlier) = app
+        .get_json(&format!(
+            "/api/v1/rigs/{}/alignment?at=2026-06-01T00:00:00Z",
+            seed.pendulum
+        ))
+        .await;
+    assert_eq!(status, 200, "it still applied before the change: {earlier}");
+    let (status, answer) = app
+        .upload_file(&format!("{query}&notes=after+the+change"), "text/csv", csv)
+        .await;
+    assert_eq!(status, 201, "{answer}");
+    assert!(
+        answer["fit"]["standards"]["aligned"].is_null(),
+        "no aligned value after a machine change: {}",
+        answer["fit"]["standards"]
+    );
+
+    // Four tyres are not a campaign.
+    let mut short = campaign("2026-01-05T08:00:00Z");
+    if let Some(tyres) = short["tyres"].as_array_mut() {
+        tyres.truncate(4);
+    }
+    let (status, problem) = app
+        .post_json(
+            &format!("/api/v1/rigs/{}/alignments", seed.pendulum),
+            &short,
+        )
+        .await;
+    assert_eq!(status, 422, "{problem}");
+    assert_eq!(problem["errors"][0]["field"], "tyres");
+    let (_, all) = app
+        .get_json(&format!("/api/v1/rigs/{}/alignments", seed.pendulum))
+        .await;
+    assert_eq!(all["items"].as_array().map(Vec::len), Some(1));
+}
