@@ -24,6 +24,7 @@ pub mod coastdown;
 mod codes;
 pub mod comparison;
 pub mod constants;
+pub mod control;
 pub mod curves;
 pub mod lsq;
 pub mod pendulum;

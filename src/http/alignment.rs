@@ -118,3 +118,35 @@ pub async fn record_change(
         change,
     ))
 }
+
+/// Which tyre to chart.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct ControlChartQuery {
+    /// The machine's control tyre.
+    pub tyre_id: String,
+    /// Runs in the baseline the limits come from (30 when absent, at least 8).
+    pub baseline: Option<usize>,
+}
+
+/// The control chart of a machine's control tyre.
+///
+/// Its fits on the machine, oldest first (a repeated upload of the same file counts once),
+/// charted as individuals with limits from its first `baseline` runs (the centre and the
+/// moving-range σ), Western Electric signals, and an EWMA drift alarm (λ 0.1, L 3) or a point
+/// beyond 4σ, which marks the machine's alignment as due (docs/standards.md).
+#[utoipa::path(get, path = "/api/v1/rigs/{rig_id}/control-chart", tag = "rigs",
+    params(("rig_id" = String, Path, description = "The machine"), ControlChartQuery),
+    responses(
+        (status = 200, description = "The runs and their chart (no chart yet, with the reason, while the runs are too few for the baseline)", body = service::ControlChartAnswer),
+        (status = 404, description = "No such rig or tyre", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn control_chart(
+    State(state): State<AppState>,
+    ApiPath(rig_id): ApiPath<String>,
+    ApiQuery(query): ApiQuery<ControlChartQuery>,
+) -> ApiResult<Json<service::ControlChartAnswer>> {
+    service::control_chart(&state, &rig_id, &query.tyre_id, query.baseline)
+        .await
+        .map(Json)
+}

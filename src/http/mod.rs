@@ -118,6 +118,7 @@ pub fn routes() -> (OpenApiRouter<AppState>, OpenApiRouter<AppState>) {
         .routes(routes!(alignment::list, alignment::record))
         .routes(routes!(alignment::current))
         .routes(routes!(alignment::record_change))
+        .routes(routes!(alignment::control_chart))
         .routes(routes!(traces::get, traces::delete_trace))
         .routes(routes!(traces::samples))
         .routes(routes!(traces::raw))

@@ -206,3 +206,78 @@ pub async fn aligned_for(
         valid_until: stored.valid_until,
     }))
 }
+
+/// One run of a machine's control tyre, as charted.
+#[derive(Debug, Clone, serde::Serialize, ToSchema)]
+pub struct ControlRun {
+    /// The fit it came from.
+    pub fit_id: i64,
+    /// When it was measured.
+    pub measured_at: Timestamp,
+    /// Its steady coefficient, N/kN.
+    pub cr_n_per_kn: f64,
+}
+
+/// A machine's control chart of one tyre.
+#[derive(Debug, Clone, serde::Serialize, ToSchema)]
+pub struct ControlChartAnswer {
+    /// The machine.
+    pub rig_id: String,
+    /// The control tyre.
+    pub tyre_id: String,
+    /// The runs charted, oldest first (the newest fit of each run; repeated uploads of the same
+    /// file count once).
+    pub runs: Vec<ControlRun>,
+    /// The chart, its limits and its alarms; absent while the runs are too few for the
+    /// baseline (or do not vary).
+    pub chart: Option<crate::estimate::control::ControlChart>,
+    /// Why there is no chart yet.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub not_charted: Option<String>,
+}
+
+/// The control chart of tyre `tyre_id` on machine `rig_id` (`estimate::control`), from the
+/// steady coefficients of its fits there, oldest first.
+pub async fn control_chart(
+    state: &AppState,
+    rig_id: &str,
+    tyre_id: &str,
+    baseline: Option<usize>,
+) -> ApiResult<ControlChartAnswer> {
+    crate::service::register::rig(state, rig_id).await?;
+    crate::service::register::tyre(state, tyre_id).await?;
+    let filter = db::history::HistoryFilter {
+        rig_id: Some(rig_id.to_owned()),
+        ..db::history::HistoryFilter::default()
+    };
+    let entries = db::history::entries(&state.db, tyre_id, &filter, None, 0).await?;
+    let mut runs: Vec<ControlRun> = entries
+        .iter()
+        .filter(|e| e.duplicate_of_fit_id.is_none())
+        .filter_map(|e| {
+            let fit_id = e.fit_id?;
+            let steady = e.steady.as_ref()?;
+            steady.value.is_finite().then_some(ControlRun {
+                fit_id,
+                measured_at: e.measured_at,
+                cr_n_per_kn: steady.value * 1000.0,
+            })
+        })
+        .collect();
+    runs.reverse();
+    let values: Vec<f64> = runs.iter().map(|r| r.cr_n_per_kn).collect();
+    let (chart, not_charted) = match crate::estimate::control::control_chart(&values, baseline) {
+        Ok(chart) => (Some(chart), None),
+        Err(err) => (
+            None,
+            Some(format!("{err} (tyre {tyre_id} on machine {rig_id})")),
+        ),
+    };
+    Ok(ControlChartAnswer {
+        rig_id: rig_id.to_owned(),
+        tyre_id: tyre_id.to_owned(),
+        runs,
+        chart,
+        not_charted,
+    })
+}

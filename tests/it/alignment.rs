@@ -132,3 +132,67 @@ async fn an_aligned_machine_reports_aligned_values_until_it_changes() {
         .await;
     assert_eq!(all["items"].as_array().map(Vec::len), Some(1));
 }
+
+/// A machine's control tyre measured 30 times (run-to-run scatter 0.05 N/kN), reading 2σ high
+/// from run 20 on: the chart of its first 20 runs is quiet, and with the drift it raises the
+/// alarm after the drift began.
+#[tokio::test]
+async fn a_control_tyre_drift_marks_the_machine_alignment_due() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let app = SERVER.app().await;
+    let seed = app.seed_register_as("control-").await;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(2026);
+    let scatter = Normal::new(0.0, 0.000_05).expect("normal");
+    let query = format!("{}&contact_patch_m=0.22", seed.pendulum_query());
+    let chart_url = format!(
+        "/api/v1/rigs/{}/control-chart?tyre_id={}&baseline=12",
+        seed.pendulum, seed.tyre
+    );
+    for run in 0..30_u64 {
+        let drift = if run >= 20 { 0.000_1 } else { 0.0 };
+        let config = rrlab::sim::pendulum::PendulumSimConfig {
+            cr1: 0.005 + scatter.sample(&mut rng) + drift,
+            ..rrlab::sim::pendulum::PendulumSimConfig::reference(500 + run)
+        };
+        let sim = rrlab::sim::pendulum::simulate(&config).expect("sim");
+        let csv = rrlab::sim::to_csv("t_s", "angle_rad", &sim.t_s, &sim.angle_rad);
+        let (status, answer) = app.upload_file(&query, "text/csv", csv).await;
+        assert_eq!(status, 201, "{answer}");
+        if run == 19 {
+            let (status, quiet) = app.get_json(&chart_url).await;
+            assert_eq!(status, 200, "{quiet}");
+            assert_eq!(quiet["runs"].as_array().map(Vec::len), Some(20));
+            assert_eq!(quiet["chart"]["alignment_due"], false, "{}", quiet["chart"]);
+        }
+    }
+    let (status, chart) = app.get_json(&chart_url).await;
+    assert_eq!(status, 200, "{chart}");
+    assert_eq!(chart["chart"]["points"].as_array().map(Vec::len), Some(30));
+    assert_eq!(chart["chart"]["alignment_due"], true, "{}", chart["chart"]);
+    let first = chart["chart"]["first_alarm"].as_u64().unwrap_or_default();
+    assert!((20..30).contains(&first), "alarm at run {first}");
+    let sigma = chart["chart"]["sigma_n_per_kn"]
+        .as_f64()
+        .unwrap_or_default();
+    assert!(
+        (0.02..0.1).contains(&sigma),
+        "σ {sigma} N/kN from the baseline"
+    );
+
+    let (status, problem) = app
+        .get_json(&format!(
+            "/api/v1/rigs/{}/control-chart?tyre_id={}&baseline=40",
+            seed.pendulum, seed.tyre
+        ))
+        .await;
+    assert_eq!(status, 200, "{problem}");
+    assert!(problem["chart"].is_null(), "{problem}");
+    assert!(
+        problem["not_charted"]
+            .as_str()
+            .unwrap_or_default()
+            .contains("at least 40"),
+        "{problem}"
+    );
+}

@@ -204,6 +204,12 @@ pub fn expected(f: &Fixture) -> Vec<Case> {
             Need::Reader,
             p("/api/v1/rigs/D1/alignment"),
         ),
+        case(
+            "GET",
+            "/api/v1/rigs/{rig_id}/control-chart",
+            Need::Reader,
+            p("/api/v1/rigs/P1/control-chart?tyre_id=T1"),
+        ),
         with_json(
             "POST",
             "/api/v1/rigs/{rig_id}/machine-changes",
