@@ -465,8 +465,13 @@ async fn rig_page(
     SignedIn(session): SignedIn,
     State(state): State<AppState>,
     ApiPath(rig_id): ApiPath<String>,
+    Query(query): Query<Vec<(String, String)>>,
 ) -> PageResult {
-    rig_page_with(&session, &state, &rig_id, &[], &[]).await
+    let control_tyre = query
+        .iter()
+        .find(|(k, v)| k == "control_tyre" && !v.trim().is_empty())
+        .map(|(_, v)| v.trim().to_owned());
+    rig_page_with(&session, &state, &rig_id, &[], &[], control_tyre.as_deref()).await
 }
 
 async fn rig_page_with(
@@ -475,8 +480,22 @@ async fn rig_page_with(
     rig_id: &str,
     values: &[(String, String)],
     issues: &[Issue],
+    control_tyre: Option<&str>,
 ) -> PageResult {
     let rig = service::register::rig(state, rig_id).await?;
+    let alignment = match service::alignment::current(state, rig_id, None).await {
+        Ok(a) => Some(a),
+        Err(ApiError::NotFound { .. }) => None,
+        Err(other) => return Err(other.into()),
+    };
+    let control = match control_tyre {
+        Some(tyre) => match service::alignment::control_chart(state, rig_id, tyre, None).await {
+            Ok(answer) => Some(Ok(answer)),
+            Err(ApiError::NotFound { what, id }) => Some(Err(format!("no {what} '{id}'"))),
+            Err(other) => return Err(other.into()),
+        },
+        None => None,
+    };
     let calibration = match rig.calibration {
         RigCalibration::Drum { .. } => {
             match service::register::current_calibration(state, rig_id).await {
@@ -558,6 +577,58 @@ async fn rig_page_with(
                     (needs_role(session, Role::Admin, "Calibrating a rig"))
                 }
             }
+            h2 { "Alignment" }
+            @match &alignment {
+                None => { p.muted id="no-alignment" { "Not aligned now (no campaign, or it expired, or the machine changed since): fits on this machine report no aligned value. Store a campaign with POST /api/v1/rigs/" (rig.rig_id) "/alignments." } }
+                Some(a) => {
+                    table id="alignment" {
+                        tr { th { "equation" } td { "RRC = " (format!("{:.5}", a.fit.combined_slope)) " · RRC_m " (format!("{:+.4}", a.fit.combined_intercept_n_per_kn)) " N/kN" } }
+                        tr { th { "A2, B2" } td { (with_se(a.fit.a2, a.fit.a2_std_error)) ", " (with_se(a.fit.b2, a.fit.b2_std_error)) " N/kN" } }
+                        tr { th { "σm" } td { (format!("{:.4}", a.fit.sigma_m_n_per_kn)) " N/kN" @if let Some(l) = a.fit.sigma_m_limit_n_per_kn { " (limit " (l) ", " (if a.fit.sigma_m_ok == Some(true) { "within" } else { "exceeded" }) ")" } } }
+                        @if let Some(n) = a.fit.repetitions { tr { th { "repetitions" } td { (n) } } }
+                        tr { th { "class" } td { (a.tyre_class) } }
+                        tr { th { "measured" } td { (a.measured_at) } }
+                        tr { th { "valid until" } td { (a.valid_until) } }
+                    }
+                    p { a href={ "/api/v1/rigs/" (rig.rig_id) "/alignments" } { "all campaigns as JSON" } }
+                }
+            }
+            h2 { "Control tyre" }
+            form id="control-tyre" method="get" action={ "/rigs/" (rig.rig_id) } {
+                label for="control_tyre" { "Tyre" }
+                input id="control_tyre" name="control_tyre" value=(control_tyre.unwrap_or(""));
+                button type="submit" { "Chart" }
+            }
+            @match &control {
+                None => {}
+                Some(Err(why)) => { p.warning { (why) } }
+                Some(Ok(answer)) => {
+                    @match &answer.chart {
+                        None => { p.muted id="not-charted" { (answer.not_charted.as_deref().unwrap_or("")) } }
+                        Some(chart) => {
+                            @if chart.alignment_due {
+                                p.warning id="alignment-due" role="alert" { "Alignment due: the control tyre drifted (alarm at run " (chart.first_alarm.unwrap_or(0) + 1) ")." }
+                            } @else {
+                                p.muted id="in-control" { "In control: no drift alarm." }
+                            }
+                            p.muted { "centre " (format!("{:.3}", chart.mean_n_per_kn)) " N/kN, σ " (format!("{:.4}", chart.sigma_n_per_kn)) " N/kN from the first " (chart.baseline_points) " runs; 3σ limits " (format!("{:.3}–{:.3}", chart.limits_3_sigma[0], chart.limits_3_sigma[1])) " N/kN" }
+                            table id="control-chart" {
+                                tr { th.num { "run" } th { "fit" } th { "measured" } th.num { "Cr [N/kN]" } th.num { "EWMA" } th { "signals" } }
+                                @for (point, run) in chart.points.iter().zip(&answer.runs) {
+                                    tr {
+                                        td.num { (point.index + 1) @if point.baseline { " (baseline)" } }
+                                        td { a href={ "/fits/" (run.fit_id) } { (run.fit_id) } }
+                                        td { (run.measured_at) }
+                                        td.num { (format!("{:.3}", point.value)) }
+                                        td.num { (format!("{:.3}", point.ewma)) }
+                                        td { (point.rules.join(", ")) }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
             h2 { "Recent fits" }
             @if fits.is_empty() { p.muted { "No fits on this rig yet." } } @else {
                 table id="rig-fits" {
@@ -586,23 +657,23 @@ async fn calibrate_submit(
 ) -> PageResult {
     if let Err(super::PageError(err)) = session.check(&values, Role::Admin) {
         let issue = Issue::general(super::refusal(&err));
-        let page = rig_page_with(&session, &state, &rig_id, &values, &[issue]).await?;
+        let page = rig_page_with(&session, &state, &rig_id, &values, &[issue], None).await?;
         let (mut parts, body) = page.into_parts();
         parts.status = err.status();
         return Ok(Response::from_parts(parts, body));
     }
     let (ids, issues) = trace_ids(&values);
     if !issues.is_empty() {
-        return rig_page_with(&session, &state, &rig_id, &values, &issues).await;
+        return rig_page_with(&session, &state, &rig_id, &values, &issues, None).await;
     }
     if ids.is_empty() {
         let issue = Issue::field("trace_ids", "tick the skim runs to calibrate from");
-        return rig_page_with(&session, &state, &rig_id, &values, &[issue]).await;
+        return rig_page_with(&session, &state, &rig_id, &values, &[issue], None).await;
     }
     match service::calibration::calibrate(&state, &rig_id, &ids, None).await {
         Ok(_) => Ok(Redirect::to(&format!("/rigs/{rig_id}")).into_response()),
         Err(ApiError::Validation { issues, .. } | ApiError::FitRefused(issues)) => {
-            rig_page_with(&session, &state, &rig_id, &values, &issues).await
+            rig_page_with(&session, &state, &rig_id, &values, &issues, None).await
         }
         Err(other) => Err(other.into()),
     }

@@ -27,6 +27,36 @@ fn campaign(measured_at: &str) -> Value {
            "measured_at": measured_at, "tyres": tyres})
 }
 
+/// The rig page's HTML as the signed-in admin sees it.
+async fn rig_page(app: &crate::harness::TestApp, path: &str) -> String {
+    let client = reqwest::Client::builder()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .expect("client");
+    let signed_in = client
+        .post(app.url("/signin"))
+        .form(&[("token", app.admin_token.as_str()), ("next", "/")])
+        .send()
+        .await
+        .expect("sign in");
+    let cookie = signed_in
+        .headers()
+        .get_all("set-cookie")
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .filter_map(|v| v.split(';').next())
+        .collect::<Vec<_>>()
+        .join("; ");
+    let page = client
+        .get(app.url(path))
+        .header("cookie", cookie)
+        .send()
+        .await
+        .expect("page");
+    assert_eq!(page.status().as_u16(), 200, "{path}");
+    page.text().await.expect("html")
+}
+
 fn parameter(fit: &Value, key: &str) -> f64 {
     fit["standards"]["aligned"][key]
         .as_f64()
@@ -80,6 +110,13 @@ async fn an_aligned_machine_reports_aligned_values_until_it_changes() {
         "{fit}"
     );
     assert!(parameter(fit, "std_uncertainty_n_per_kn") > 0.0);
+
+    // The rig page shows the campaign that applies.
+    let html = rig_page(&app, &format!("/rigs/{}", seed.pendulum)).await;
+    assert!(
+        html.contains("id=\"alignment\"") && html.contains("valid until"),
+        "{html}"
+    );
 
     // The campaign applies now; a machine change ends it for later measurements.
     let (status, _) = app
