@@ -130,6 +130,14 @@ async fn readme_curl_examples_work_verbatim() {
         "readiness answered and /metrics counted it"
     );
     assert!(
+        all.contains("\"alignment_id\":1") && all.contains("\"sigma_m_ok\":true"),
+        "the alignment campaign was fitted and applies"
+    );
+    assert!(
+        all.contains("\"file_format\":\"mdf4\"") && all.contains("\"file_format\":\"vbo\""),
+        "the DAQ files were read"
+    );
+    assert!(
         all.contains("\"window_s\":{\"1\":[0.0,15.0]}"),
         "the windowed re-fit stored its window"
     );
