@@ -7,7 +7,6 @@ mod common;
 mod mdf4_writer;
 
 use std::hint::black_box;
-use std::net::SocketAddr;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use mdf4_writer::{Chan, Dg, Group, Storage, build};
@@ -180,30 +179,7 @@ fn upload(c: &mut Criterion) {
     };
     let Ok(dir) = tempfile::tempdir() else { return };
     let config = Config::for_database(dir.path().join("bench.sqlite"));
-    let token_file = rrlab::app::admin_token_file(&config);
-    let started = runtime.block_on(async {
-        let listener = tokio::net::TcpListener::bind(SocketAddr::from(([127, 0, 0, 1], 0)))
-            .await
-            .ok()?;
-        let base = format!("http://{}", listener.local_addr().ok()?);
-        tokio::spawn(rrlab::app::serve(listener, config, std::future::pending()));
-        let probe = reqwest::Client::new();
-        for _ in 0..200 {
-            if probe
-                .get(format!("{base}/api/v1/health"))
-                .send()
-                .await
-                .is_ok()
-            {
-                break;
-            }
-            tokio::time::sleep(std::time::Duration::from_millis(10)).await;
-        }
-        let client = common::token_client(&token_file).ok()?;
-        common::register(&client, &base).await.ok()?;
-        Some((base, client))
-    });
-    let Some((base, client)) = started else {
+    let Some((base, client)) = runtime.block_on(common::serve_in_process(config)) else {
         return;
     };
     let Some(file) = pendulum_mdf4() else {

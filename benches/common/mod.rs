@@ -242,3 +242,31 @@ pub async fn reference_fit(client: &reqwest::Client, base: &str) -> anyhow::Resu
         .as_i64()
         .ok_or_else(|| anyhow::anyhow!("the reference run got no fit: {answer}"))
 }
+
+/// Starts the server in this process on a free loopback port with `config`, waits until it
+/// answers, registers T1 and P1 with its first-start admin token, and returns its base URL and
+/// a client that sends that token.
+pub async fn serve_in_process(config: rrlab::config::Config) -> Option<(String, reqwest::Client)> {
+    let token_file = rrlab::app::admin_token_file(&config);
+    let listener = tokio::net::TcpListener::bind(std::net::SocketAddr::from(([127, 0, 0, 1], 0)))
+        .await
+        .ok()?;
+    let base = format!("http://{}", listener.local_addr().ok()?);
+    tokio::spawn(rrlab::app::serve(listener, config, std::future::pending()));
+    let probe = reqwest::Client::new();
+    for _ in 0..200 {
+        if probe
+            .get(format!("{base}/api/v1/health"))
+            .send()
+            .await
+            .is_ok()
+        {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    // Every API route needs a token: the server's first-start admin token.
+    let client = token_client(&token_file).ok()?;
+    register(&client, &base).await.ok()?;
+    Some((base, client))
+}
