@@ -281,6 +281,49 @@ pub struct StandardsSummary {
     /// valid when the trace was measured (docs/standards.md).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub aligned: Option<AlignedValue>,
+    /// On a rig whose calibration values carry standard uncertainties: the steady
+    /// coefficient's uncertainty budget (GUM), term by term.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub uncertainty_budget: Option<UncertaintyBudget>,
+}
+
+/// A coefficient's combined standard uncertainty (GUM, first order): the fit's own standard
+/// error (type A) and each calibration value's standard uncertainty times the coefficient's
+/// sensitivity to it (type B), the sensitivity by a central difference of two refits,
+/// `c_i = (Cr(x_i + u_i) − Cr(x_i − u_i)) / (2 u_i)`, and
+/// `u_c = √(u_A² + Σ (c_i u_i)²)` (inputs taken as uncorrelated).
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct UncertaintyBudget {
+    /// The coefficient (`cr1`).
+    pub parameter: String,
+    /// Its value, dimensionless.
+    pub value: f64,
+    /// Type A: the fit's standard error.
+    pub type_a: f64,
+    /// Type B terms, one per calibration value with an uncertainty.
+    pub terms: Vec<BudgetTerm>,
+    /// Combined standard uncertainty u_c.
+    pub combined: f64,
+    /// Expanded uncertainty U = 2 u_c (about 95 %).
+    pub expanded_k2: f64,
+    /// u_c in N/kN.
+    pub combined_n_per_kn: f64,
+}
+
+/// One type B term of an uncertainty budget.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct BudgetTerm {
+    /// The calibration value (`mass_kg`, `cg_offset_m`, `inertia_cm_kg_m2`,
+    /// `rolling_radius_m`).
+    pub input: String,
+    /// Its value, in its unit.
+    pub value: f64,
+    /// Its standard uncertainty u_i.
+    pub standard_uncertainty: f64,
+    /// The coefficient's sensitivity c_i = ∂Cr/∂x_i, per unit of the input.
+    pub sensitivity: f64,
+    /// c_i u_i, dimensionless.
+    pub contribution: f64,
 }
 
 /// A value aligned by the machine's campaign.

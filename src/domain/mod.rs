@@ -164,6 +164,10 @@ pub enum RigCalibration {
         rolling_radius_m: f64,
         /// Number of test tyres carrying the load.
         test_tyres: u32,
+        /// Standard uncertainties of the calibration values (type B), for the fits'
+        /// uncertainty budgets (docs/statistics.md).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        uncertainties: Option<PendulumUncertainties>,
     },
     /// A drum machine for ISO 28580 coast-downs.
     Drum {
@@ -180,6 +184,25 @@ pub enum RigCalibration {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         rotating_mass_kg: Option<f64>,
     },
+}
+
+/// Standard uncertainties (one standard deviation, type B) of a pendulum's calibration
+/// values, in their units; an absent one is taken as exact.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PendulumUncertainties {
+    /// u(M), kg.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mass_kg: Option<f64>,
+    /// u(e), m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cg_offset_m: Option<f64>,
+    /// u(J_cm), kg m².
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inertia_cm_kg_m2: Option<f64>,
+    /// u(r_e), m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rolling_radius_m: Option<f64>,
 }
 
 /// The kind of a rig, as stored.
@@ -252,6 +275,7 @@ impl RigCalibration {
                 inertia_cm_kg_m2,
                 rolling_radius_m,
                 test_tyres,
+                uncertainties,
             } => {
                 positive("mass_kg", mass_kg, "the rolling mass in kg", (1.0, 1.0e5));
                 positive(
@@ -272,6 +296,33 @@ impl RigCalibration {
                     "the rolling radius in m",
                     (0.05, 3.0),
                 );
+                if let Some(u) = uncertainties {
+                    for (field, value, of) in [
+                        ("uncertainties.mass_kg", u.mass_kg, mass_kg),
+                        ("uncertainties.cg_offset_m", u.cg_offset_m, cg_offset_m),
+                        (
+                            "uncertainties.inertia_cm_kg_m2",
+                            u.inertia_cm_kg_m2,
+                            inertia_cm_kg_m2,
+                        ),
+                        (
+                            "uncertainties.rolling_radius_m",
+                            u.rolling_radius_m,
+                            rolling_radius_m,
+                        ),
+                    ] {
+                        if let Some(v) = value
+                            && !(v.is_finite() && v >= 0.0 && v < 0.5 * of.abs())
+                        {
+                            issues.push(Issue::field(
+                                field,
+                                format!(
+                                    "{v} is not a standard uncertainty of {of}: give a non-negative value below half the value itself"
+                                ),
+                            ));
+                        }
+                    }
+                }
                 if cg_offset_m.is_finite()
                     && rolling_radius_m.is_finite()
                     && cg_offset_m >= rolling_radius_m
@@ -407,6 +458,7 @@ mod tests {
                 inertia_cm_kg_m2: 800.0,
                 rolling_radius_m: 0.52,
                 test_tyres: 2,
+                uncertainties: None,
             },
         }
     }

@@ -6,7 +6,10 @@
 //! worker, and stores what comes back.
 
 use crate::db::traces::TraceSummary;
-use crate::domain::fit::{FitOptions, FitOutcome, FitRefusal, StandardsSummary, UsedOptions};
+use crate::domain::fit::{
+    BudgetTerm, FitOptions, FitOutcome, FitRefusal, StandardsSummary, UncertaintyBudget,
+    UsedOptions,
+};
 use crate::domain::{Rig, RigCalibration, Tyre};
 use crate::estimate::coastdown::{
     self, CoastdownRun, DrumOptions, DrumRig, DrumSettings, ParasiticCalibration, TyreInfo,
@@ -67,6 +70,7 @@ fn run_pendulum(input: &FitInput<'_>, options: &PendulumOptions) -> Result<FitOu
         inertia_cm_kg_m2,
         rolling_radius_m,
         test_tyres,
+        uncertainties,
     } = input.rig.calibration
     else {
         return Err(FitRefusal::Request(vec![Issue::field(
@@ -111,13 +115,26 @@ fn run_pendulum(input: &FitInput<'_>, options: &PendulumOptions) -> Result<FitOu
     let steady = report.parameter("cr1").cloned();
     let transient = report.parameter("cr2").cloned();
     let standards = steady.as_ref().map(|steady| {
-        let summary = summarise(
+        let mut summary = summarise(
             steady,
             None,
             input.tyre,
             trace.summary.meta.ambient_c,
             trace.summary.meta.tyre_rolling_radius_m,
         );
+        summary.uncertainty_budget = uncertainties.and_then(|u| {
+            pendulum_budget(&rig, &u, steady, |rig| {
+                pendulum::fit_pendulum(
+                    rig,
+                    contact_patch_m,
+                    trace.trace.time_s(),
+                    trace.trace.signal(),
+                    options,
+                )
+                .ok()
+                .and_then(|r| r.parameter("cr1").map(|p| p.value))
+            })
+        });
         withhold_label_if_doubtful(summary, &report.warnings)
     });
     Ok(FitOutcome {
@@ -126,6 +143,79 @@ fn run_pendulum(input: &FitInput<'_>, options: &PendulumOptions) -> Result<FitOu
         options: UsedOptions::Pendulum(options.clone()),
         steady,
         transient,
+    })
+}
+
+/// The GUM budget of a pendulum's `cr1` ([`UncertaintyBudget`]): each calibration value with
+/// an uncertainty is moved by ±u, the trace refitted, and the sensitivity taken as the central
+/// difference. `refit` fits the trace on a changed rig and gives its `cr1`. `None` when no
+/// value has an uncertainty.
+fn pendulum_budget(
+    rig: &PendulumRig,
+    u: &crate::domain::PendulumUncertainties,
+    steady: &Parameter,
+    refit: impl Fn(&PendulumRig) -> Option<f64>,
+) -> Option<UncertaintyBudget> {
+    type Set = fn(&mut PendulumRig, f64);
+    let inputs: [(&str, Option<f64>, f64, Set); 4] = [
+        ("mass_kg", u.mass_kg, rig.mass_kg, |r, v| r.mass_kg = v),
+        ("cg_offset_m", u.cg_offset_m, rig.cg_offset_m, |r, v| {
+            r.cg_offset_m = v
+        }),
+        (
+            "inertia_cm_kg_m2",
+            u.inertia_cm_kg_m2,
+            rig.inertia_cm_kg_m2,
+            |r, v| {
+                r.inertia_cm_kg_m2 = v;
+            },
+        ),
+        (
+            "rolling_radius_m",
+            u.rolling_radius_m,
+            rig.rolling_radius_m,
+            |r, v| {
+                r.rolling_radius_m = v;
+            },
+        ),
+    ];
+    let mut terms = Vec::new();
+    for (name, uncertainty, value, set) in inputs {
+        let Some(ui) = uncertainty.filter(|v| *v > 0.0) else {
+            continue;
+        };
+        let at = |x: f64| {
+            let mut moved = *rig;
+            set(&mut moved, x);
+            refit(&moved)
+        };
+        // A refit that fails at ±u leaves the term out rather than guess it.
+        let (Some(up), Some(down)) = (at(value + ui), at(value - ui)) else {
+            continue;
+        };
+        let sensitivity = (up - down) / (2.0 * ui);
+        terms.push(BudgetTerm {
+            input: name.to_owned(),
+            value,
+            standard_uncertainty: ui,
+            sensitivity,
+            contribution: sensitivity * ui,
+        });
+    }
+    if terms.is_empty() {
+        return None;
+    }
+    let combined = (steady.std_error.powi(2)
+        + terms.iter().map(|t| t.contribution.powi(2)).sum::<f64>())
+    .sqrt();
+    Some(UncertaintyBudget {
+        parameter: steady.name.clone(),
+        value: steady.value,
+        type_a: steady.std_error,
+        terms,
+        combined,
+        expanded_k2: 2.0 * combined,
+        combined_n_per_kn: Cr(combined).n_per_kn(),
     })
 }
 
@@ -185,6 +275,7 @@ pub fn summarise(
         label_class_indicative: standards::label_class(tyre.class, reported),
         notes,
         aligned: None,
+        uncertainty_budget: None,
     }
 }
 

@@ -359,6 +359,7 @@ async fn rig_submit(
             inertia_cm_kg_m2: required("inertia_cm_kg_m2", &mut issues),
             rolling_radius_m: required("rolling_radius_m", &mut issues),
             test_tyres: number::<u32>(&values, "test_tyres", &mut issues).unwrap_or(0),
+            uncertainties: None,
         }),
         "drum" => Some(RigCalibration::Drum {
             drum_radius_m: required("drum_radius_m", &mut issues),

@@ -14,6 +14,7 @@ mod alignment;
 mod backup;
 mod blobs;
 mod browser;
+mod budget;
 mod cli;
 mod coastdown;
 mod crash;

@@ -1,0 +1,114 @@
+//! Uncertainty budgets (GUM) of pendulum fits on a rig whose calibration values carry standard
+//! uncertainties: each term is the fit's sensitivity times the value's uncertainty, and a 1 %
+//! error in a calibration value moves Cr1 by what the budget says: nothing for the mass (it
+//! scales the energy lost and the load alike, so it cancels), about 1 % for the c.g. offset.
+
+use crate::harness::SharedServer;
+use serde_json::{Value, json};
+
+/// The module's server; each test registers ids of its own.
+static SERVER: SharedServer = SharedServer::new();
+
+fn cr1(fit: &Value) -> f64 {
+    fit["report"]["parameters"]
+        .as_array()
+        .and_then(|all| all.iter().find(|p| p["name"] == "cr1"))
+        .and_then(|p| p["value"].as_f64())
+        .unwrap_or(f64::NAN)
+}
+
+#[tokio::test]
+async fn a_one_percent_mass_error_moves_cr1_by_what_the_budget_says() {
+    let app = SERVER.app().await;
+    let (status, _) = app
+        .post_json(
+            "/api/v1/tyres",
+            &json!({"tyre_id": "GUM-T", "class": "C3", "load_index": 156}),
+        )
+        .await;
+    assert_eq!(status, 201);
+    let rig = |id: &str, mass: f64, cg: f64, uncertainties: Value| {
+        json!({"rig_id": id, "kind": "pendulum", "mass_kg": mass, "cg_offset_m": cg,
+               "inertia_cm_kg_m2": 800.0, "rolling_radius_m": 0.52, "test_tyres": 2,
+               "uncertainties": uncertainties})
+    };
+    let u = json!({"mass_kg": 80.0, "cg_offset_m": 0.0005, "inertia_cm_kg_m2": 8.0, "rolling_radius_m": 0.0005});
+    for (id, mass, cg, uncertainties) in [
+        ("GUM-P", 8000.0, 0.25, u.clone()),
+        ("GUM-P-heavy", 8080.0, 0.25, Value::Null),
+        ("GUM-P-low", 8000.0, 0.2525, Value::Null),
+    ] {
+        let mut body = rig(id, mass, cg, uncertainties.clone());
+        if uncertainties.is_null()
+            && let Some(object) = body.as_object_mut()
+        {
+            object.remove("uncertainties");
+        }
+        let (status, answer) = app.post_json("/api/v1/rigs", &body).await;
+        assert_eq!(status, 201, "{answer}");
+    }
+    let (status, bad) = app
+        .post_json(
+            "/api/v1/rigs",
+            &rig("GUM-bad", 8000.0, 0.25, json!({"mass_kg": -1.0})),
+        )
+        .await;
+    assert_eq!(status, 422, "{bad}");
+    assert_eq!(bad["errors"][0]["field"], "uncertainties.mass_kg");
+
+    let csv = rrlab::sim::reference_pendulum_csv(41).expect("sim");
+    let mut fits = Vec::new();
+    for rig_id in ["GUM-P", "GUM-P-heavy", "GUM-P-low"] {
+        let (status, answer) = app
+            .upload_file(
+                &format!("kind=pendulum&tyre_id=GUM-T&rig_id={rig_id}&contact_patch_m=0.22"),
+                "text/csv",
+                csv.clone(),
+            )
+            .await;
+        assert_eq!(status, 201, "{answer}");
+        fits.push(answer["fit"].clone());
+    }
+    let budget = &fits[0]["standards"]["uncertainty_budget"];
+    let terms = budget["terms"].as_array().cloned().unwrap_or_default();
+    assert_eq!(terms.len(), 4, "{budget}");
+    assert!(
+        fits[1]["standards"]["uncertainty_budget"].is_null(),
+        "no budget without uncertainties"
+    );
+    let sensitivity = |input: &str| {
+        terms
+            .iter()
+            .find(|t| t["input"] == input)
+            .and_then(|t| t["sensitivity"].as_f64())
+            .unwrap_or(f64::NAN)
+    };
+    let base = cr1(&fits[0]);
+    // 1 % more mass: Cr1 does not move, and the budget says so.
+    let moved = cr1(&fits[1]) - base;
+    let predicted = sensitivity("mass_kg") * 80.0;
+    assert!(
+        moved.abs() < 1e-9 * base && predicted.abs() < 1e-9 * base,
+        "1 % more mass moved Cr1 by {moved:e}; the budget says {predicted:e}"
+    );
+    // A c.g. offset 1 % larger: Cr1 moves by what the sensitivity predicts, within 2 %.
+    let moved = cr1(&fits[2]) - base;
+    let predicted = sensitivity("cg_offset_m") * 0.0025;
+    assert!(
+        moved.abs() > 1e-3 * base && (moved - predicted).abs() <= 0.02 * moved.abs(),
+        "a 1 % larger c.g. offset moved Cr1 by {moved:e}; the budget says {predicted:e}"
+    );
+    let (type_a, combined) = (
+        budget["type_a"].as_f64().unwrap_or(f64::NAN),
+        budget["combined"].as_f64().unwrap_or(f64::NAN),
+    );
+    let sum_sq: f64 = terms
+        .iter()
+        .map(|t| t["contribution"].as_f64().unwrap_or(f64::NAN).powi(2))
+        .sum();
+    assert!((combined - (type_a * type_a + sum_sq).sqrt()).abs() <= 1e-12 * combined);
+    assert!(
+        combined > type_a,
+        "the rig's uncertainties add to the fit's own"
+    );
+}
