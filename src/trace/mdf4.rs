@@ -1043,7 +1043,12 @@ fn field(
     if bit_offset > 7 {
         return Err(format!("bit offset {bit_offset} is over 7"));
     }
-    let nbytes = ((bit_offset + bit_count).div_ceil(8)) as usize;
+    // A hostile bit count (up to u32::MAX) must not overflow: no channel is wider than a
+    // record, which this bounds before anything else is computed from it.
+    let Some(total_bits) = bit_offset.checked_add(bit_count) else {
+        return Err(format!("a bit count of {bit_count} is not valid"));
+    };
+    let nbytes = total_bits.div_ceil(8) as usize;
     if byte_offset
         .checked_add(nbytes)
         .is_none_or(|e| e > data_bytes)
