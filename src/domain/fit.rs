@@ -344,6 +344,10 @@ pub struct AlignedValue {
     pub equation: String,
     /// Until when the campaign applies.
     pub valid_until: crate::timestamp::Timestamp,
+    /// The campaign's line leaves more scatter than the machine's repeatability explains
+    /// (`estimate::alignment::MISFIT_RATIO`): check the campaign before reporting this value.
+    #[serde(default)]
+    pub campaign_line_misfit: bool,
 }
 
 /// A fit that was made.

@@ -129,7 +129,17 @@ pub struct AlignmentFit {
     pub gamma_n_per_kn: Option<f64>,
     /// Repetitions a measurement needs on this machine: `n` of `n + 1 = 1 + (σm/γ)²`.
     pub repetitions: Option<u32>,
+    /// The line's adequacy: its residual SD over what the machine's own repeatability puts
+    /// on a tyre's mean, `A2 · σm / √n̄`. Reference-lab noise adds to it, so a ratio of 1–2
+    /// is normal; above [`MISFIT_RATIO`] the line does not describe the tyres.
+    pub residual_ratio: f64,
+    /// Whether the residual ratio exceeds [`MISFIT_RATIO`]: a tyre off the line, or a
+    /// relation that is not a straight line; the campaign should be checked before use.
+    pub line_misfit: bool,
 }
+
+/// Residual ratio above which a campaign's line is flagged as not describing its tyres.
+pub const MISFIT_RATIO: f64 = 4.0;
 
 /// Why a campaign cannot be fitted.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -220,6 +230,13 @@ pub fn fit_alignment(
     let (a2, b2) = (fit.coefficients[0], fit.coefficients[1]);
     let limit = sigma_m_limit(class);
     let g = gamma(class);
+    let mean_repeats = tyres
+        .iter()
+        .map(|t| t.candidate_n_per_kn.len())
+        .sum::<usize>() as f64
+        / tyres.len() as f64;
+    let expected = (a2.abs() * sigma_m / mean_repeats.sqrt()).max(f64::MIN_POSITIVE);
+    let residual_ratio = fit.sigma2.sqrt() / expected;
     Ok(AlignmentFit {
         a2,
         b2,
@@ -240,6 +257,8 @@ pub fn fit_alignment(
         sigma_m_ok: limit.map(|l| sigma_m <= l),
         gamma_n_per_kn: g,
         repetitions: g.map(|g| repetitions(sigma_m, g)),
+        residual_ratio,
+        line_misfit: residual_ratio > MISFIT_RATIO,
     })
 }
 
@@ -313,6 +332,32 @@ mod tests {
                 "{name}: 95 % intervals covered the truth in {rate:.3} of campaigns"
             );
         }
+    }
+
+    #[test]
+    fn a_campaign_off_a_straight_line_is_flagged() {
+        // The simulated network is a line: not flagged.
+        let fit = fit_alignment(
+            &campaign(5, 1.03, -0.2, 0.05, 0.03, 4),
+            1.0,
+            0.0,
+            TyreClass::C1,
+        )
+        .expect("fits");
+        assert!(!fit.line_misfit, "{fit:?}");
+        // A reference lab whose values bend away (a quadratic relation) is not.
+        let bent: Vec<AlignmentTyre> = campaign(5, 1.0, 0.0, 0.05, 0.0, 4)
+            .into_iter()
+            .map(|t| {
+                let m = t.candidate_n_per_kn.iter().sum::<f64>() / 4.0;
+                AlignmentTyre {
+                    reference_n_per_kn: m + 0.08 * (m - 8.0).powi(2),
+                    ..t
+                }
+            })
+            .collect();
+        let fit = fit_alignment(&bent, 1.0, 0.0, TyreClass::C1).expect("fits");
+        assert!(fit.line_misfit, "ratio {}", fit.residual_ratio);
     }
 
     #[test]

@@ -204,6 +204,7 @@ pub async fn aligned_for(
             stored.fit.b2
         ),
         valid_until: stored.valid_until,
+        campaign_line_misfit: stored.fit.line_misfit,
     }))
 }
 

@@ -19,10 +19,9 @@ use crate::issue::{Issue, Issues};
 use crate::service::analysis::FitTrace;
 use crate::service::fits::{self, FitJob};
 use crate::state::AppState;
-use crate::trace::daq::{ChannelMap, FileFormat, MarkRepair};
+use crate::trace::daq::{ChannelMap, FileFormat};
 use crate::trace::meta::{RawMeta, SplitKind, TraceMeta};
-use crate::trace::units::Quantity;
-use crate::trace::{self, ParsedColumns, SampleLocator, Trace, TraceKind};
+use crate::trace::{self, Trace, TraceKind};
 
 /// The answer to an upload.
 #[derive(Debug, Serialize, ToSchema)]
@@ -301,48 +300,6 @@ fn check_channel_fields(meta: &RawMeta, body: &Body, issues: &mut Issues) {
     }
 }
 
-/// The columns of a CSV mark log turned into drum speed: the marks are the time column's
-/// values, or come from a mark-count column. Problems name their file line and column.
-fn csv_marks(
-    raw: &[u8],
-    kind: TraceKind,
-    marks_per_rev: u32,
-) -> Result<(ParsedColumns, SampleLocator, Vec<MarkRepair>), Vec<Issue>> {
-    if kind != TraceKind::Coastdown {
-        return Err(vec![Issue::field(
-            "marks_per_rev",
-            "a mark log gives a drum's speed: it belongs to a coast-down trace",
-        )]);
-    }
-    let (columns, locator) = trace::csv::parse_with(raw, kind, true)?;
-    let locate = |row: usize| locator.locate(row, true);
-    let counted = columns.signal_header.unit.quantity == Quantity::Count;
-    let (marks, source) = if counted {
-        let marks = trace::daq::Marks::from_count(&columns.time_s, &columns.signal).map_err(
-            |(row, message)| {
-                vec![Issue {
-                    message,
-                    ..locate(row)
-                }]
-            },
-        )?;
-        (marks, columns.signal_header.header.clone())
-    } else {
-        (
-            trace::daq::Marks::of_times(columns.time_s),
-            columns.time_header.header.clone(),
-        )
-    };
-    let selected = trace::daq::from_marks(
-        marks,
-        marks_per_rev,
-        &source,
-        &locate,
-        columns.ignored_columns,
-    )?;
-    Ok((selected.columns, selected.locator, selected.repairs))
-}
-
 /// Parses and validates the samples. CPU-bound for large files, so it runs off the runtime.
 fn parse_samples(
     kind: TraceKind,
@@ -354,7 +311,7 @@ fn parse_samples(
     let no_repairs = |(columns, locator)| (columns, locator, Vec::new(), Vec::new());
     let parsed = match (&body, channels.map.marks_per_rev) {
         (Body::Csv(raw), None) => trace::csv::parse(raw, kind).map(no_repairs),
-        (Body::Csv(raw), Some(marks)) => csv_marks(raw, kind, marks)
+        (Body::Csv(raw), Some(marks)) => trace::daq::csv_marks(raw, kind, marks)
             .map(|(columns, locator, repairs)| (columns, locator, repairs, Vec::new())),
         (Body::Json { columns, .. }, _) => {
             trace::json::columns(kind, columns.clone()).map(no_repairs)

@@ -335,6 +335,15 @@ fn list(indices: impl Iterator<Item = usize>, channels: &[ChannelInfo]) -> Strin
     }
 }
 
+/// A unit of rrlab's own table, by its symbol (one the table always has).
+fn known(symbol: &str) -> Result<Unit, Vec<Issue>> {
+    parse_unit(symbol).ok_or_else(|| {
+        vec![Issue::general(format!(
+            "no unit '{symbol}' in rrlab's table"
+        ))]
+    })
+}
+
 /// The unit of a channel: the spec's, else the file's, as a unit rrlab knows.
 fn unit_of(info: &ChannelInfo, spec: Option<&ChannelSpec>) -> Option<Unit> {
     match spec.and_then(|s| s.unit.as_deref()) {
@@ -526,7 +535,7 @@ pub fn select(
             let seconds_already = t_info.unit.is_empty() || t_info.unit == vbo::HHMMSS;
             let unit = match spec.unit.as_deref() {
                 Some(unit) => parse_unit(unit),
-                None if seconds_already => parse_unit("s"),
+                None if seconds_already => Some(known("s")?),
                 None => parse_unit(&t_info.unit),
             }
             .filter(|u| u.quantity == Quantity::Time && !u.timestamp)
@@ -545,7 +554,7 @@ pub fn select(
         }
         _ if marks_are_times => (None, Vec::new(), signal_unit),
         _ => {
-            let seconds = parse_unit("s").ok_or_else(|| vec![Issue::general("no unit s")])?;
+            let seconds = known("s")?;
             match recording.times(signal) {
                 Some(Ok(t)) => {
                     let master = match info.time {
@@ -787,8 +796,7 @@ pub fn from_marks(
             })
             .collect::<Vec<_>>()
     })?;
-    let rad_s = parse_unit("rad/s").ok_or_else(|| vec![Issue::general("no unit rad/s")])?;
-    let seconds = parse_unit("s").ok_or_else(|| vec![Issue::general("no unit s")])?;
+    let (rad_s, seconds) = (known("rad/s")?, known("s")?);
     let signal_name =
         format!("angular speed from the marks of {source} ({marks_per_rev} per revolution)");
     let repairs = speed
@@ -819,4 +827,45 @@ pub fn from_marks(
         repairs,
         aux: Vec::new(),
     })
+}
+
+/// The columns of a CSV mark log turned into drum speed: the marks are the time column's
+/// values, or come from a mark-count column. Problems name their file line and column.
+pub fn csv_marks(
+    raw: &[u8],
+    kind: TraceKind,
+    marks_per_rev: u32,
+) -> Result<(ParsedColumns, SampleLocator, Vec<MarkRepair>), Vec<Issue>> {
+    if kind != TraceKind::Coastdown {
+        return Err(vec![Issue::field(
+            "marks_per_rev",
+            "a mark log gives a drum's speed: it belongs to a coast-down trace",
+        )]);
+    }
+    let (columns, locator) = super::csv::parse_with(raw, kind, true)?;
+    let locate = |row: usize| locator.locate(row, true);
+    let counted = columns.signal_header.unit.quantity == Quantity::Count;
+    let (marks, source) = if counted {
+        let marks =
+            Marks::from_count(&columns.time_s, &columns.signal).map_err(|(row, message)| {
+                vec![Issue {
+                    message,
+                    ..locate(row)
+                }]
+            })?;
+        (marks, columns.signal_header.header.clone())
+    } else {
+        (
+            Marks::of_times(columns.time_s),
+            columns.time_header.header.clone(),
+        )
+    };
+    let selected = from_marks(
+        marks,
+        marks_per_rev,
+        &source,
+        &locate,
+        columns.ignored_columns,
+    )?;
+    Ok((selected.columns, selected.locator, selected.repairs))
 }

@@ -84,6 +84,7 @@ async fn an_aligned_machine_reports_aligned_values_until_it_changes() {
         "σm of ±0.03 repeats is within C3's 0.06"
     );
     assert_eq!(fit["repetitions"], 1);
+    assert_eq!(fit["line_misfit"], false, "the campaign lies on a line");
     assert_eq!(stored["valid_until"], "2028-01-05T08:00:00.000Z");
 
     // A pendulum run of the truck tyre (C3) on that machine, measured now: its fit carries
