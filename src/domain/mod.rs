@@ -175,6 +175,11 @@ pub enum RigCalibration {
         drum_radius_m: f64,
         /// Drum moment of inertia I_D, kg m².
         drum_inertia_kg_m2: f64,
+        /// Standard uncertainties of the drum's values and of how this machine measures a
+        /// run's tyre inertia, rolling radius and load (type B), for the fits' uncertainty
+        /// budgets (docs/statistics.md).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        uncertainties: Option<DrumUncertainties>,
     },
     /// A whole vehicle coasting down on a road or track.
     Vehicle {
@@ -203,6 +208,47 @@ pub struct PendulumUncertainties {
     /// u(r_e), m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rolling_radius_m: Option<f64>,
+}
+
+/// Checks `(field, uncertainty, value)` rows: an uncertainty is non-negative and below half
+/// the value (or the bound) it belongs to; a larger one is a unit or a typing mistake.
+fn check_uncertainties(rows: &[(&str, Option<f64>, f64)], issues: &mut Issues) {
+    for &(field, value, of) in rows {
+        if let Some(v) = value
+            && !(v.is_finite() && v >= 0.0 && v < 0.5 * of.abs())
+        {
+            issues.push(Issue::field(
+                field,
+                format!(
+                    "{v} is not a standard uncertainty of {of}: give a non-negative value below half the value itself"
+                ),
+            ));
+        }
+    }
+}
+
+/// Standard uncertainties (one standard deviation, type B) of a drum machine, in their units;
+/// an absent one is taken as exact. The tyre's inertia, rolling radius and load are measured
+/// per run, by this machine's own means (a swing test, a tape, the load cell), so their
+/// uncertainties are the machine's and one error is shared by every run (fully correlated).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DrumUncertainties {
+    /// u(R), m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drum_radius_m: Option<f64>,
+    /// u(I_D), kg m².
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drum_inertia_kg_m2: Option<f64>,
+    /// u(I_T) of a run's tyre, wheel and spindle inertia, kg m².
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tyre_inertia_kg_m2: Option<f64>,
+    /// u(R_r) of a run's tyre rolling radius, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tyre_rolling_radius_m: Option<f64>,
+    /// u(Z) of the load cell, N.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub load_n: Option<f64>,
 }
 
 /// The kind of a rig, as stored.
@@ -297,7 +343,7 @@ impl RigCalibration {
                     (0.05, 3.0),
                 );
                 if let Some(u) = uncertainties {
-                    for (field, value, of) in [
+                    let rows = [
                         ("uncertainties.mass_kg", u.mass_kg, mass_kg),
                         ("uncertainties.cg_offset_m", u.cg_offset_m, cg_offset_m),
                         (
@@ -310,18 +356,8 @@ impl RigCalibration {
                             u.rolling_radius_m,
                             rolling_radius_m,
                         ),
-                    ] {
-                        if let Some(v) = value
-                            && !(v.is_finite() && v >= 0.0 && v < 0.5 * of.abs())
-                        {
-                            issues.push(Issue::field(
-                                field,
-                                format!(
-                                    "{v} is not a standard uncertainty of {of}: give a non-negative value below half the value itself"
-                                ),
-                            ));
-                        }
-                    }
+                    ];
+                    check_uncertainties(&rows, issues);
                 }
                 if cg_offset_m.is_finite()
                     && rolling_radius_m.is_finite()
@@ -346,6 +382,7 @@ impl RigCalibration {
             Self::Drum {
                 drum_radius_m,
                 drum_inertia_kg_m2,
+                uncertainties,
             } => {
                 positive(
                     "drum_radius_m",
@@ -359,6 +396,36 @@ impl RigCalibration {
                     "the drum inertia in kg m²",
                     (1.0e-3, 1.0e6),
                 );
+                if let Some(u) = uncertainties {
+                    check_uncertainties(
+                        &[
+                            ("uncertainties.drum_radius_m", u.drum_radius_m, drum_radius_m),
+                            (
+                                "uncertainties.drum_inertia_kg_m2",
+                                u.drum_inertia_kg_m2,
+                                drum_inertia_kg_m2,
+                            ),
+                        ],
+                        issues,
+                    );
+                    // The run's own values are not on the rig: bounded by what a tyre can be.
+                    check_uncertainties(
+                        &[
+                            (
+                                "uncertainties.tyre_inertia_kg_m2",
+                                u.tyre_inertia_kg_m2,
+                                1.0e3,
+                            ),
+                            (
+                                "uncertainties.tyre_rolling_radius_m",
+                                u.tyre_rolling_radius_m,
+                                1.0,
+                            ),
+                            ("uncertainties.load_n", u.load_n, 1.0e5),
+                        ],
+                        issues,
+                    );
+                }
             }
             Self::Vehicle {
                 mass_kg,

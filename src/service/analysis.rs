@@ -146,57 +146,38 @@ fn run_pendulum(input: &FitInput<'_>, options: &PendulumOptions) -> Result<FitOu
     })
 }
 
-/// The GUM budget of a pendulum's `cr1` ([`UncertaintyBudget`]): each calibration value with
-/// an uncertainty is moved by ±u, the trace refitted, and the sensitivity taken as the central
-/// difference. `refit` fits the trace on a changed rig and gives its `cr1`. `None` when no
-/// value has an uncertainty.
-fn pendulum_budget(
-    rig: &PendulumRig,
-    u: &crate::domain::PendulumUncertainties,
-    steady: &Parameter,
-    refit: impl Fn(&PendulumRig) -> Option<f64>,
-) -> Option<UncertaintyBudget> {
-    type Set = fn(&mut PendulumRig, f64);
-    let inputs: [(&str, Option<f64>, f64, Set); 4] = [
-        ("mass_kg", u.mass_kg, rig.mass_kg, |r, v| r.mass_kg = v),
-        ("cg_offset_m", u.cg_offset_m, rig.cg_offset_m, |r, v| {
-            r.cg_offset_m = v
-        }),
-        (
-            "inertia_cm_kg_m2",
-            u.inertia_cm_kg_m2,
-            rig.inertia_cm_kg_m2,
-            |r, v| {
-                r.inertia_cm_kg_m2 = v;
-            },
-        ),
-        (
-            "rolling_radius_m",
-            u.rolling_radius_m,
-            rig.rolling_radius_m,
-            |r, v| {
-                r.rolling_radius_m = v;
-            },
-        ),
-    ];
+/// One calibration value of an uncertainty budget: its name, value and standard uncertainty,
+/// and `refit`, which fits the trace(s) again with that value set to its argument and gives
+/// the steady coefficient (`None` when that fit fails).
+struct BudgetInput<'a> {
+    name: &'static str,
+    value: f64,
+    uncertainty: Option<f64>,
+    refit: Box<dyn Fn(f64) -> Option<f64> + 'a>,
+}
+
+/// The GUM budget of a steady coefficient ([`UncertaintyBudget`]): each calibration value
+/// with an uncertainty is moved by ±u, the trace refitted, and the sensitivity taken as the
+/// central difference `c = (Cr(x + u) − Cr(x − u)) / 2u`. `None` when no value has an
+/// uncertainty. A central difference over ±u is what a first-order budget needs: it is exact
+/// for a coefficient linear in the value, and over ±u the fits here are very nearly linear.
+fn budget(steady: &Parameter, inputs: Vec<BudgetInput<'_>>) -> Option<UncertaintyBudget> {
     let mut terms = Vec::new();
-    for (name, uncertainty, value, set) in inputs {
-        let Some(ui) = uncertainty.filter(|v| *v > 0.0) else {
+    for input in inputs {
+        let Some(ui) = input.uncertainty.filter(|v| *v > 0.0) else {
             continue;
         };
-        let at = |x: f64| {
-            let mut moved = *rig;
-            set(&mut moved, x);
-            refit(&moved)
-        };
         // A refit that fails at ±u leaves the term out rather than guess it.
-        let (Some(up), Some(down)) = (at(value + ui), at(value - ui)) else {
+        let (Some(up), Some(down)) = (
+            (input.refit)(input.value + ui),
+            (input.refit)(input.value - ui),
+        ) else {
             continue;
         };
         let sensitivity = (up - down) / (2.0 * ui);
         terms.push(BudgetTerm {
-            input: name.to_owned(),
-            value,
+            input: input.name.to_owned(),
+            value: input.value,
             standard_uncertainty: ui,
             sensitivity,
             contribution: sensitivity * ui,
@@ -217,6 +198,159 @@ fn pendulum_budget(
         expanded_k2: 2.0 * combined,
         combined_n_per_kn: Cr(combined).n_per_kn(),
     })
+}
+
+/// The GUM budget of a pendulum's `cr1`: its mass, c.g. offset, inertia and rolling radius.
+/// `refit` fits the trace on a changed rig and gives its `cr1`.
+fn pendulum_budget(
+    rig: &PendulumRig,
+    u: &crate::domain::PendulumUncertainties,
+    steady: &Parameter,
+    refit: impl Fn(&PendulumRig) -> Option<f64>,
+) -> Option<UncertaintyBudget> {
+    type Set = fn(&mut PendulumRig, f64);
+    let refit = &refit;
+    let input = |name: &'static str, uncertainty: Option<f64>, value: f64, set: Set| {
+        BudgetInput {
+            name,
+            value,
+            uncertainty,
+            refit: Box::new(move |x| {
+                let mut moved = *rig;
+                set(&mut moved, x);
+                refit(&moved)
+            }),
+        }
+    };
+    budget(
+        steady,
+        vec![
+            input("mass_kg", u.mass_kg, rig.mass_kg, |r, v| r.mass_kg = v),
+            input("cg_offset_m", u.cg_offset_m, rig.cg_offset_m, |r, v| {
+                r.cg_offset_m = v;
+            }),
+            input(
+                "inertia_cm_kg_m2",
+                u.inertia_cm_kg_m2,
+                rig.inertia_cm_kg_m2,
+                |r, v| r.inertia_cm_kg_m2 = v,
+            ),
+            input(
+                "rolling_radius_m",
+                u.rolling_radius_m,
+                rig.rolling_radius_m,
+                |r, v| r.rolling_radius_m = v,
+            ),
+        ],
+    )
+}
+
+/// A drum fit's values as the budget moves them: the rig, the runs and the parasitic
+/// calibration subtracted.
+struct DrumCase<'a> {
+    rig: DrumRig,
+    runs: Vec<CoastdownRun<'a>>,
+    options: DrumOptions,
+}
+
+/// The GUM budget of a drum's `cr_at_reference_speed`: the drum's radius and inertia, and the
+/// machine's measurement of each run's tyre inertia, rolling radius and load, each moved in
+/// every run alike (one instrument, one error). The parasitic calibration was derived with the
+/// same drum values: its force is the drum's equivalent mass times a deceleration, so a
+/// moved `I_D` or `R` scales it by `(I_D'/R'²) / (I_D/R²)`. That is exact for a tyre-lifted
+/// calibration and, for a skim calibration, leaves out the small share of the skim tyre's
+/// inertia. `refit` fits a moved case and gives its steady coefficient.
+fn drum_budget<'a>(
+    base: &DrumCase<'a>,
+    u: &crate::domain::DrumUncertainties,
+    steady: &Parameter,
+    refit: impl Fn(&DrumCase<'a>) -> Option<f64> + 'a,
+) -> Option<UncertaintyBudget> {
+    type Move = fn(&mut DrumCase<'_>, f64, f64);
+    let refit = &refit;
+    let input = |name: &'static str, uncertainty: Option<f64>, value: f64, apply: Move| {
+        BudgetInput {
+            name,
+            value,
+            uncertainty,
+            refit: Box::new(move |x| {
+                let mut moved = DrumCase {
+                    rig: base.rig,
+                    runs: base.runs.clone(),
+                    options: base.options.clone(),
+                };
+                apply(&mut moved, value, x);
+                refit(&moved)
+            }),
+        }
+    };
+    let first_load = base.runs.first().map_or(0.0, |r| r.load_n);
+    budget(
+        steady,
+        vec![
+            input(
+                "drum_radius_m",
+                u.drum_radius_m,
+                base.rig.drum_radius_m,
+                |case, _, x| {
+                    let before = case.rig.drum_inertia_kg_m2 / case.rig.drum_radius_m.powi(2);
+                    case.rig.drum_radius_m = x;
+                    scale_calibration(case, before);
+                },
+            ),
+            input(
+                "drum_inertia_kg_m2",
+                u.drum_inertia_kg_m2,
+                base.rig.drum_inertia_kg_m2,
+                |case, _, x| {
+                    let before = case.rig.drum_inertia_kg_m2 / case.rig.drum_radius_m.powi(2);
+                    case.rig.drum_inertia_kg_m2 = x;
+                    scale_calibration(case, before);
+                },
+            ),
+            input(
+                "tyre_inertia_kg_m2",
+                u.tyre_inertia_kg_m2,
+                base.rig.tyre_inertia_kg_m2,
+                |case, value, x| {
+                    let shift = x - value;
+                    case.rig.tyre_inertia_kg_m2 += shift;
+                    for run in &mut case.runs {
+                        run.tyre_inertia_kg_m2 = run.tyre_inertia_kg_m2.map(|i| i + shift);
+                    }
+                },
+            ),
+            input(
+                "tyre_rolling_radius_m",
+                u.tyre_rolling_radius_m,
+                base.rig.tyre_rolling_radius_m,
+                |case, value, x| {
+                    let shift = x - value;
+                    case.rig.tyre_rolling_radius_m += shift;
+                    for run in &mut case.runs {
+                        run.tyre_rolling_radius_m = run.tyre_rolling_radius_m.map(|r| r + shift);
+                    }
+                },
+            ),
+            input("load_n", u.load_n, first_load, |case, value, x| {
+                let shift = x - value;
+                for run in &mut case.runs {
+                    run.load_n += shift;
+                }
+            }),
+        ],
+    )
+}
+
+/// Scales a drum case's parasitic calibration by its drum's equivalent mass `I_D/R²` now
+/// against `before` (see [`drum_budget`]).
+fn scale_calibration(case: &mut DrumCase<'_>, before: f64) {
+    let ratio = case.rig.drum_inertia_kg_m2 / case.rig.drum_radius_m.powi(2) / before;
+    if let Some(cal) = case.options.parasitic_calibration.as_mut() {
+        cal.p0_n *= ratio;
+        cal.p1_n_s_per_m *= ratio;
+        cal.p2_n_s2_per_m2 *= ratio;
+    }
 }
 
 /// Puts a coefficient measured on a flat floor (`drum_radius_m = None`) or a drum against
@@ -377,6 +511,7 @@ fn drum_rig(rig: &Rig, traces: &[FitTrace]) -> Result<DrumRig, FitRefusal> {
     let RigCalibration::Drum {
         drum_radius_m,
         drum_inertia_kg_m2,
+        ..
     } = rig.calibration
     else {
         return Err(FitRefusal::Request(vec![Issue::field(
@@ -472,14 +607,35 @@ fn run_drum(input: &FitInput<'_>, sent: &DrumSettings) -> Result<FitOutcome, Fit
             }
         });
     let transient = report.parameter("d").cloned();
+    let uncertainties = match input.rig.calibration {
+        RigCalibration::Drum { uncertainties, .. } => uncertainties,
+        _ => None,
+    };
     let standards = steady.as_ref().map(|steady| {
-        let summary = summarise(
+        let mut summary = summarise(
             steady,
             Some(rig.drum_radius_m),
             input.tyre,
             options.ambient_c,
             Some(rig.tyre_rolling_radius_m),
         );
+        summary.uncertainty_budget = uncertainties.and_then(|u| {
+            let base = DrumCase {
+                rig,
+                runs: runs.clone(),
+                options: options.clone(),
+            };
+            drum_budget(&base, &u, steady, |case| {
+                let report = coastdown::fit_drum(&case.runs, &case.rig, &case.options).ok()?;
+                match report.details {
+                    ModelDetails::Coastdown(details) => details
+                        .iso
+                        .filter(|iso| iso.parasitic_subtracted)
+                        .map(|iso| iso.cr_measured),
+                    _ => None,
+                }
+            })
+        });
         withhold_label_if_doubtful(summary, &report.warnings)
     });
     // The report's own ISO block follows the same rule, so no page shows a class the

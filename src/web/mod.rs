@@ -368,6 +368,7 @@ async fn rig_submit(
         "drum" => Some(RigCalibration::Drum {
             drum_radius_m: required("drum_radius_m", &mut issues),
             drum_inertia_kg_m2: required("drum_inertia_kg_m2", &mut issues),
+            uncertainties: None,
         }),
         "vehicle" => Some(RigCalibration::Vehicle {
             mass_kg: required("mass_kg", &mut issues),

@@ -112,3 +112,133 @@ async fn a_one_percent_mass_error_moves_cr1_by_what_the_budget_says() {
         "the rig's uncertainties add to the fit's own"
     );
 }
+
+/// The budget of a drum fit: a 1 % error in the drum's inertia (the rig calibrated again with
+/// it, as a lab would) and a 1 % error of the load cell move the ISO value by what the budget
+/// says, and the load's sensitivity is the −Cr/Z that Cr = F/Z gives.
+#[tokio::test]
+async fn a_one_percent_drum_inertia_or_load_error_moves_cr_by_what_the_budget_says() {
+    use rrlab::sim::coastdown::{DrumCoastdownSim, simulate_drum};
+    let app = SERVER.app().await;
+    let (status, _) = app
+        .post_json(
+            "/api/v1/tyres",
+            &json!({"tyre_id": "GUM-TRK", "class": "C3", "load_index": 156}),
+        )
+        .await;
+    assert_eq!(status, 201);
+    let u = json!({"drum_radius_m": 0.001, "drum_inertia_kg_m2": 10.0,
+                   "tyre_inertia_kg_m2": 0.2, "tyre_rolling_radius_m": 0.002, "load_n": 50.0});
+    for (rig_id, inertia, uncertainties) in [
+        ("GUM-D", 1000.0, Some(u)),
+        ("GUM-D-heavy", 1010.0, None),
+        ("GUM-D-plain", 1000.0, None),
+    ] {
+        let mut body = json!({"rig_id": rig_id, "kind": "drum", "drum_radius_m": 1.0,
+                              "drum_inertia_kg_m2": inertia});
+        if let Some(u) = uncertainties {
+            body["uncertainties"] = u;
+        }
+        let (status, answer) = app.post_json("/api/v1/rigs", &body).await;
+        assert_eq!(status, 201, "{answer}");
+    }
+    let (status, bad) = app
+        .post_json(
+            "/api/v1/rigs",
+            &json!({"rig_id": "GUM-D-bad", "kind": "drum", "drum_radius_m": 1.0,
+                    "drum_inertia_kg_m2": 1000.0, "uncertainties": {"drum_inertia_kg_m2": 900.0}}),
+        )
+        .await;
+    assert_eq!(status, 422, "{bad}");
+    assert_eq!(bad["errors"][0]["field"], "uncertainties.drum_inertia_kg_m2");
+
+    let run = |load_n: f64, t_warm: f64, seed: u64, rig_id: &str, stated_load: f64| {
+        let config = DrumCoastdownSim::truck_reference(load_n, t_warm, seed);
+        let trace = simulate_drum(&config).expect("simulation");
+        rrlab::sim::coastdown_upload(
+            &trace,
+            "GUM-TRK",
+            rig_id,
+            json!({"load_n": stated_load, "t_since_warmup_s": t_warm,
+                   "tyre_inertia_kg_m2": 20.0, "tyre_rolling_radius_m": 0.52, "ambient_c": 25.0}),
+        )
+    };
+    // Each rig calibrated from the same tyre-lifted run, with its own drum inertia.
+    for rig_id in ["GUM-D", "GUM-D-heavy", "GUM-D-plain"] {
+        let (status, lifted) = app
+            .post_json("/api/v1/traces", &run(0.0, 0.0, 10, rig_id, 0.0))
+            .await;
+        assert_eq!(status, 201, "{lifted}");
+        let (status, calibration) = app
+            .post_json(
+                &format!("/api/v1/rigs/{rig_id}/parasitic-calibration"),
+                &json!({"trace_ids": [lifted["trace"]["trace_id"]]}),
+            )
+            .await;
+        assert_eq!(status, 201, "{calibration}");
+    }
+    let full = 0.85 * 4000.0 * 9.806_65;
+    let mut fits = Vec::new();
+    for (rig_id, stated) in [
+        ("GUM-D", full),
+        ("GUM-D-heavy", full),
+        ("GUM-D-plain", 1.01 * full),
+    ] {
+        let (status, answer) = app
+            .post_json("/api/v1/traces", &run(full, 10_800.0, 77, rig_id, stated))
+            .await;
+        assert_eq!(status, 201, "{answer}");
+        fits.push(answer["fit"].clone());
+    }
+    let iso = |fit: &Value| {
+        fit["report"]["details"]["coastdown"]["iso"]["cr_measured"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+    };
+    let budget = &fits[0]["standards"]["uncertainty_budget"];
+    let terms = budget["terms"].as_array().cloned().unwrap_or_default();
+    assert_eq!(terms.len(), 5, "{budget}");
+    assert_eq!(budget["parameter"], "cr_at_reference_speed");
+    assert!(fits[1]["standards"]["uncertainty_budget"].is_null());
+    let sensitivity = |input: &str| {
+        terms
+            .iter()
+            .find(|t| t["input"] == input)
+            .and_then(|t| t["sensitivity"].as_f64())
+            .unwrap_or(f64::NAN)
+    };
+    let base = iso(&fits[0]);
+    for (what, moved, predicted) in [
+        (
+            "1 % more drum inertia",
+            iso(&fits[1]) - base,
+            sensitivity("drum_inertia_kg_m2") * 10.0,
+        ),
+        (
+            "a load stated 1 % high",
+            iso(&fits[2]) - base,
+            sensitivity("load_n") * 0.01 * full,
+        ),
+    ] {
+        assert!(
+            moved.abs() > 1e-3 * base && (moved - predicted).abs() <= 0.02 * moved.abs(),
+            "{what} moved Cr by {moved:e}; the budget says {predicted:e}"
+        );
+    }
+    let expected = -base / full;
+    assert!(
+        (sensitivity("load_n") / expected - 1.0).abs() < 0.02,
+        "∂Cr/∂Z {} against −Cr/Z {expected}",
+        sensitivity("load_n")
+    );
+    let (type_a, combined) = (
+        budget["type_a"].as_f64().unwrap_or(f64::NAN),
+        budget["combined"].as_f64().unwrap_or(f64::NAN),
+    );
+    let sum_sq: f64 = terms
+        .iter()
+        .map(|t| t["contribution"].as_f64().unwrap_or(f64::NAN).powi(2))
+        .sum();
+    assert!((combined - (type_a * type_a + sum_sq).sqrt()).abs() <= 1e-12 * combined);
+    assert!(combined > type_a);
+}
