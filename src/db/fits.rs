@@ -168,14 +168,20 @@ pub async fn insert(
     let steady = new.outcome.steady.as_ref();
     let transient = new.outcome.transient.as_ref();
     let warnings = to_json(&new.outcome.report.warnings)?;
+    let combined = new
+        .outcome
+        .standards
+        .as_ref()
+        .and_then(|s| s.uncertainty_budget.as_ref())
+        .map(|b| b.combined);
     let mut tx = db.begin().await?;
     let fit = on_tx!(&mut tx, conn => {
     let row = sqlx::query(
         "insert into fit (model, model_version, tyre_id, rig_id, trace_key, load_n, pressure_kpa, ambient_c, measured_at,
              steady_name, cr_steady, cr_steady_se, cr_steady_lo, cr_steady_hi,
              transient_name, transient, transient_se, transient_lo, transient_hi, warnings, created_by,
-             reanalysis_of)
-         values ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20, $21, $22)
+             reanalysis_of, cr_steady_uc)
+         values ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20, $21, $22, $23)
          returning fit_id",
     )
     .bind(new.model.as_str())
@@ -200,6 +206,7 @@ pub async fn insert(
     .bind(&warnings)
     .bind(new.created_by)
     .bind(new.reanalysis_of)
+    .bind(combined)
     .fetch_one(&mut *conn)
     .await?;
     let fit_id: i64 = row.col("fit_id")?;

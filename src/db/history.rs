@@ -62,6 +62,10 @@ pub struct HistoryEntry {
     pub model_version: Option<String>,
     /// The earlier fit this fit re-analysed, if it did.
     pub reanalysis_of: Option<i64>,
+    /// The steady coefficient's combined standard uncertainty u_c (GUM: the fit's standard
+    /// error and the rig's calibration uncertainties), dimensionless; absent when the rig
+    /// states no uncertainties.
+    pub steady_combined_uncertainty: Option<f64>,
 }
 
 /// Filters of a history query; ranges are inclusive.
@@ -82,6 +86,9 @@ pub struct HistoryFilter {
     /// Only fits of this model version (`pendulum-energy/1`, …); external results, which have
     /// none, are left out. Without it each set of runs is shown by its newest fit.
     pub model_version: Option<String>,
+    /// Weight the summaries' runs by their combined standard uncertainty (GUM budget) where
+    /// they have one, instead of the fit's own standard error.
+    pub combined_uncertainty: bool,
 }
 
 const ENTRY_COLUMNS: &str = "
@@ -90,6 +97,7 @@ const ENTRY_COLUMNS: &str = "
            steady_name, cr_steady, cr_steady_se, cr_steady_lo, cr_steady_hi,
            transient_name, transient, transient_se, transient_lo, transient_hi,
            warnings, cast(null as text) as source_system, rig_id, model_version, reanalysis_of,
+           cr_steady_uc,
            (select min(d.fit_id) from fit d
              where d.tyre_id = fit.tyre_id and d.model = fit.model and d.content_key = fit.content_key
                and d.trace_key <> fit.trace_key and d.deleted_at is null
@@ -105,7 +113,7 @@ const ENTRY_COLUMNS: &str = "
            cast(null as text), cast(null as double precision), cast(null as double precision),
            cast(null as double precision), cast(null as double precision),
            '[]', source_system, cast(null as text), cast(null as text), cast(null as bigint),
-           cast(null as bigint)
+           cast(null as double precision), cast(null as bigint)
       from result where tyre_id = $1 and {filter} and $9 is null and $10 is null {result_order}";
 
 /// Fills the placeholders of [`ENTRY_COLUMNS`]: the filter, and for `newest` the newest `$13`
@@ -216,6 +224,7 @@ fn from_row(row: &impl DbRow) -> Result<HistoryEntry, sqlx::Error> {
         duplicate_of_fit_id: row.col("duplicate_of_fit_id")?,
         model_version: row.col("model_version")?,
         reanalysis_of: row.col("reanalysis_of")?,
+        steady_combined_uncertainty: row.col("cr_steady_uc")?,
     })
 }
 
@@ -335,6 +344,8 @@ pub struct MethodTotals {
     pub rig_ids: Vec<String>,
     /// Sets of runs left out because their traces repeat the bytes of a set counted.
     pub duplicates_excluded: u64,
+    /// Runs weighted by their combined standard uncertainty (only when the filter asks).
+    pub combined: u64,
 }
 
 /// Per method (external results apart) and steady coefficient, the sums of the runs'
@@ -343,11 +354,21 @@ pub struct MethodTotals {
 /// SQLite so a tyre with many thousands of fits costs one scan.
 pub async fn totals(db: &Db, tyre_id: &str, filter: &HistoryFilter) -> DbResult<Vec<MethodTotals>> {
     // By method and rig the maintained summary answers; by time, load or pressure the fits
-    // are read.
-    if super::summary::serves(filter) {
+    // are read, and so they are to weight by the combined uncertainties (the kept sums
+    // weight by the fits' own errors).
+    if super::summary::serves(filter) && !filter.combined_uncertainty {
         return super::summary::totals(db, tyre_id, filter).await;
     }
     on_db!(db, pool, backend => {
+        // A run without a budget keeps its fit's own error: it has no other.
+        let (fit_se, fit_combined) = if filter.combined_uncertainty {
+            (
+                "coalesce(f.cr_steady_uc, f.cr_steady_se)",
+                "case when f.cr_steady_uc is not null then 1 else 0 end",
+            )
+        } else {
+            ("f.cr_steady_se", "0")
+        };
         let sql = format!(
             "with live as (
              select *, model as method from fit
@@ -361,16 +382,17 @@ pub async fn totals(db: &Db, tyre_id: &str, filter: &HistoryFilter) -> DbResult<
              -- way, the materialised `live` has no index and the join was quadratic in the
              -- tyre's fits (160 ms at 500 fits, minutes at 50,000).
              select f.model as method, cast(0 as bigint) as external, f.steady_name as coefficient,
-                    {k} * f.cr_steady as x, {k} * f.cr_steady_se as s, f.rig_id, n.repeats
+                    {k} * f.cr_steady as x, {k} * {fit_se} as s, f.rig_id, n.repeats,
+                    {fit_combined} as combined
                from newest n {newest_join} fit f on f.fit_id = n.fit_id
              union all
              select method, cast(1 as bigint), 'cr', {k} * cr, {k} * cr_se, cast(null as text),
-                    cast(0 as bigint)
+                    cast(0 as bigint), 0
                from result where tyre_id = $1 and {filter} and $9 is null and $10 is null)
          select method, external, coefficient, count(*) as n, sum(1.0 / (s * s)) as sum_w,
                 sum(x / (s * s)) as sum_wx, sum(x) as sum_x, sum(x * x) as sum_xx,
                 coalesce(string_agg(rig_id, ','), '') as rigs,
-                cast(sum(repeats) as bigint) as repeats
+                cast(sum(repeats) as bigint) as repeats, cast(sum(combined) as bigint) as combined
            from runs group by method, external, coefficient order by method, external, coefficient",
             filter = FILTER,
         fit_filter = fit_filter(),
@@ -413,6 +435,7 @@ pub(crate) fn totals_from_row(row: &impl DbRow) -> Result<MethodTotals, sqlx::Er
         },
         rig_ids,
         duplicates_excluded: u64::try_from(row.col::<i64>("repeats")?).unwrap_or(0),
+        combined: u64::try_from(row.col::<i64>("combined")?).unwrap_or(0),
     })
 }
 

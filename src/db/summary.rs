@@ -468,7 +468,7 @@ pub(crate) async fn totals(
                     sum(sum_w) as sum_w, sum(sum_wx) as sum_wx, sum(sum_x) as sum_x,
                     sum(sum_xx) as sum_xx,
                     coalesce(string_agg(case when rig_id <> '' then rig_id end, ','), '') as rigs,
-                    cast(sum(repeats) as bigint) as repeats
+                    cast(sum(repeats) as bigint) as repeats, cast(0 as bigint) as combined
                from history_sum
               where tyre_id = $1 and ($2 is null or method = $2)
                 and scope = coalesce($3, '') and ($3 is null or external = 0)

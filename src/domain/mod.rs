@@ -399,7 +399,11 @@ impl RigCalibration {
                 if let Some(u) = uncertainties {
                     check_uncertainties(
                         &[
-                            ("uncertainties.drum_radius_m", u.drum_radius_m, drum_radius_m),
+                            (
+                                "uncertainties.drum_radius_m",
+                                u.drum_radius_m,
+                                drum_radius_m,
+                            ),
                             (
                                 "uncertainties.drum_inertia_kg_m2",
                                 u.drum_inertia_kg_m2,

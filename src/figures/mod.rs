@@ -249,6 +249,7 @@ mod tests {
             duplicate_of_fit_id: None,
             model_version: None,
             reanalysis_of: None,
+            steady_combined_uncertainty: None,
         }
     }
 

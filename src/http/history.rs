@@ -74,7 +74,7 @@ pub async fn history(
 }
 
 /// The CSV columns of a history export; units in brackets.
-pub const HISTORY_CSV_HEADER: [&str; 24] = [
+pub const HISTORY_CSV_HEADER: [&str; 25] = [
     "source",
     "fit_id",
     "result_id",
@@ -99,6 +99,7 @@ pub const HISTORY_CSV_HEADER: [&str; 24] = [
     "external",
     "rig_id",
     "duplicate_of_fit_id",
+    "cr_steady_uc [1]",
 ];
 
 /// A text cell a spreadsheet will not run as a formula. A cell starting with `=`, `+`, `-`,
@@ -162,6 +163,7 @@ fn history_csv(entries: &[HistoryEntry]) -> Result<String, csv::Error> {
             e.duplicate_of_fit_id
                 .map(|v| v.to_string())
                 .unwrap_or_default(),
+            number(e.steady_combined_uncertainty),
         ])?;
     }
     let bytes = writer.into_inner().map_err(|err| err.into_error())?;

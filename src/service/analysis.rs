@@ -210,17 +210,15 @@ fn pendulum_budget(
 ) -> Option<UncertaintyBudget> {
     type Set = fn(&mut PendulumRig, f64);
     let refit = &refit;
-    let input = |name: &'static str, uncertainty: Option<f64>, value: f64, set: Set| {
-        BudgetInput {
-            name,
-            value,
-            uncertainty,
-            refit: Box::new(move |x| {
-                let mut moved = *rig;
-                set(&mut moved, x);
-                refit(&moved)
-            }),
-        }
+    let input = |name: &'static str, uncertainty: Option<f64>, value: f64, set: Set| BudgetInput {
+        name,
+        value,
+        uncertainty,
+        refit: Box::new(move |x| {
+            let mut moved = *rig;
+            set(&mut moved, x);
+            refit(&moved)
+        }),
     };
     budget(
         steady,
@@ -268,8 +266,8 @@ fn drum_budget<'a>(
 ) -> Option<UncertaintyBudget> {
     type Move = fn(&mut DrumCase<'_>, f64, f64);
     let refit = &refit;
-    let input = |name: &'static str, uncertainty: Option<f64>, value: f64, apply: Move| {
-        BudgetInput {
+    let input =
+        |name: &'static str, uncertainty: Option<f64>, value: f64, apply: Move| BudgetInput {
             name,
             value,
             uncertainty,
@@ -282,8 +280,7 @@ fn drum_budget<'a>(
                 apply(&mut moved, value, x);
                 refit(&moved)
             }),
-        }
-    };
+        };
     let first_load = base.runs.first().map_or(0.0, |r| r.load_n);
     budget(
         steady,

@@ -35,6 +35,10 @@ pub struct HistoryParams {
     /// newest fit of that version; external results are left out. Without it, each set of
     /// runs counts by its newest fit, whatever its version.
     pub model_version: Option<String>,
+    /// How the summaries weight and bound their runs: `fit` (default) by each fit's own
+    /// standard error, `combined` by its combined standard uncertainty (GUM budget: the fit's
+    /// error and the rig's calibration uncertainties) where the rig states uncertainties.
+    pub uncertainty: Option<String>,
     /// Entries per page, 1–500 (default 50).
     pub limit: Option<u32>,
     /// Entries to skip (the `next_offset` of the previous page).
@@ -57,6 +61,17 @@ impl HistoryParams {
                 format!("'{model}' is not a method: use pendulum, drum_coastdown, vehicle_coastdown or other"),
             ));
         }
+        let combined_uncertainty = match self.uncertainty.as_deref() {
+            None | Some("" | "fit") => false,
+            Some("combined") => true,
+            Some(other) => {
+                issues.push(Issue::field(
+                    "uncertainty",
+                    format!("'{other}' is not a choice: use fit (each fit's own standard error) or combined (its GUM budget where the rig has one)"),
+                ));
+                false
+            }
+        };
         let from = super::time_field(&mut issues, "from", self.from.as_deref(), false);
         let to = super::time_field(&mut issues, "to", self.to.as_deref(), true);
         for (field, value) in [
@@ -78,6 +93,7 @@ impl HistoryParams {
                 pressure_kpa: [self.pressure_min_kpa, self.pressure_max_kpa],
                 rig_id: self.rig_id.clone(),
                 model_version: self.model_version.clone().filter(|v| !v.is_empty()),
+                combined_uncertainty,
             })
             .map_err(|issues| ApiError::Validation {
                 detail: "A filter is not valid.".into(),
@@ -109,6 +125,11 @@ pub struct MethodSummary {
     /// Sets of runs left out because their traces hold the same bytes as a set counted
     /// (the same file uploaded again).
     pub duplicates_excluded: u64,
+    /// With `uncertainty=combined`: how many of the runs are weighted by their combined
+    /// standard uncertainty (the others, on rigs without stated uncertainties, by their fit's
+    /// own standard error).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub combined_uncertainty_runs: Option<u64>,
     /// What a reader must know before using the summary (pooled rigs, duplicates left out,
     /// too few runs for a repeatability verdict).
     pub notes: Vec<String>,
@@ -119,9 +140,23 @@ impl MethodSummary {
     fn of(
         t: db::history::MethodTotals,
         class: crate::estimate::standards::TyreClass,
+        combined_uncertainty: bool,
     ) -> Option<Self> {
         let summary = summary::summarise_totals(&t.totals, class)?;
         let mut notes = Vec::new();
+        let combined_uncertainty_runs = (combined_uncertainty && !t.external).then_some(t.combined);
+        if let Some(with) = combined_uncertainty_runs {
+            notes.push(if with == summary.n_runs as u64 {
+                "every run is weighted by its combined standard uncertainty (GUM budget)".to_owned()
+            } else {
+                format!(
+                    "{with} of {} runs are weighted by their combined standard uncertainty (GUM \
+                     budget); the others, on rigs that state no calibration uncertainties, by \
+                     their fit's own standard error",
+                    summary.n_runs
+                )
+            });
+        }
         if t.rig_ids.len() > 1 {
             notes.push(format!(
                 "pools fits from {} rigs ({}), each with its own calibration: the between-run \
@@ -153,6 +188,7 @@ impl MethodSummary {
             summary,
             rig_ids: t.rig_ids,
             duplicates_excluded: t.duplicates_excluded,
+            combined_uncertainty_runs,
             notes,
         })
     }
@@ -211,6 +247,7 @@ impl HistoryParams {
         );
         put("rig_id", self.rig_id.clone());
         put("model_version", self.model_version.clone());
+        put("uncertainty", self.uncertainty.clone());
         put("tyre_ids", self.tyre_ids.clone());
         out
     }
@@ -281,7 +318,7 @@ pub async fn history(
     let summaries = db::history::totals(&state.db, tyre_id, &filter)
         .await?
         .into_iter()
-        .filter_map(|totals| MethodSummary::of(totals, tyre.class))
+        .filter_map(|totals| MethodSummary::of(totals, tyre.class, filter.combined_uncertainty))
         .collect();
     let end = offset + entries.len() as u64;
     Ok(History {

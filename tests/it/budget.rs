@@ -150,7 +150,10 @@ async fn a_one_percent_drum_inertia_or_load_error_moves_cr_by_what_the_budget_sa
         )
         .await;
     assert_eq!(status, 422, "{bad}");
-    assert_eq!(bad["errors"][0]["field"], "uncertainties.drum_inertia_kg_m2");
+    assert_eq!(
+        bad["errors"][0]["field"],
+        "uncertainties.drum_inertia_kg_m2"
+    );
 
     let run = |load_n: f64, t_warm: f64, seed: u64, rig_id: &str, stated_load: f64| {
         let config = DrumCoastdownSim::truck_reference(load_n, t_warm, seed);
@@ -241,4 +244,47 @@ async fn a_one_percent_drum_inertia_or_load_error_moves_cr_by_what_the_budget_sa
         .sum();
     assert!((combined - (type_a * type_a + sum_sq).sqrt()).abs() <= 1e-12 * combined);
     assert!(combined > type_a);
+
+    // The history weights the run by its fit's error, or by the combined uncertainty when
+    // asked; the entry carries both.
+    let summary_se = |history: &Value| {
+        history["summaries"]
+            .as_array()
+            .and_then(|all| all.iter().find(|s| s["method"] == "drum_coastdown"))
+            .map(|s| {
+                (
+                    s["internal_std_error_n_per_kn"]
+                        .as_f64()
+                        .unwrap_or(f64::NAN),
+                    s["combined_uncertainty_runs"].clone(),
+                )
+            })
+            .unwrap_or((f64::NAN, Value::Null))
+    };
+    let (status, by_fit) = app
+        .get_json("/api/v1/tyres/GUM-TRK/history?rig_id=GUM-D")
+        .await;
+    assert_eq!(status, 200, "{by_fit}");
+    let (status, by_budget) = app
+        .get_json("/api/v1/tyres/GUM-TRK/history?rig_id=GUM-D&uncertainty=combined")
+        .await;
+    assert_eq!(status, 200, "{by_budget}");
+    let n_per_kn = 1000.0;
+    let (se, runs) = summary_se(&by_fit);
+    assert!((se - n_per_kn * type_a).abs() <= 1e-9 * se, "{by_fit}");
+    assert!(runs.is_null());
+    let (se, runs) = summary_se(&by_budget);
+    assert!((se - n_per_kn * combined).abs() <= 1e-9 * se, "{by_budget}");
+    assert_eq!(runs, 1, "{by_budget}");
+    let entry = &by_budget["entries"][0];
+    assert_eq!(entry["fit_id"], fits[0]["fit_id"]);
+    assert_eq!(
+        entry["steady_combined_uncertainty"].as_f64(),
+        Some(combined)
+    );
+    let (status, bad) = app
+        .get_json("/api/v1/tyres/GUM-TRK/history?uncertainty=gum")
+        .await;
+    assert_eq!(status, 422, "{bad}");
+    assert_eq!(bad["errors"][0]["field"], "uncertainty");
 }

@@ -379,11 +379,15 @@ async fn the_same_file_uploaded_again_counts_once_and_rigs_are_never_pooled_sile
         .await
         .expect("text");
     let header = csv_text.lines().next().unwrap_or_default();
-    assert!(header.ends_with("rig_id,duplicate_of_fit_id"), "{header}");
+    assert!(
+        header.ends_with("rig_id,duplicate_of_fit_id,cr_steady_uc [1]"),
+        "{header}"
+    );
     assert_eq!(
         csv_text
             .lines()
-            .filter(|l| l.ends_with(&format!(",{first_fit}")))
+            // duplicate_of_fit_id, then an empty combined uncertainty (no budget).
+            .filter(|l| l.ends_with(&format!(",{first_fit},")))
             .count(),
         2,
         "{csv_text}"
