@@ -142,11 +142,36 @@ async fn fits_stored_before_the_content_key_get_it_from_their_traces() {
                 .expect("fit_trace");
         }
     }
+    // Fit 1 has a GUM budget in its standards, fit 2 standards without one.
+    for (fit, standards) in [
+        (1, r#"{"uncertainty_budget": {"combined": 2.5e-5}}"#),
+        (2, r#"{"cr_n_per_kn": 5.0}"#),
+    ] {
+        sqlx::query(
+            "insert into fit_detail (fit_id, options, rig_snapshot, report, standards)
+             values (?, '{}', '{}', '{}', ?)",
+        )
+        .bind(fit)
+        .bind(standards)
+        .execute(&pool)
+        .await
+        .expect("fit_detail");
+    }
     pool.close().await;
 
     let config = rrlab::config::Config::for_database(&path);
     let db = rrlab::db::open(&config).await.expect("migrated");
     let pool = db.as_sqlite().expect("a SQLite file").clone();
+    let combined: Vec<Option<f64>> =
+        sqlx::query_scalar("select cr_steady_uc from fit order by fit_id")
+            .fetch_all(&pool)
+            .await
+            .expect("combined uncertainties");
+    assert_eq!(
+        combined,
+        [Some(2.5e-5), None],
+        "filled from the stored budgets (schema 16)"
+    );
     let keys: Vec<String> = sqlx::query_scalar("select content_key from fit order by fit_id")
         .fetch_all(&pool)
         .await

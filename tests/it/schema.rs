@@ -1049,7 +1049,32 @@ async fn postgres_migrations_keep_and_fill_older_rows() {
                 .expect("fit_trace");
         }
     }
+    // Fit 1 has a GUM budget in its standards, fit 2 standards without one, fit 3 no detail.
+    for (fit, standards) in [
+        (1_i64, r#"{"uncertainty_budget": {"combined": 2.5e-5}}"#),
+        (2, r#"{"cr_n_per_kn": 5.0}"#),
+    ] {
+        sqlx::query(
+            "insert into fit_detail (fit_id, options, rig_snapshot, report, standards)
+             values ($1, '{}', '{}', '{}', $2)",
+        )
+        .bind(fit)
+        .bind(standards)
+        .execute(&pg)
+        .await
+        .expect("fit_detail");
+    }
     postgres_migrator.run(&pg).await.expect("postgres: migrate");
+    let combined: Vec<Option<f64>> =
+        sqlx::query_scalar("select cr_steady_uc from fit order by fit_id")
+            .fetch_all(&pg)
+            .await
+            .expect("combined uncertainties");
+    assert_eq!(
+        combined,
+        [Some(2.5e-5), None, None],
+        "filled from the stored budgets"
+    );
     let keys: Vec<Option<String>> =
         sqlx::query_scalar("select content_key from fit order by fit_id")
             .fetch_all(&pg)
