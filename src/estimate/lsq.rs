@@ -703,11 +703,99 @@ pub fn golden_section_ln(mut a: f64, mut b: f64, tolerance: f64, f: &impl Fn(f64
     (0.5 * (a + b)).exp()
 }
 
+/// Minimises `f(e^x)` over `x ∈ [a, b]` by Brent's method (R. P. Brent, *Algorithms for
+/// Minimization without Derivatives*, 1973, ch. 5): golden-section steps, and a parabola
+/// through the three best points wherever its vertex falls safely inside the bracket. On a
+/// smooth profile the parabolic steps converge superlinearly, so it needs about half the
+/// evaluations of [`golden_section_ln`] for the same `tolerance` (in `x`). Returns the best
+/// point as `e^x` and its value, so the caller need not evaluate it again. Used where one
+/// evaluation is a whole least-squares fit (the profiled τ and σ_r).
+pub fn brent_min_ln(a: f64, b: f64, tolerance: f64, f: &impl Fn(f64) -> f64) -> (f64, f64) {
+    const GOLDEN: f64 = 0.381_966_011_250_105_1; // (3 − √5) / 2
+    let (mut a, mut b) = (a.min(b), a.max(b));
+    let mut x = a + GOLDEN * (b - a);
+    let (mut w, mut v) = (x, x);
+    let mut fx = f(x.exp());
+    let (mut fw, mut fv) = (fx, fx);
+    // `d` is the last step, `e` the one before: a parabolic step must be less than half of
+    // `e`, or the method falls back to golden section (Brent's safeguard against cycling).
+    let (mut d, mut e) = (0.0_f64, 0.0_f64);
+    let eps = f64::EPSILON.sqrt();
+    for _ in 0..200 {
+        let m = 0.5 * (a + b);
+        let tol1 = eps * x.abs() + tolerance / 3.0;
+        let tol2 = 2.0 * tol1;
+        if (x - m).abs() <= tol2 - 0.5 * (b - a) {
+            break;
+        }
+        let mut parabolic = false;
+        if e.abs() > tol1 {
+            let r = (x - w) * (fx - fv);
+            let q = (x - v) * (fx - fw);
+            let mut p = (x - v) * q - (x - w) * r;
+            let mut q = 2.0 * (q - r);
+            if q > 0.0 {
+                p = -p;
+            } else {
+                q = -q;
+            }
+            let previous = e;
+            e = d;
+            if p.abs() < (0.5 * q * previous).abs() && p > q * (a - x) && p < q * (b - x) {
+                d = p / q;
+                let u = x + d;
+                // Not closer to an end than the tolerance: f is not evaluated there twice.
+                if u - a < tol2 || b - u < tol2 {
+                    d = if x < m { tol1 } else { -tol1 };
+                }
+                parabolic = true;
+            }
+        }
+        if !parabolic {
+            e = if x < m { b - x } else { a - x };
+            d = GOLDEN * e;
+        }
+        let u = if d.abs() >= tol1 {
+            x + d
+        } else {
+            x + tol1.copysign(d)
+        };
+        let fu = f(u.exp());
+        if fu <= fx {
+            if u < x {
+                b = x;
+            } else {
+                a = x;
+            }
+            (v, fv) = (w, fw);
+            (w, fw) = (x, fx);
+            (x, fx) = (u, fu);
+        } else {
+            if u < x {
+                a = u;
+            } else {
+                b = u;
+            }
+            if fu <= fw || w == x {
+                (v, fv) = (w, fw);
+                (w, fw) = (u, fu);
+            } else if fu <= fv || v == x || v == w {
+                (v, fv) = (u, fu);
+            }
+        }
+    }
+    (x.exp(), fx)
+}
+
 /// The 95 % profile interval of a scale parameter profiled on `grid` (ascending, `rss` its
 /// weighted RSS at each point, `hat` the refined minimum with `rss_min`): the values where
-/// `RSS(x) − RSS_min = delta` on either side, each found by `bisections` halvings in `ln x`
-/// between `hat` and the first grid point beyond `delta`. An end with no such grid point is
-/// the grid's end and is reported open. Returns `([lo, hi], open_below, open_above)`.
+/// `RSS(x) − RSS_min = delta` on either side, each found in `ln x` between `hat` and the first
+/// grid point beyond `delta` to the precision of `bisections` halvings of that bracket. The
+/// root is found by false position with the Illinois modification (the end kept twice has
+/// its value halved), which converges superlinearly on a smooth profile and so needs a few
+/// evaluations where bisection needs `bisections`; it is capped at `2 · bisections` and then
+/// ends with the bracket's mid-point. An end with no such grid point is the grid's end and is
+/// reported open. Returns `([lo, hi], open_below, open_above)`.
 pub fn profile_interval_ln(
     grid: &[f64],
     rss: &[f64],
@@ -716,14 +804,39 @@ pub fn profile_interval_ln(
     bisections: usize,
     rss_at: &impl Fn(f64) -> f64,
 ) -> ([f64; 2], bool, bool) {
-    let crossing = |to: f64| {
-        let (mut inside, mut outside) = (hat.ln(), to.ln());
-        for _ in 0..bisections {
-            let mid = 0.5 * (inside + outside);
-            if rss_at(mid.exp()) - rss_min <= delta {
-                inside = mid;
+    // g(x) = RSS(e^x) − RSS_min − delta: −delta at the minimum, > 0 at the grid point
+    // beyond (its RSS is known), so the root is bracketed from the start.
+    let crossing = |to: f64, rss_to: f64| {
+        let (mut inside, mut g_in) = (hat.ln(), -delta);
+        let (mut outside, mut g_out) = (to.ln(), rss_to - rss_min - delta);
+        let tolerance = (outside - inside).abs() / 2_f64.powi(bisections as i32);
+        let mut kept = 0_i8;
+        // No estimate yet: the first interpolation cannot pass for converged.
+        let mut estimate = f64::NAN;
+        for _ in 0..2 * bisections {
+            if (outside - inside).abs() <= tolerance || g_out <= g_in {
+                break;
+            }
+            let x = outside - g_out * (outside - inside) / (g_out - g_in);
+            let g = rss_at(x.exp()) - rss_min - delta;
+            let step = (x - estimate).abs();
+            estimate = x;
+            if g <= 0.0 {
+                (inside, g_in) = (x, g);
+                if kept == 1 {
+                    g_out *= 0.5;
+                }
+                kept = 1;
             } else {
-                outside = mid;
+                (outside, g_out) = (x, g);
+                if kept == -1 {
+                    g_in *= 0.5;
+                }
+                kept = -1;
+            }
+            // Converged: the estimate moved less than the precision asked, or hit the root.
+            if step <= tolerance || g == 0.0 {
+                return estimate.exp();
             }
         }
         (0.5 * (inside + outside)).exp()
@@ -739,8 +852,8 @@ pub fn profile_interval_ln(
         .find(|(g, r)| **g > hat && **r - rss_min > delta);
     let first = grid.first().copied().unwrap_or(hat);
     let last = grid.last().copied().unwrap_or(hat);
-    let lo = below.map_or(first, |(&g, _)| crossing(g));
-    let hi = above.map_or(last, |(&g, _)| crossing(g));
+    let lo = below.map_or(first, |(&g, &r)| crossing(g, r));
+    let hi = above.map_or(last, |(&g, &r)| crossing(g, r));
     ([lo, hi], below.is_none(), above.is_none())
 }
 
@@ -768,6 +881,74 @@ mod tests {
 
     fn names(v: &[&str]) -> Vec<String> {
         v.iter().map(|s| s.to_string()).collect()
+    }
+
+    /// A smooth, asymmetric profile in `x = ln σ` with its minimum at `x = 0.3`, counting
+    /// its evaluations.
+    fn counted_profile() -> (
+        std::cell::Cell<usize>,
+        impl Fn(f64, &std::cell::Cell<usize>) -> f64,
+    ) {
+        let f = |sigma: f64, calls: &std::cell::Cell<usize>| {
+            calls.set(calls.get() + 1);
+            let d = sigma.ln() - 0.3;
+            1.0 + d * d + 0.4 * d * d * d + 0.2 * d.powi(4)
+        };
+        (std::cell::Cell::new(0), f)
+    }
+
+    #[test]
+    fn brent_finds_the_golden_section_minimum_with_fewer_evaluations() {
+        let (calls, f) = counted_profile();
+        let golden = golden_section_ln(-1.0, 1.5, 1e-4, &|s| f(s, &calls));
+        let golden_calls = calls.replace(0);
+        let (brent, value) = brent_min_ln(-1.0, 1.5, 1e-4, &|s| f(s, &calls));
+        let brent_calls = calls.get();
+        assert!((golden.ln() - 0.3).abs() < 1e-4, "golden {}", golden.ln());
+        assert!((brent.ln() - 0.3).abs() < 1e-4, "brent {}", brent.ln());
+        assert!(
+            (value - f(brent, &calls)).abs() < 1e-15,
+            "the value is the point's"
+        );
+        assert!(
+            2 * brent_calls <= golden_calls + 2,
+            "Brent {brent_calls} evaluations, golden section {golden_calls}"
+        );
+    }
+
+    #[test]
+    fn the_interval_ends_match_bisection_with_fewer_evaluations() {
+        // RSS(x) = 1 + (x − 0.3)² + …: the ends where it rises by delta = 0.5.
+        let (calls, f) = counted_profile();
+        let grid: Vec<f64> = (0..11).map(|i| (-2.0 + 0.5 * i as f64).exp()).collect();
+        let rss: Vec<f64> = grid.iter().map(|&g| f(g, &calls)).collect();
+        let hat = 0.3_f64.exp();
+        calls.set(0);
+        let ([lo, hi], open_lo, open_hi) =
+            profile_interval_ln(&grid, &rss, (hat, 1.0), 0.5, 20, &|s| f(s, &calls));
+        assert!(!open_lo && !open_hi);
+        // The exact ends, by many bisections of the profile itself.
+        let root = |mut inside: f64, mut outside: f64| {
+            for _ in 0..100 {
+                let mid = 0.5 * (inside + outside);
+                let d = mid - 0.3;
+                if d * d + 0.4 * d * d * d + 0.2 * d.powi(4) <= 0.5 {
+                    inside = mid;
+                } else {
+                    outside = mid;
+                }
+            }
+            inside
+        };
+        let (want_lo, want_hi) = (root(0.3, -2.0), root(0.3, 2.0));
+        // 20 bisections of a bracket of at most 2.5 in ln σ: 2.4e-6.
+        assert!((lo.ln() - want_lo).abs() < 3e-6, "{} vs {want_lo}", lo.ln());
+        assert!((hi.ln() - want_hi).abs() < 3e-6, "{} vs {want_hi}", hi.ln());
+        assert!(
+            calls.get() <= 20,
+            "{} evaluations for both ends, where bisection takes 40",
+            calls.get()
+        );
     }
 
     #[test]

@@ -54,7 +54,7 @@
 //! τ enters one column. It is profiled on a log grid between `tau_min_s` and
 //! `tau_max_s` (RSS of the linear fit at each τ, computed by projecting that column on
 //! the fixed design, [`ProjectionBasis`](crate::estimate::lsq::ProjectionBasis)), refined
-//! by golden section in ln τ. Its 95 % profile interval is
+//! by Brent's method in ln τ. Its 95 % profile interval is
 //! `{τ : RSS(τ) − RSS(τ̂) ≤ s² t²_{0.975, n−p}}` (the F-test with one numerator degree of
 //! freedom). The reported covariance adds the Gauss–Newton column `D̂ ∂X_D/∂τ` at τ̂, so
 //! the standard errors of D and the others include τ's uncertainty (a linearisation; when

@@ -6,7 +6,7 @@
 use super::design::{Design, Term};
 use super::{CoastdownFitError, DrumOptions, TauProfile};
 use crate::estimate::lsq::{LsqError, LsqFit, ProjectionBasis};
-use crate::estimate::lsq::{golden_section_ln, profile_interval_ln, student_t_95};
+use crate::estimate::lsq::{brent_min_ln, profile_interval_ln, student_t_95};
 use crate::estimate::report::{Warning, WarningCode};
 
 /// Result of the τ profile.
@@ -44,18 +44,18 @@ fn profile_tau(
             (0, f64::INFINITY),
             |acc, (i, &r)| if r < acc.1 { (i, r) } else { acc },
         );
-    // Golden section in ln τ on the bracket around the grid minimum.
-    let tau_hat = golden_section_ln(
+    // Brent's method in ln τ on the bracket around the grid minimum.
+    let (tau_hat, rss_hat) = brent_min_ln(
         grid[i_min.saturating_sub(1)].ln(),
         grid[(i_min + 1).min(m - 1)].ln(),
         1e-4,
         &rss_at,
     );
-    let rss_min = rss_at(tau_hat).min(rss[i_min]);
+    let rss_min = rss_hat.min(rss[i_min]);
     let dof = design.n().saturating_sub(fixed.len() + 2).max(1);
     let t = student_t_95(dof);
     let delta = rss_min / dof as f64 * t * t;
-    // Interval ends by bisection in ln τ between τ̂ and the first grid point beyond.
+    // Interval ends in ln τ between τ̂ and the first grid point beyond.
     let ([lo_end, hi_end], open_below, open_above) =
         profile_interval_ln(&grid, &rss, (tau_hat, rss_min), delta, 20, &rss_at);
     if open_below && open_above {

@@ -32,7 +32,7 @@
 //! σ_r enters one column, so it is profiled: the weighted RSS of the linear fit (the
 //! window design with the ℓ2 column replaced by `R(σ_r)`) on a log grid of
 //! [`GRID_POINTS`] values between [`SIGMA_MIN_M`] and the longest half-swing, refined by
-//! golden section in ln σ_r, with the 95 % profile interval
+//! Brent's method in ln σ_r, with the 95 % profile interval
 //! `RSS(σ_r) − RSS(σ̂_r) ≤ s² t²_{0.975, n−p}`. The final fit adds the Gauss–Newton column
 //! `Ĉr2 ∂R/∂σ_r` at σ̂_r, so the standard error of Cr1 under this shape includes the
 //! uncertainty of σ_r.
@@ -47,8 +47,8 @@ use super::rig::PendulumRig;
 use crate::estimate::comparison::{self, ShapeComparison};
 use crate::estimate::constants::GRAVITY_M_S2;
 use crate::estimate::lsq::{
-    LsqError, LsqFit, LsqOptions, ProjectionBasis, golden_section_ln, profile_interval_ln,
-    student_t_95, weighted_lsq,
+    LsqError, LsqFit, LsqOptions, ProjectionBasis, brent_min_ln, profile_interval_ln, student_t_95,
+    weighted_lsq,
 };
 use crate::estimate::report::{Parameter, Warning};
 use crate::estimate::signal::TurningPointAnalysis;
@@ -57,7 +57,7 @@ use faer::Mat;
 /// Smallest σ_r of the profile, m: well below any contact patch, and still resolved by the
 /// samples near a reversal (where the rig moves slowly).
 pub(super) const SIGMA_MIN_M: f64 = 0.005;
-/// Points of the coarse log grid of σ_r; the minimum is then refined by golden section.
+/// Points of the coarse log grid of σ_r; the minimum is then refined by Brent's method.
 pub(super) const GRID_POINTS: usize = 11;
 /// Shift of Cr1 between the shapes, in the window fit's standard errors, above which the
 /// shape is a doubt (see `docs/statistics.md#transient-shapes` for the calibration).
@@ -221,15 +221,16 @@ pub(super) fn profile_sigma(
         return None;
     }
     // A bracket of 2e-3 in ln σ_r (0.2 %) is far inside any profile interval.
-    let sigma_hat = golden_section_ln(
+    let (sigma_hat, rss_hat) = brent_min_ln(
         grid[i_min.saturating_sub(1)].ln(),
         grid[(i_min + 1).min(m - 1)].ln(),
         2e-3,
         &rss_at,
     );
-    let (sigma_hat, rss_min) = match rss_at(sigma_hat) {
-        r if r <= r_min => (sigma_hat, r),
-        _ => (grid[i_min], r_min),
+    let (sigma_hat, rss_min) = if rss_hat <= r_min {
+        (sigma_hat, rss_hat)
+    } else {
+        (grid[i_min], r_min)
     };
     let n = y.len();
     let dof = n.saturating_sub(fixed.ncols() + 2).max(1);
