@@ -710,6 +710,10 @@ pub fn golden_section_ln(mut a: f64, mut b: f64, tolerance: f64, f: &impl Fn(f64
 /// evaluations of [`golden_section_ln`] for the same `tolerance` (in `x`). Returns the best
 /// point as `e^x` and its value, so the caller need not evaluate it again. Used where one
 /// evaluation is a whole least-squares fit (the profiled τ and σ_r).
+#[expect(
+    clippy::float_cmp,
+    reason = "Brent's bookkeeping asks whether two of its points are the same point, not close"
+)]
 pub fn brent_min_ln(a: f64, b: f64, tolerance: f64, f: &impl Fn(f64) -> f64) -> (f64, f64) {
     const GOLDEN: f64 = 0.381_966_011_250_105_1; // (3 − √5) / 2
     let (mut a, mut b) = (a.min(b), a.max(b));
