@@ -289,21 +289,13 @@ fn drum_budget<'a>(
                 "drum_radius_m",
                 u.drum_radius_m,
                 base.rig.drum_radius_m,
-                |case, _, x| {
-                    let before = case.rig.drum_inertia_kg_m2 / case.rig.drum_radius_m.powi(2);
-                    case.rig.drum_radius_m = x;
-                    scale_calibration(case, before);
-                },
+                |case, _, x| move_drum(case, |rig| rig.drum_radius_m = x),
             ),
             input(
                 "drum_inertia_kg_m2",
                 u.drum_inertia_kg_m2,
                 base.rig.drum_inertia_kg_m2,
-                |case, _, x| {
-                    let before = case.rig.drum_inertia_kg_m2 / case.rig.drum_radius_m.powi(2);
-                    case.rig.drum_inertia_kg_m2 = x;
-                    scale_calibration(case, before);
-                },
+                |case, _, x| move_drum(case, |rig| rig.drum_inertia_kg_m2 = x),
             ),
             input(
                 "tyre_inertia_kg_m2",
@@ -339,10 +331,13 @@ fn drum_budget<'a>(
     )
 }
 
-/// Scales a drum case's parasitic calibration by its drum's equivalent mass `I_D/R²` now
-/// against `before` (see [`drum_budget`]).
-fn scale_calibration(case: &mut DrumCase<'_>, before: f64) {
-    let ratio = case.rig.drum_inertia_kg_m2 / case.rig.drum_radius_m.powi(2) / before;
+/// Moves a drum value of a case with `set`, and scales its parasitic calibration by the
+/// drum's equivalent mass `I_D/R²` after against before (see [`drum_budget`]).
+fn move_drum(case: &mut DrumCase<'_>, set: impl FnOnce(&mut DrumRig)) {
+    let drum_mass = |rig: &DrumRig| rig.drum_inertia_kg_m2 / rig.drum_radius_m.powi(2);
+    let before = drum_mass(&case.rig);
+    set(&mut case.rig);
+    let ratio = drum_mass(&case.rig) / before;
     if let Some(cal) = case.options.parasitic_calibration.as_mut() {
         cal.p0_n *= ratio;
         cal.p1_n_s_per_m *= ratio;

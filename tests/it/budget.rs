@@ -17,16 +17,50 @@ fn cr1(fit: &Value) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
+/// Registers a C3 tyre (load index 156).
+async fn register_truck_tyre(app: &crate::harness::TestApp, tyre_id: &str) {
+    let (status, body) = app
+        .post_json(
+            "/api/v1/tyres",
+            &json!({"tyre_id": tyre_id, "class": "C3", "load_index": 156}),
+        )
+        .await;
+    assert_eq!(status, 201, "{body}");
+}
+
+/// A budget's terms and `(type_a, combined)`, after checking `u_c = √(u_A² + Σ (c_i u_i)²)`
+/// and that the rig's terms add to the fit's own.
+fn checked_budget(budget: &Value) -> (Vec<Value>, f64, f64) {
+    let terms = budget["terms"].as_array().cloned().unwrap_or_default();
+    let (type_a, combined) = (
+        budget["type_a"].as_f64().unwrap_or(f64::NAN),
+        budget["combined"].as_f64().unwrap_or(f64::NAN),
+    );
+    let sum_sq: f64 = terms
+        .iter()
+        .map(|t| t["contribution"].as_f64().unwrap_or(f64::NAN).powi(2))
+        .sum();
+    assert!((combined - (type_a * type_a + sum_sq).sqrt()).abs() <= 1e-12 * combined);
+    assert!(
+        combined > type_a,
+        "the rig's uncertainties add to the fit's own"
+    );
+    (terms, type_a, combined)
+}
+
+/// The sensitivity of a budget's term for `input`, NaN when absent.
+fn sensitivity(terms: &[Value], input: &str) -> f64 {
+    terms
+        .iter()
+        .find(|t| t["input"] == input)
+        .and_then(|t| t["sensitivity"].as_f64())
+        .unwrap_or(f64::NAN)
+}
+
 #[tokio::test]
 async fn a_one_percent_mass_error_moves_cr1_by_what_the_budget_says() {
     let app = SERVER.app().await;
-    let (status, _) = app
-        .post_json(
-            "/api/v1/tyres",
-            &json!({"tyre_id": "GUM-T", "class": "C3", "load_index": 156}),
-        )
-        .await;
-    assert_eq!(status, 201);
+    register_truck_tyre(&app, "GUM-T").await;
     let rig = |id: &str, mass: f64, cg: f64, uncertainties: Value| {
         json!({"rig_id": id, "kind": "pendulum", "mass_kg": mass, "cg_offset_m": cg,
                "inertia_cm_kg_m2": 800.0, "rolling_radius_m": 0.52, "test_tyres": 2,
@@ -70,46 +104,26 @@ async fn a_one_percent_mass_error_moves_cr1_by_what_the_budget_says() {
         fits.push(answer["fit"].clone());
     }
     let budget = &fits[0]["standards"]["uncertainty_budget"];
-    let terms = budget["terms"].as_array().cloned().unwrap_or_default();
+    let (terms, _, _) = checked_budget(budget);
     assert_eq!(terms.len(), 4, "{budget}");
     assert!(
         fits[1]["standards"]["uncertainty_budget"].is_null(),
         "no budget without uncertainties"
     );
-    let sensitivity = |input: &str| {
-        terms
-            .iter()
-            .find(|t| t["input"] == input)
-            .and_then(|t| t["sensitivity"].as_f64())
-            .unwrap_or(f64::NAN)
-    };
     let base = cr1(&fits[0]);
     // 1 % more mass: Cr1 does not move, and the budget says so.
     let moved = cr1(&fits[1]) - base;
-    let predicted = sensitivity("mass_kg") * 80.0;
+    let predicted = sensitivity(&terms, "mass_kg") * 80.0;
     assert!(
         moved.abs() < 1e-9 * base && predicted.abs() < 1e-9 * base,
         "1 % more mass moved Cr1 by {moved:e}; the budget says {predicted:e}"
     );
     // A c.g. offset 1 % larger: Cr1 moves by what the sensitivity predicts, within 2 %.
     let moved = cr1(&fits[2]) - base;
-    let predicted = sensitivity("cg_offset_m") * 0.0025;
+    let predicted = sensitivity(&terms, "cg_offset_m") * 0.0025;
     assert!(
         moved.abs() > 1e-3 * base && (moved - predicted).abs() <= 0.02 * moved.abs(),
         "a 1 % larger c.g. offset moved Cr1 by {moved:e}; the budget says {predicted:e}"
-    );
-    let (type_a, combined) = (
-        budget["type_a"].as_f64().unwrap_or(f64::NAN),
-        budget["combined"].as_f64().unwrap_or(f64::NAN),
-    );
-    let sum_sq: f64 = terms
-        .iter()
-        .map(|t| t["contribution"].as_f64().unwrap_or(f64::NAN).powi(2))
-        .sum();
-    assert!((combined - (type_a * type_a + sum_sq).sqrt()).abs() <= 1e-12 * combined);
-    assert!(
-        combined > type_a,
-        "the rig's uncertainties add to the fit's own"
     );
 }
 
@@ -120,13 +134,7 @@ async fn a_one_percent_mass_error_moves_cr1_by_what_the_budget_says() {
 async fn a_one_percent_drum_inertia_or_load_error_moves_cr_by_what_the_budget_says() {
     use rrlab::sim::coastdown::{DrumCoastdownSim, simulate_drum};
     let app = SERVER.app().await;
-    let (status, _) = app
-        .post_json(
-            "/api/v1/tyres",
-            &json!({"tyre_id": "GUM-TRK", "class": "C3", "load_index": 156}),
-        )
-        .await;
-    assert_eq!(status, 201);
+    register_truck_tyre(&app, "GUM-TRK").await;
     let u = json!({"drum_radius_m": 0.001, "drum_inertia_kg_m2": 10.0,
                    "tyre_inertia_kg_m2": 0.2, "tyre_rolling_radius_m": 0.002, "load_n": 50.0});
     for (rig_id, inertia, uncertainties) in [
@@ -199,28 +207,21 @@ async fn a_one_percent_drum_inertia_or_load_error_moves_cr_by_what_the_budget_sa
             .unwrap_or(f64::NAN)
     };
     let budget = &fits[0]["standards"]["uncertainty_budget"];
-    let terms = budget["terms"].as_array().cloned().unwrap_or_default();
+    let (terms, type_a, combined) = checked_budget(budget);
     assert_eq!(terms.len(), 5, "{budget}");
     assert_eq!(budget["parameter"], "cr_at_reference_speed");
     assert!(fits[1]["standards"]["uncertainty_budget"].is_null());
-    let sensitivity = |input: &str| {
-        terms
-            .iter()
-            .find(|t| t["input"] == input)
-            .and_then(|t| t["sensitivity"].as_f64())
-            .unwrap_or(f64::NAN)
-    };
     let base = iso(&fits[0]);
     for (what, moved, predicted) in [
         (
             "1 % more drum inertia",
             iso(&fits[1]) - base,
-            sensitivity("drum_inertia_kg_m2") * 10.0,
+            sensitivity(&terms, "drum_inertia_kg_m2") * 10.0,
         ),
         (
             "a load stated 1 % high",
             iso(&fits[2]) - base,
-            sensitivity("load_n") * 0.01 * full,
+            sensitivity(&terms, "load_n") * 0.01 * full,
         ),
     ] {
         assert!(
@@ -230,20 +231,10 @@ async fn a_one_percent_drum_inertia_or_load_error_moves_cr_by_what_the_budget_sa
     }
     let expected = -base / full;
     assert!(
-        (sensitivity("load_n") / expected - 1.0).abs() < 0.02,
+        (sensitivity(&terms, "load_n") / expected - 1.0).abs() < 0.02,
         "∂Cr/∂Z {} against −Cr/Z {expected}",
-        sensitivity("load_n")
+        sensitivity(&terms, "load_n")
     );
-    let (type_a, combined) = (
-        budget["type_a"].as_f64().unwrap_or(f64::NAN),
-        budget["combined"].as_f64().unwrap_or(f64::NAN),
-    );
-    let sum_sq: f64 = terms
-        .iter()
-        .map(|t| t["contribution"].as_f64().unwrap_or(f64::NAN).powi(2))
-        .sum();
-    assert!((combined - (type_a * type_a + sum_sq).sqrt()).abs() <= 1e-12 * combined);
-    assert!(combined > type_a);
 
     // The history weights the run by its fit's error, or by the combined uncertainty when
     // asked; the entry carries both.
