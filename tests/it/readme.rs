@@ -148,6 +148,11 @@ async fn readme_curl_examples_work_verbatim() {
         "the re-analysis was queued and reports"
     );
     assert!(
+        all.contains("\"uncertainty_budget\":{\"parameter\":\"cr1\"")
+            && all.contains("\"combined_uncertainty_runs\":1"),
+        "the fit on the rig with uncertainties has a budget, and the history weights by it"
+    );
+    assert!(
         all.contains("\"alignment_id\":1") && all.contains("\"sigma_m_ok\":true"),
         "the alignment campaign was fitted and applies"
     );
