@@ -676,38 +676,11 @@ pub fn correlation_from_covariance(covariance: &[Vec<f64>]) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// Minimises `f(e^x)` over `x ∈ [a, b]` by golden section until the bracket is narrower than
-/// `tolerance` (in `x`); the bracket's mid-point, as `e^x`. Used to refine a profiled scale
-/// parameter (τ, σ_r) between the grid points around the grid minimum, where the profile
-/// is unimodal.
-pub fn golden_section_ln(mut a: f64, mut b: f64, tolerance: f64, f: &impl Fn(f64) -> f64) -> f64 {
-    let g = 0.5 * (5f64.sqrt() - 1.0);
-    let mut c = b - g * (b - a);
-    let mut d = a + g * (b - a);
-    let (mut fc, mut fd) = (f(c.exp()), f(d.exp()));
-    while b - a > tolerance {
-        if fc < fd {
-            b = d;
-            d = c;
-            fd = fc;
-            c = b - g * (b - a);
-            fc = f(c.exp());
-        } else {
-            a = c;
-            c = d;
-            fc = fd;
-            d = a + g * (b - a);
-            fd = f(d.exp());
-        }
-    }
-    (0.5 * (a + b)).exp()
-}
-
 /// Minimises `f(e^x)` over `x ∈ [a, b]` by Brent's method (R. P. Brent, *Algorithms for
 /// Minimization without Derivatives*, 1973, ch. 5): golden-section steps, and a parabola
 /// through the three best points wherever its vertex falls safely inside the bracket. On a
 /// smooth profile the parabolic steps converge superlinearly, so it needs about half the
-/// evaluations of [`golden_section_ln`] for the same `tolerance` (in `x`). Returns the best
+/// evaluations of golden section alone for the same `tolerance` (in `x`). Returns the best
 /// point as `e^x` and its value, so the caller need not evaluate it again. Used where one
 /// evaluation is a whole least-squares fit (the profiled τ and σ_r).
 #[expect(
@@ -885,6 +858,32 @@ mod tests {
 
     fn names(v: &[&str]) -> Vec<String> {
         v.iter().map(|s| s.to_string()).collect()
+    }
+
+    /// The golden section search that Brent's method replaced, as the reference of its test:
+    /// minimises `f(e^x)` over `x ∈ [a, b]` until the bracket is narrower than `tolerance`
+    /// (in `x`); the bracket's mid-point, as `e^x`.
+    fn golden_section_ln(mut a: f64, mut b: f64, tolerance: f64, f: &impl Fn(f64) -> f64) -> f64 {
+        let g = 0.5 * (5f64.sqrt() - 1.0);
+        let mut c = b - g * (b - a);
+        let mut d = a + g * (b - a);
+        let (mut fc, mut fd) = (f(c.exp()), f(d.exp()));
+        while b - a > tolerance {
+            if fc < fd {
+                b = d;
+                d = c;
+                fd = fc;
+                c = b - g * (b - a);
+                fc = f(c.exp());
+            } else {
+                a = c;
+                c = d;
+                fc = fd;
+                d = a + g * (b - a);
+                fd = f(d.exp());
+            }
+        }
+        (0.5 * (a + b)).exp()
     }
 
     /// A smooth, asymmetric profile in `x = ln σ` with its minimum at `x = 0.3`, counting

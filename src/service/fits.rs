@@ -454,10 +454,7 @@ async fn create_with(
                 })?
         }
     };
-    // The worker first, then the samples: a request waiting for a worker holds none.
-    let worker = state.fit_worker().await?;
-    let mut traces = load_samples(state, summaries).await?;
-    cut_to_windows(&mut traces, &windows)?;
+    let (worker, traces) = worker_and_samples(state, summaries, &windows).await?;
     let job = FitJob {
         traces,
         rig,
@@ -473,6 +470,19 @@ async fn create_with(
         is_final: true,
     });
     fit_and_store_on(state, worker, job, created_by, answer, step).await
+}
+
+/// A fit worker, then the traces' samples cut to `windows`: the worker first, so a request
+/// waiting for a worker holds no samples.
+async fn worker_and_samples(
+    state: &AppState,
+    summaries: Vec<TraceSummary>,
+    windows: &[Option<[f64; 2]>],
+) -> ApiResult<(crate::state::FitWorker, Vec<FitTrace>)> {
+    let worker = state.fit_worker().await?;
+    let mut traces = load_samples(state, summaries).await?;
+    cut_to_windows(&mut traces, windows)?;
+    Ok((worker, traces))
 }
 
 /// Fits the traces of a stored fit again with this server's estimator, as the fit request
@@ -530,9 +540,7 @@ pub async fn reanalysis_fitted(state: &AppState, source_fit_id: i64) -> ApiResul
     if windows.iter().all(Option::is_none) {
         windows.clear();
     }
-    let worker = state.fit_worker().await?;
-    let mut traces = load_samples(state, summaries).await?;
-    cut_to_windows(&mut traces, &windows)?;
+    let (worker, traces) = worker_and_samples(state, summaries, &windows).await?;
     let job = FitJob {
         traces,
         rig,

@@ -245,7 +245,14 @@ fn select(
     }
 }
 
-fn general_errors(issues: &[Issue], known_fields: &[&str]) -> Markup {
+/// The problems of a form that none of its `known_fields` shows beside itself, under the
+/// heading that a record was not stored.
+pub fn general_errors(issues: &[Issue], known_fields: &[&str]) -> Markup {
+    general_errors_under("Nothing was stored. Please fix:", issues, known_fields)
+}
+
+/// [`general_errors`] under `heading`.
+pub fn general_errors_under(heading: &str, issues: &[Issue], known_fields: &[&str]) -> Markup {
     let general: Vec<&Issue> = issues
         .iter()
         .filter(|i| {
@@ -254,11 +261,20 @@ fn general_errors(issues: &[Issue], known_fields: &[&str]) -> Markup {
                 .is_none_or(|f| !known_fields.contains(&f))
         })
         .collect();
+    error_list(heading, general)
+}
+
+/// The problems of a form that no field of it shows, under `heading` (nothing when there are
+/// none); each with its reason code where it has one (docs/warnings.md).
+pub fn error_list<'a>(heading: &str, issues: impl IntoIterator<Item = &'a Issue>) -> Markup {
+    let issues: Vec<&Issue> = issues.into_iter().collect();
     html! {
-        @if !general.is_empty() {
+        @if !issues.is_empty() {
             div.errors id="form-errors" role="alert" {
-                p { strong { "Nothing was stored. Please fix:" } }
-                ul { @for i in general { li { (describe(i)) } } }
+                p { strong { (heading) } }
+                ul { @for i in issues {
+                    li { @if let Some(code) = &i.code { code { (code) } ": " } (describe(i)) }
+                } }
             }
         }
     }

@@ -49,10 +49,6 @@ fn given<'a>(values: &'a [(String, String)], name: &str) -> Option<&'a str> {
 
 fn form_page(session: &Session, values: &[(String, String)], issues: &[Issue]) -> Markup {
     let known = ["tyre_id", "rig_id", "from", "to", "model", "all"];
-    let general: Vec<&Issue> = issues
-        .iter()
-        .filter(|i| i.field.as_deref().is_none_or(|f| !known.contains(&f)))
-        .collect();
     let chosen = given(values, "model").unwrap_or("");
     layout(
         "Re-analyse stored runs",
@@ -63,12 +59,7 @@ fn form_page(session: &Session, values: &[(String, String)], issues: &[Issue]) -
             @if session.principal.role < Role::Admin {
                 (needs_role(session, Role::Admin, "Re-analysing"))
             } @else {
-                @if !general.is_empty() {
-                    div.errors id="form-errors" role="alert" {
-                        p { strong { "Nothing was queued. Please fix:" } }
-                        ul { @for i in &general { li { (pages::describe(i)) } } }
-                    }
-                }
+                (pages::general_errors_under("Nothing was queued. Please fix:", issues, &known))
                 form.stack id="reanalyse" method="post" action="/reanalyses" {
                     input type="hidden" name="csrf" value=(session.csrf);
                     @for (name, label) in TEXTS {

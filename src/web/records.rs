@@ -84,10 +84,6 @@ fn result_form_page(
         .map(|(n, _)| *n)
         .chain(["method"])
         .collect();
-    let general: Vec<&Issue> = issues
-        .iter()
-        .filter(|i| i.field.as_deref().is_none_or(|f| !known.contains(&f)))
-        .collect();
     let chosen = given(values, "method").unwrap_or("drum_coastdown");
     layout(
         &format!("Post a result for tyre {tyre_id}"),
@@ -96,12 +92,7 @@ fn result_form_page(
             @if session.principal.role < Role::Technician {
                 (needs_role(session, Role::Technician, "Posting a result"))
             } @else {
-                @if !general.is_empty() {
-                    div.errors id="form-errors" role="alert" {
-                        p { strong { "Nothing was stored. Please fix:" } }
-                        ul { @for i in &general { li { (pages::describe(i)) } } }
-                    }
-                }
+                (pages::general_errors(issues, &known))
                 form.stack id="new-result" method="post" action={ "/tyres/" (tyre_id) "/results/new" } {
                     input type="hidden" name="csrf" value=(session.csrf);
                     label for="method" { "Method" }

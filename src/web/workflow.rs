@@ -563,12 +563,7 @@ async fn rig_page_with(
                     form.stack id="calibrate" method="post" action={ "/rigs/" (rig.rig_id) "/calibrate" } {
                         input type="hidden" name="csrf" value=(session.csrf);
                         p { "Calibrate from skim-load runs (coast-downs at the skim load of their tyre's class):" }
-                        @if !issues.is_empty() {
-                            div.errors id="form-errors" role="alert" {
-                                p { strong { "The calibration was not stored:" } }
-                                ul { @for i in issues { li { @if let Some(code) = &i.code { code { (code) } ": " } (pages::describe(i)) } } }
-                            }
-                        }
+                        (pages::error_list("The calibration was not stored:", issues))
                         @for t in traces.iter().filter(|t| t.meta.kind == crate::trace::TraceKind::Coastdown) {
                             label {
                                 input type="checkbox" name="trace_ids" value=(t.trace_id) checked[chosen.contains(&t.trace_id)];

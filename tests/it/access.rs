@@ -302,12 +302,7 @@ async fn page_forms_refuse_large_and_foreign_bodies_as_problems() {
             .await
             .expect("post");
         assert_eq!(response.status().as_u16(), want);
-        let media = response
-            .headers()
-            .get("content-type")
-            .and_then(|v| v.to_str().ok())
-            .unwrap_or_default()
-            .to_owned();
+        let media = crate::harness::content_type(&response);
         assert!(media.starts_with("application/problem+json"), "{media}");
     }
 }

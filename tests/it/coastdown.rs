@@ -413,12 +413,7 @@ async fn a_contact_run_is_refused_as_a_calibration() {
             .await
             .expect("request");
         let status = response.status().as_u16();
-        let media = response
-            .headers()
-            .get("content-type")
-            .and_then(|v| v.to_str().ok())
-            .unwrap_or_default()
-            .to_owned();
+        let media = crate::harness::content_type(&response);
         let problem: Value = response.json().await.unwrap_or(Value::Null);
         assert_eq!(status, 422, "{load} N: {problem}");
         assert_eq!(media, "application/problem+json");

@@ -26,12 +26,7 @@ fn pendulum_csv(seed: u64, cr1: f64) -> String {
 async fn get_bytes(app: &TestApp, path: &str) -> (u16, String, Vec<u8>) {
     let response = app.client.get(app.url(path)).send().await.expect("get");
     let status = response.status().as_u16();
-    let content_type = response
-        .headers()
-        .get("content-type")
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or_default()
-        .to_owned();
+    let content_type = crate::harness::content_type(&response);
     (
         status,
         content_type,

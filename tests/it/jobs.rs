@@ -48,21 +48,9 @@ async fn a_tyre_batch_is_queued_and_every_trace_gets_its_fit() {
         .await;
     let fits_before = before["items"].as_array().expect("items").len();
 
-    let answer = app
-        .client
-        .post(app.url("/api/v1/jobs"))
-        .json(&json!({"tyre_id": seed.tyre}))
-        .send()
-        .await
-        .expect("queue");
-    assert_eq!(answer.status(), 202);
-    let location = answer
-        .headers()
-        .get("location")
-        .and_then(|v| v.to_str().ok())
-        .expect("a Location")
-        .to_owned();
-    let queued: Value = answer.json().await.expect("json");
+    let (queued, location) = app
+        .post_accepted("/api/v1/jobs", &json!({"tyre_id": seed.tyre}))
+        .await;
     assert_eq!(queued["total"], 4);
     assert_eq!(location, format!("/api/v1/jobs/{}", queued["job_id"]));
 

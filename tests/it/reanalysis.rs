@@ -180,21 +180,9 @@ async fn a_thousand_runs_are_reanalysed_beside_their_old_fits_and_the_report_is_
         before_whole.insert(*id, fit);
     }
 
-    let answer = app
-        .client
-        .post(app.url("/api/v1/reanalyses"))
-        .json(&json!({"tyre_id": seed.tyre}))
-        .send()
-        .await
-        .expect("queue");
-    assert_eq!(answer.status(), 202);
-    let location = answer
-        .headers()
-        .get("location")
-        .and_then(|v| v.to_str().ok())
-        .expect("a Location")
-        .to_owned();
-    let queued: Value = answer.json().await.expect("json");
+    let (queued, location) = app
+        .post_accepted("/api/v1/reanalyses", &json!({"tyre_id": seed.tyre}))
+        .await;
     assert_eq!(queued["total"], RUNS);
     assert_eq!(location, format!("/api/v1/reanalyses/{}", queued["job_id"]));
 

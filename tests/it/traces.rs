@@ -279,12 +279,7 @@ async fn bad_uploads_name_the_place_and_store_nothing() {
             .await
             .expect("request");
         let status = response.status().as_u16();
-        let content_type = response
-            .headers()
-            .get("content-type")
-            .and_then(|v| v.to_str().ok())
-            .unwrap_or_default()
-            .to_owned();
+        let content_type = crate::harness::content_type(&response);
         let body: Value = response.json().await.unwrap_or_default();
         assert_eq!(status, case.status, "{}: {body}", case.name);
         assert_eq!(content_type, "application/problem+json", "{}", case.name);

@@ -366,37 +366,21 @@ pub struct ExponentProfile {
     pub inner_fits: usize,
 }
 
-/// The result of a J2452 fit.
+/// The result of a J2452 fit: the campaign's values ([`J2452Summary`]) and the inner drum
+/// fit they came from.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct J2452Report {
     /// [`J2452_MODEL_NAME`].
     pub model: String,
-    /// [`J2452_MODEL_VERSION`].
-    pub model_version: String,
-    /// Pressure exponent α.
-    pub alpha: ExponentEstimate,
-    /// Load exponent β.
-    pub beta: ExponentEstimate,
-    /// Covariance of `alpha`, `beta` (the fitted ones) and `a`, `b`, `c` (the reference Cr
-    /// polynomial, SI units), including the exponents' uncertainty.
-    pub covariance: NamedMatrix,
-    /// Force and Cr at the reference condition.
-    pub at_reference: ReferenceValues,
-    /// MERF over UDDS and HWFET at the reference condition: SMERF when the reference is
-    /// J2452's standard reference condition.
-    pub merf: MerfValues,
-    /// The same model in J2452's own units.
-    pub j2452_coefficients: J2452Coefficients,
-    /// Per-condition summaries.
-    pub conditions: Vec<ConditionSummary>,
-    /// The RSS profile over the exponents.
-    pub profile: ExponentProfile,
+    /// The exponents, the reference values, MERF, the per-condition summaries and the
+    /// profile. Its covariance holds `alpha`, `beta` (the fitted ones) and `a`, `b`, `c`
+    /// (the reference Cr polynomial, SI units), including the exponents' uncertainty.
+    #[serde(flatten)]
+    pub summary: J2452Summary,
     /// The inner drum fit at the optimum: `a`, `b`, `c` are the reference condition's Cr
     /// polynomial, p0, p1, p2 the rig's loss, and every `load_n` in it is an effective
     /// load. Its covariance also holds `alpha` and `beta` (as Gauss–Newton steps).
     pub drum: FitReport,
-    /// How the uncertainties were computed.
-    pub uncertainty_note: String,
     /// Warnings of the J2452 layer, then the inner drum fit's (`drum.warnings`).
     pub warnings: Vec<Warning>,
 }
@@ -456,19 +440,7 @@ pub struct J2452Summary {
 impl J2452Report {
     /// The inner drum fit (with the J2452 layer's warnings) and the rest.
     pub fn into_parts(self) -> (FitReport, J2452Summary, Vec<Warning>) {
-        let summary = J2452Summary {
-            model_version: self.model_version,
-            alpha: self.alpha,
-            beta: self.beta,
-            covariance: self.covariance,
-            at_reference: self.at_reference,
-            merf: self.merf,
-            j2452_coefficients: self.j2452_coefficients,
-            conditions: self.conditions,
-            profile: self.profile,
-            uncertainty_note: self.uncertainty_note,
-        };
-        (self.drum, summary, self.warnings)
+        (self.drum, self.summary, self.warnings)
     }
 
     /// Whether a warning with `code` was raised.
@@ -479,10 +451,10 @@ impl J2452Report {
     /// `θ = (α, β, A, B, C)` with the covariance of those estimated.
     fn theta(&self) -> Theta {
         Theta::new(
-            [self.alpha.value, self.beta.value],
+            [self.summary.alpha.value, self.summary.beta.value],
             &self.drum,
-            &self.covariance,
-            self.at_reference.condition,
+            &self.summary.covariance,
+            self.summary.at_reference.condition,
         )
     }
 
@@ -1288,7 +1260,7 @@ fn golden_section(
 ///     drum_radius_m: 0.854, drum_inertia_kg_m2: 60.0, tyre_inertia_kg_m2: 1.0, tyre_rolling_radius_m: 0.31,
 /// };
 /// let report = fit_j2452(&runs, &rig, &J2452Options::new(reference)).expect("fits");
-/// let alpha = report.alpha;
+/// let alpha = report.summary.alpha;
 /// assert!((alpha.value + 0.4).abs() < 3.0 * alpha.std_error.expect("fitted"));
 /// ```
 pub fn fit_j2452(
@@ -1506,25 +1478,27 @@ fn fit_impl(
     warnings.extend(drum.warnings.iter().cloned());
     Ok(J2452Report {
         model: J2452_MODEL_NAME.to_string(),
-        model_version: J2452_MODEL_VERSION.to_string(),
-        alpha,
-        beta,
-        covariance,
-        at_reference,
-        merf,
-        j2452_coefficients,
-        conditions: summaries,
-        profile: ExponentProfile {
-            alpha: found.alphas,
-            beta: found.betas,
-            rss: found.table,
-            rss_min: found.rss_min,
-            dof: found.region.map(|r| r.0),
-            delta_rss_95: found.region.map(|r| r.1),
-            inner_fits: fits,
+        summary: J2452Summary {
+            model_version: J2452_MODEL_VERSION.to_string(),
+            alpha,
+            beta,
+            covariance,
+            at_reference,
+            merf,
+            j2452_coefficients,
+            conditions: summaries,
+            profile: ExponentProfile {
+                alpha: found.alphas,
+                beta: found.betas,
+                rss: found.table,
+                rss_min: found.rss_min,
+                dof: found.region.map(|r| r.0),
+                delta_rss_95: found.region.map(|r| r.1),
+                inner_fits: fits,
+            },
+            uncertainty_note,
         },
         drum,
-        uncertainty_note,
         warnings,
     })
 }
@@ -1885,8 +1859,8 @@ fn departure_from(
     let value = |name: &str| law.drum.parameter(name).map_or(0.0, |p| p.value);
     let [a, b, c, p0, p1, p2, d] = ["a", "b", "c", "p0", "p1", "p2", "d"].map(value);
     let tau = law.drum.parameter("tau_s").map(|p| p.value);
-    let (alpha, beta) = (law.alpha.value, law.beta.value);
-    let z_ref = law.at_reference.condition.load_n;
+    let (alpha, beta) = (law.summary.alpha.value, law.summary.beta.value);
+    let z_ref = law.summary.at_reference.condition.load_n;
     let (mut rows, mut target, mut weights) = (Vec::new(), Vec::new(), Vec::new());
     for (k, &r) in runs.iter().enumerate() {
         let run = data.get(r)?;

@@ -57,6 +57,16 @@ where
     }
 }
 
+/// A response's `Content-Type`, empty when it has none.
+pub fn content_type(response: &reqwest::Response) -> String {
+    response
+        .headers()
+        .get("content-type")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or_default()
+        .to_owned()
+}
+
 /// A client that sends `token` as its bearer token.
 pub fn client_with_token(token: &str) -> reqwest::Client {
     let mut headers = reqwest::header::HeaderMap::new();
@@ -250,6 +260,26 @@ impl TestApp {
         (status, response.json().await.unwrap_or(Value::Null))
     }
 
+    /// POST JSON that queues work: asserts `202 Accepted` and returns the body and the
+    /// `Location` header.
+    pub async fn post_accepted(&self, path: &str, body: &Value) -> (Value, String) {
+        let response = self
+            .client
+            .post(self.url(path))
+            .json(body)
+            .send()
+            .await
+            .expect("request");
+        assert_eq!(response.status().as_u16(), 202, "POST {path}");
+        let location = response
+            .headers()
+            .get("location")
+            .and_then(|v| v.to_str().ok())
+            .expect("a Location")
+            .to_owned();
+        (response.json().await.unwrap_or(Value::Null), location)
+    }
+
     /// GET, returning status and body as JSON (or `Null`).
     pub async fn get_json(&self, path: &str) -> (u16, Value) {
         let response = self
@@ -277,12 +307,7 @@ impl TestApp {
             .await
             .expect("request");
         let status = response.status().as_u16();
-        let content_type = response
-            .headers()
-            .get("content-type")
-            .and_then(|v| v.to_str().ok())
-            .unwrap_or_default()
-            .to_owned();
+        let content_type = content_type(&response);
         (
             status,
             content_type,

@@ -158,8 +158,8 @@ fn options(truth: &Truth) -> J2452Options {
 fn check_within_3_se(report: &J2452Report, truth: &Truth, label: &str) {
     let mut checks = Vec::new();
     for (name, exponent, want) in [
-        ("alpha", report.alpha, truth.alpha),
-        ("beta", report.beta, truth.beta),
+        ("alpha", report.summary.alpha, truth.alpha),
+        ("beta", report.summary.beta, truth.beta),
     ] {
         assert!(
             exponent.fitted,
@@ -281,6 +281,7 @@ fn recovers_exponents_cr_and_rig_loss_from_the_drum_simulator() {
         assert_clean(&report, &label);
         assert!(
             report
+                .summary
                 .conditions
                 .iter()
                 .all(|c| c.scaling_deviation.is_some())
@@ -288,17 +289,17 @@ fn recovers_exponents_cr_and_rig_loss_from_the_drum_simulator() {
         // Reference values and SMERF against the truth.
         let v = truth.reference.speed_m_s;
         let (p_ref, z_ref) = (truth.reference.pressure_kpa, truth.reference.load_n);
-        let force = report.at_reference.force_n;
+        let force = report.summary.at_reference.force_n;
         let want = truth.tyre_force(p_ref, z_ref, v);
         assert!(
             (force.value - want).abs() < 3.0 * force.std_error,
             "{force:?} vs {want}"
         );
-        let cr = report.at_reference.cr;
+        let cr = report.summary.at_reference.cr;
         assert!((cr.value * z_ref - want).abs() < 3.0 * cr.std_error * z_ref);
         for (cycle, got) in [
-            (Cycle::udds(), report.merf.urban_n),
-            (Cycle::hwfet(), report.merf.highway_n),
+            (Cycle::udds(), report.summary.merf.urban_n),
+            (Cycle::hwfet(), report.summary.merf.highway_n),
         ] {
             let want = merf(|v| truth.tyre_force(p_ref, z_ref, v), &cycle);
             eprintln!(
@@ -307,7 +308,7 @@ fn recovers_exponents_cr_and_rig_loss_from_the_drum_simulator() {
             );
             assert!((got.value - want).abs() < 3.0 * got.std_error);
         }
-        let m = report.merf;
+        let m = report.summary.merf;
         let combined = 0.55 * m.urban_n.value + 0.45 * m.highway_n.value;
         assert!((m.combined_n.value - combined).abs() < 1e-9 * combined);
         // A value away from the reference uses the exponents too.
@@ -403,8 +404,8 @@ fn recovers_the_model_from_an_independent_generator_with_quantised_speeds() {
         let label = format!("independent seed {seed}");
         check_within_3_se(&report, &truth, &label);
         assert_clean(&report, &label);
-        assert_eq!(report.conditions.len(), 5);
-        assert!(report.conditions.iter().all(|c| c.runs.len() == 2));
+        assert_eq!(report.summary.conditions.len(), 5);
+        assert!(report.summary.conditions.iter().all(|c| c.runs.len() == 2));
     }
 }
 
@@ -417,7 +418,7 @@ fn the_profile_is_the_drum_fit_at_effective_loads() {
         5,
     );
     let report = fit_j2452(&series.j2452_runs(), &rig(), &options(&truth)).unwrap();
-    let (a, b) = (report.alpha.value, report.beta.value);
+    let (a, b) = (report.summary.alpha.value, report.summary.beta.value);
     let loads: Vec<f64> = series
         .runs
         .iter()
@@ -431,10 +432,10 @@ fn the_profile_is_the_drum_fit_at_effective_loads() {
         .collect();
     let drum = fit_drum(&runs, &rig(), &DrumOptions::default()).unwrap();
     let rss = drum.diagnostics.residual_scale.powi(2) * drum.diagnostics.dof as f64;
-    let rel = rss / report.profile.rss_min - 1.0;
+    let rel = rss / report.summary.profile.rss_min - 1.0;
     eprintln!(
         "profile RSS {} vs drum fit {rss} ({rel:+.2e})",
-        report.profile.rss_min
+        report.summary.profile.rss_min
     );
     assert!(rel.abs() < 1e-8);
     // The exponent steps at the optimum are far inside their standard errors.
@@ -444,6 +445,7 @@ fn the_profile_is_the_drum_fit_at_effective_loads() {
     }
     // The grid holds the optimum's neighbourhood and the refinement improved on it.
     let grid_min = report
+        .summary
         .profile
         .rss
         .iter()
@@ -451,20 +453,20 @@ fn the_profile_is_the_drum_fit_at_effective_loads() {
         .flatten()
         .copied()
         .fold(f64::INFINITY, f64::min);
-    assert!(report.profile.rss_min <= grid_min);
-    eprintln!("{} inner fits", report.profile.inner_fits);
+    assert!(report.summary.profile.rss_min <= grid_min);
+    eprintln!("{} inner fits", report.summary.profile.inner_fits);
     assert!(
-        report.profile.inner_fits < 80,
+        report.summary.profile.inner_fits < 80,
         "{} inner fits",
-        report.profile.inner_fits
+        report.summary.profile.inner_fits
     );
-    let delta = report.profile.delta_rss_95.unwrap();
-    assert!(delta > 0.0 && report.profile.dof.unwrap() > 0);
+    let delta = report.summary.profile.delta_rss_95.unwrap();
+    assert!(delta > 0.0 && report.summary.profile.dof.unwrap() > 0);
     // JSON round trip: every number finite.
     let json = serde_json::to_string(&report).unwrap();
     let back: J2452Report = serde_json::from_str(&json).unwrap();
-    assert_eq!(back.alpha, report.alpha);
-    assert_eq!(back.conditions.len(), 9);
+    assert_eq!(back.summary.alpha, report.summary.alpha);
+    assert_eq!(back.summary.conditions.len(), 9);
 }
 
 /// Misses of the 95 % intervals of α and β over `seeds`, and the fits with a warning that
@@ -489,8 +491,8 @@ fn exponent_interval_misses(seeds: std::ops::Range<u64>) -> (usize, usize, usize
             let [lo, hi] = e.ci95.unwrap();
             lo <= want && want <= hi
         };
-        miss_a += usize::from(!covers(report.alpha, truth.alpha));
-        miss_b += usize::from(!covers(report.beta, truth.beta));
+        miss_a += usize::from(!covers(report.summary.alpha, truth.alpha));
+        miss_b += usize::from(!covers(report.summary.beta, truth.beta));
         alarms += usize::from(report.warnings.iter().any(|w| w.code.doubts_value()));
         n += 1;
     }
@@ -543,7 +545,7 @@ fn a_condition_off_the_scaling_is_flagged() {
         &options(&truth),
     )
     .unwrap();
-    for c in &report.conditions {
+    for c in &report.summary.conditions {
         eprintln!(
             "condition {} ({} kPa, {} N): δ {:?}, p {:?}, off {}",
             c.index,
@@ -559,8 +561,9 @@ fn a_condition_off_the_scaling_is_flagged() {
         "{:?}",
         report.warnings
     );
-    assert!(report.conditions[bad].off_scaling);
+    assert!(report.summary.conditions[bad].off_scaling);
     let worst = report
+        .summary
         .conditions
         .iter()
         .max_by(|a, b| {
@@ -574,6 +577,7 @@ fn a_condition_off_the_scaling_is_flagged() {
     assert!((delta.value - 0.10).abs() < 0.01, "{delta:?}");
     // The neighbours the bad condition drags are not blamed (sequential test).
     let flagged: Vec<usize> = report
+        .summary
         .conditions
         .iter()
         .filter(|c| c.off_scaling)
@@ -624,19 +628,22 @@ fn one_condition_is_refused_and_too_few_fix_the_exponents() {
         .filter(|w| w.code == WarningCode::ExponentUnidentifiable)
         .count();
     assert_eq!(fixed, 2, "{:?}", report.warnings);
-    assert!(!report.alpha.fitted && report.alpha.std_error.is_none());
-    assert!(!report.beta.fitted && report.beta.ci95.is_none());
-    assert!((report.alpha.value - TYPICAL_ALPHA).abs() < 1e-15);
+    assert!(!report.summary.alpha.fitted && report.summary.alpha.std_error.is_none());
+    assert!(!report.summary.beta.fitted && report.summary.beta.ci95.is_none());
+    assert!((report.summary.alpha.value - TYPICAL_ALPHA).abs() < 1e-15);
     assert!(report.drum.parameter("a").is_some());
     // Three loads at the reference pressure: β is fitted, α fixed without biasing A.
     let (report, t) = fit(&[(220.0, 2500.0), (220.0, 4000.0), (220.0, 5500.0)], true);
     let report = report.unwrap();
     assert!(
-        !report.alpha.fitted && report.beta.fitted,
+        !report.summary.alpha.fitted && report.summary.beta.fitted,
         "{:?}",
         report.warnings
     );
-    let (b, se) = (report.beta.value, report.beta.std_error.unwrap());
+    let (b, se) = (
+        report.summary.beta.value,
+        report.summary.beta.std_error.unwrap(),
+    );
     assert!((b - t.beta).abs() < 3.0 * se, "β {b} ± {se}");
     let a = report.drum.parameter("a").unwrap();
     assert!((a.value - t.cr[0]).abs() < 3.0 * a.std_error, "{a:?}");
@@ -644,12 +651,15 @@ fn one_condition_is_refused_and_too_few_fix_the_exponents() {
     let (report, t) = fit(&[(190.0, 3000.0), (250.0, 3000.0), (220.0, 5500.0)], false);
     let report = report.unwrap();
     assert!(
-        report.alpha.fitted && report.beta.fitted,
+        report.summary.alpha.fitted && report.summary.beta.fitted,
         "{:?}",
         report.warnings
     );
     assert!(report.has_warning(WarningCode::ParasiticNotModelled));
-    for (e, want) in [(report.alpha, t.alpha), (report.beta, t.beta)] {
+    for (e, want) in [
+        (report.summary.alpha, t.alpha),
+        (report.summary.beta, t.beta),
+    ] {
         assert!(
             (e.value - want).abs() < 3.0 * e.std_error.unwrap(),
             "{e:?} vs {want}"
@@ -662,7 +672,7 @@ fn one_condition_is_refused_and_too_few_fix_the_exponents() {
     let (report, _) = fit(&line, false);
     let report = report.unwrap();
     assert!(
-        !report.alpha.fitted && report.beta.fitted,
+        !report.summary.alpha.fitted && report.summary.beta.fitted,
         "{:?}",
         report.warnings
     );
@@ -749,7 +759,10 @@ fn the_transient_is_fitted_when_asked_and_identifiable() {
     let report = fit_j2452(&j2452_runs, &rig, &options).unwrap();
     let d = report.drum.parameter("d");
     assert!(d.is_some(), "{:?}", report.warnings);
-    for (e, want) in [(report.alpha, truth.alpha), (report.beta, truth.beta)] {
+    for (e, want) in [
+        (report.summary.alpha, truth.alpha),
+        (report.summary.beta, truth.beta),
+    ] {
         let se = e.std_error.unwrap();
         eprintln!("{e:?} (truth {want})");
         assert!((e.value - want).abs() < 3.0 * se);
@@ -770,13 +783,17 @@ fn an_estimate_held_by_the_search_range_is_flagged() {
     let mut options = options(&truth);
     options.search.alpha_range = [-0.3, 0.3];
     let report = fit_j2452(&series.j2452_runs(), &rig(), &options).unwrap();
-    assert!(report.alpha.at_search_bound, "{:?}", report.alpha);
     assert!(
-        (report.alpha.value + 0.3).abs() < 0.01,
+        report.summary.alpha.at_search_bound,
         "{:?}",
-        report.alpha
+        report.summary.alpha
     );
-    assert!(!report.beta.at_search_bound);
+    assert!(
+        (report.summary.alpha.value + 0.3).abs() < 0.01,
+        "{:?}",
+        report.summary.alpha
+    );
+    assert!(!report.summary.beta.at_search_bound);
     assert!(report.has_warning(WarningCode::ExponentAtSearchBound));
     assert!(WarningCode::ExponentAtSearchBound.doubts_value());
 }
@@ -794,13 +811,16 @@ fn two_loads_and_a_lifted_run_identify_beta_beside_the_rig_loss() {
     );
     let report = fit_j2452(&series.j2452_runs(), &rig(), &options(&truth)).unwrap();
     assert!(
-        report.beta.fitted && !report.alpha.fitted,
+        report.summary.beta.fitted && !report.summary.alpha.fitted,
         "{:?}",
         report.warnings
     );
-    let (b, se) = (report.beta.value, report.beta.std_error.unwrap());
+    let (b, se) = (
+        report.summary.beta.value,
+        report.summary.beta.std_error.unwrap(),
+    );
     assert!((b - truth.beta).abs() < 3.0 * se, "β {b} ± {se}");
-    let lifted = &report.conditions[2];
+    let lifted = &report.summary.conditions[2];
     assert!(lifted.effective_load_n.abs() < 1e-12 && lifted.scaling_deviation.is_none());
     let p0 = report.drum.parameter("p0").unwrap();
     assert!(
