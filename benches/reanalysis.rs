@@ -58,6 +58,15 @@ async fn main() -> anyhow::Result<()> {
         started.elapsed().as_secs_f64()
     );
 
+    // The page's poll: each GET rebuilds the report so far, so a faster poll costs the
+    // server more (`RRLAB_BENCH_POLL_MS`, default 200 ms; the re-analysis page reloads every
+    // 3 s).
+    let poll = Duration::from_millis(
+        std::env::var("RRLAB_BENCH_POLL_MS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(200),
+    );
     let fit_before = fit_seconds(&client, &base).await?;
     let started = Instant::now();
     let job: serde_json::Value = client
@@ -73,7 +82,7 @@ async fn main() -> anyhow::Result<()> {
         if matches!(body["state"].as_str(), Some("done" | "failed")) {
             break body;
         }
-        tokio::time::sleep(Duration::from_millis(50)).await;
+        tokio::time::sleep(poll).await;
     };
     let seconds = started.elapsed().as_secs_f64();
     anyhow::ensure!(done["state"] == "done", "{done}");
@@ -88,6 +97,22 @@ async fn main() -> anyhow::Result<()> {
         1000.0 * seconds / runs as f64,
         done["totals"]["steady"]["max_abs_difference_in_se"]
     );
+    // The job's own span, from its first claim to its last outcome (the server's clock): the
+    // wall time above less the poll's granularity.
+    let span = |field: &str| {
+        done[field]
+            .as_str()
+            .and_then(rrlab::timestamp::Timestamp::parse)
+            .map(rrlab::timestamp::Timestamp::unix_seconds)
+    };
+    if let (Some(from), Some(to)) = (span("started_at"), span("finished_at")) {
+        let server = to - from;
+        println!(
+            "the job's span on the server: {server:.2} s = {:.0} traces/s ({:.2} ms per trace)",
+            runs as f64 / server,
+            1000.0 * server / runs as f64
+        );
+    }
     let fit_after = fit_seconds(&client, &base).await?;
     let fits = fit_after.1 - fit_before.1;
     println!(

@@ -161,9 +161,46 @@ pub async fn insert(
     answer: Option<AnswerWith<'_, Fit>>,
     step: Option<super::jobs::JobStep<'_>>,
 ) -> DbResult<Fit> {
+    let mut tx = db.begin().await?;
+    let fit_id = write(&mut tx, &new).await?;
+    let fit = on_tx!(&mut tx, conn => {
+        fetch_fit!(conn, fit_id)?
+            .ok_or_else(|| super::DbError::Other(sqlx::Error::RowNotFound))?
+    });
+    if let Some(answer) = answer {
+        answer.write(&mut tx, &fit).await?;
+    }
+    if let Some(step) = step {
+        super::jobs::record_in(&mut tx, step, Some(fit_id), None).await?;
+    }
+    tx.commit().await?;
+    Ok(fit)
+}
+
+/// Stores several fits of a queued job, each the outcome of its fit request at `step`, in one
+/// transaction (one commit for all: a re-analysis stores its fits in batches); returns their
+/// ids in order. Nothing is written unless every one is, and the worker still holds the job.
+pub async fn insert_in_job(
+    db: &Db,
+    fits: &[(NewFit<'_>, super::jobs::JobStep<'_>)],
+) -> DbResult<Vec<i64>> {
+    let mut tx = db.begin().await?;
+    let mut ids = Vec::with_capacity(fits.len());
+    for (new, step) in fits {
+        let fit_id = write(&mut tx, new).await?;
+        super::jobs::record_in(&mut tx, *step, Some(fit_id), None).await?;
+        ids.push(fit_id);
+    }
+    tx.commit().await?;
+    Ok(ids)
+}
+
+/// Writes a fit in `tx`: its rows, its traces, its content key, and its place in its tyre's
+/// history summary. Returns its id.
+async fn write(tx: &mut super::Tx, new: &NewFit<'_>) -> DbResult<i64> {
     let report = to_json(&new.outcome.report)?;
     let standards = new.outcome.standards.as_ref().map(to_json).transpose()?;
-    let options = to_json(&stored_options(&new)?)?;
+    let options = to_json(&stored_options(new)?)?;
     let snapshot = to_json(new.rig_snapshot)?;
     let steady = new.outcome.steady.as_ref();
     let transient = new.outcome.transient.as_ref();
@@ -174,8 +211,7 @@ pub async fn insert(
         .as_ref()
         .and_then(|s| s.uncertainty_budget.as_ref())
         .map(|b| b.combined);
-    let mut tx = db.begin().await?;
-    let fit = on_tx!(&mut tx, conn => {
+    let fit_id = on_tx!(&mut *tx, conn => {
     let row = sqlx::query(
         "insert into fit (model, model_version, tyre_id, rig_id, trace_key, load_n, pressure_kpa, ambient_c, measured_at,
              steady_name, cr_steady, cr_steady_se, cr_steady_lo, cr_steady_hi,
@@ -236,18 +272,54 @@ pub async fn insert(
     .bind(fit_id)
     .execute(&mut *conn)
     .await?;
-    fetch_fit!(conn, fit_id)?
-        .ok_or_else(|| super::DbError::Other(sqlx::Error::RowNotFound))?
-        });
-    super::summary::fit_added(&mut tx, fit.fit_id).await?;
-    if let Some(answer) = answer {
-        answer.write(&mut tx, &fit).await?;
-    }
-    if let Some(step) = step {
-        super::jobs::record_in(&mut tx, step, Some(fit.fit_id), None).await?;
-    }
-    tx.commit().await?;
-    Ok(fit)
+    fit_id
+    });
+    super::summary::fit_added(tx, fit_id).await?;
+    Ok(fit_id)
+}
+
+/// What a re-analysis needs of a stored fit: what it was made from, not what it found.
+#[derive(Debug, Clone)]
+pub struct ReplaySource {
+    /// Model used.
+    pub model: Model,
+    /// The traces fitted, in the fit's order.
+    pub trace_ids: Vec<i64>,
+    /// The options used (with `window_s` when traces were cut to windows).
+    pub options: serde_json::Value,
+    /// The rig's calibration at fit time.
+    pub rig_snapshot: RigCalibration,
+}
+
+/// A live fit's [`ReplaySource`]: its report, the largest part of a stored fit, is not read.
+pub async fn replay_source(db: &Db, fit_id: i64) -> DbResult<Option<ReplaySource>> {
+    on_db!(db, pool => {
+        let mut conn = pool.acquire().await?;
+        let Some(row) = sqlx::query(
+            "select model, options, rig_snapshot from fit join fit_detail using (fit_id)
+              where fit_id = $1 and deleted_at is null",
+        )
+        .bind(fit_id)
+        .fetch_optional(&mut *conn)
+        .await?
+        else {
+            return Ok(None);
+        };
+        let trace_ids: Vec<i64> = sqlx::query_scalar(
+            "select trace_id from fit_trace where fit_id = $1 order by position",
+        )
+        .bind(fit_id)
+        .fetch_all(&mut *conn)
+        .await?;
+        let model: String = row.col("model")?;
+        Ok(Some(ReplaySource {
+            model: Model::parse(&model)
+                .ok_or_else(|| sqlx::Error::Decode(format!("model {model}").into()))?,
+            trace_ids,
+            options: json_column(&row, "options")?,
+            rig_snapshot: json_column(&row, "rig_snapshot")?,
+        }))
+    })
 }
 
 /// One fit by id.

@@ -104,18 +104,21 @@ async fn add_terms(
         .bind(scope)
         .execute(&mut *conn)
         .await?;
-        sqlx::query(
-            "delete from history_sum where tyre_id = $1 and method = $2 and external = $3
-                and coefficient = $4 and scope = $6 and rig_id = $5 and n = 0",
-        )
-        .bind(tyre_id)
-        .bind(method)
-        .bind(i64::from(external))
-        .bind(coefficient)
-        .bind(rig_id)
-        .bind(scope)
-        .execute(&mut *conn)
-        .await?;
+        // Only taking a run out can leave the row counting none.
+        if sign < 0 {
+            sqlx::query(
+                "delete from history_sum where tyre_id = $1 and method = $2 and external = $3
+                    and coefficient = $4 and scope = $6 and rig_id = $5 and n = 0",
+            )
+            .bind(tyre_id)
+            .bind(method)
+            .bind(i64::from(external))
+            .bind(coefficient)
+            .bind(rig_id)
+            .bind(scope)
+            .execute(&mut *conn)
+            .await?;
+        }
     });
     Ok(())
 }
@@ -227,14 +230,22 @@ async fn refresh_run(
             .await?
     });
     let old = old.0.map(|id| (id, old.1));
+    // The run set's fits by content key, and those stored before content keys by trace
+    // key: two index searches (`fit_by_content`, `fit_by_run`). Written as one `or`, the
+    // planner searched by tyre and model alone and read every fit of the tyre.
     // Built from constants only.
+    let live = format!(
+        "($4 = '' or rig_id = $4) and deleted_at is null and cr_steady is not null
+         and cr_steady_se > 0 and {TRACES_LIVE}"
+    );
     let sql = format!(
-        "select max(fit_id), count(distinct trace_key) from fit
-          where tyre_id = $1 and model = $2
-            and (content_key = $3 or (content_key is null and trace_key = $3))
-            and ($4 = '' or rig_id = $4)
-            and deleted_at is null and cr_steady is not null and cr_steady_se > 0
-            and {TRACES_LIVE}"
+        "select max(fit_id), count(distinct trace_key) from (
+             select fit_id, trace_key from fit
+              where tyre_id = $1 and model = $2 and content_key = $3 and {live}
+             union all
+             select fit_id, trace_key from fit
+              where tyre_id = $1 and model = $2 and content_key is null and trace_key = $3
+                and {live}) as run_fits"
     );
     let (newest, keys): (Option<i64>, i64) = on_tx!(&mut *tx, conn => {
         sqlx::query_as(sqlx::AssertSqlSafe(sql))
@@ -325,15 +336,16 @@ pub(crate) async fn fit_added(tx: &mut Tx, fit_id: i64) -> DbResult<()> {
     let Some(head) = fit_head(tx, fit_id).await? else {
         return Ok(());
     };
-    if head.live {
-        add_entries(tx, &head.tyre_id, &head.model, &head.rig_id, 1).await?;
-    }
+    let mut entries = i64::from(head.live);
     // A re-analysis takes the place of the fit it re-analysed (same tyre, model and rig: the
     // same traces), if that one was an entry until now.
     if let Some(source) = head.reanalysis_of
         && counted_except(tx, source, fit_id).await?
     {
-        add_entries(tx, &head.tyre_id, &head.model, &head.rig_id, -1).await?;
+        entries -= 1;
+    }
+    if entries != 0 {
+        add_entries(tx, &head.tyre_id, &head.model, &head.rig_id, entries).await?;
     }
     refresh_both(tx, &head).await
 }

@@ -419,10 +419,14 @@ fn kinked_fit(tau: &[f64], theta: &[f64], tk: f64, h: f64) -> Option<(f64, f64, 
         let f = basis(t);
         for i in 0..4 {
             b[i] += f[i] * y;
-            for j in 0..4 {
+            // The upper triangle only: G is symmetric (and f_i f_j = f_j f_i exactly).
+            for j in i..4 {
                 g[i][j] += f[i] * f[j];
             }
         }
+    }
+    for (i, j) in [(1, 0), (2, 0), (2, 1), (3, 0), (3, 1), (3, 2)] {
+        g[i][j] = g[j][i];
     }
     let (x, var_a) = solve_spd(&g, &b)?;
     let rss: f64 = tau

@@ -109,6 +109,13 @@ pub struct Fitted {
     reanalysis_of: Option<i64>,
 }
 
+impl Fitted {
+    /// The stored fit this one re-analyses, if it is a re-analysis.
+    pub fn reanalysis_of(&self) -> Option<i64> {
+        self.reanalysis_of
+    }
+}
+
 /// Runs a fit on a worker already held, with its alignment and R117 verdict, without storing it.
 async fn fit_on(
     state: &AppState,
@@ -197,25 +204,7 @@ async fn store(
     answer: Option<AnswerWith<'_, Fit>>,
     step: Option<JobStep<'_>>,
 ) -> ApiResult<Fit> {
-    let fit = db::fits::insert(
-        &state.db,
-        NewFit {
-            outcome: &fitted.outcome,
-            model: fitted.model,
-            tyre_id: &fitted.tyre.tyre_id,
-            rig_id: &fitted.rig.rig_id,
-            rig_snapshot: &fitted.rig.calibration,
-            trace_ids: &fitted.trace_ids,
-            windows: &fitted.windows,
-            conditions: fitted.conditions,
-            measured_at: &fitted.measured_at,
-            created_by,
-            reanalysis_of: fitted.reanalysis_of,
-        },
-        answer,
-        step,
-    )
-    .await?;
+    let fit = db::fits::insert(&state.db, new_fit(&fitted, created_by), answer, step).await?;
     tracing::info!(
         fit_id = fit.fit_id,
         model = fitted.model.as_str(),
@@ -347,8 +336,13 @@ fn cut_to_windows(traces: &mut [FitTrace], windows: &[Option<[f64; 2]>]) -> ApiR
 
 /// The windows a stored fit used, in its trace order (`options.window_s`, by trace id).
 pub fn stored_windows(fit: &Fit) -> Vec<Option<[f64; 2]>> {
-    let by_id = fit.options.get("window_s");
-    fit.trace_ids
+    windows_by_trace(&fit.options, &fit.trace_ids)
+}
+
+/// The window of each of `trace_ids` in stored options (`window_s`, by trace id).
+fn windows_by_trace(options: &serde_json::Value, trace_ids: &[i64]) -> Vec<Option<[f64; 2]>> {
+    let by_id = options.get("window_s");
+    trace_ids
         .iter()
         .map(|id| {
             let pair = by_id?.get(id.to_string())?.as_array()?;
@@ -510,10 +504,43 @@ pub async fn store_in_job(
     store(state, fitted, created_by, None, Some(step)).await
 }
 
+/// Stores fits made for consecutive steps of a queued job in one transaction (see
+/// [`db::fits::insert_in_job`]), each with the job's record of it; returns the new fits' ids.
+pub async fn store_batch_in_job(
+    state: &AppState,
+    batch: &[(Fitted, JobStep<'_>)],
+    created_by: &str,
+) -> ApiResult<Vec<i64>> {
+    let rows: Vec<(NewFit<'_>, JobStep<'_>)> = batch
+        .iter()
+        .map(|(fitted, step)| (new_fit(fitted, created_by), *step))
+        .collect();
+    let ids = db::fits::insert_in_job(&state.db, &rows).await?;
+    tracing::info!(fits = ids.len(), "fits stored in one transaction");
+    Ok(ids)
+}
+
+/// What [`db::fits`] writes of a fit made.
+fn new_fit<'a>(fitted: &'a Fitted, created_by: &'a str) -> NewFit<'a> {
+    NewFit {
+        outcome: &fitted.outcome,
+        model: fitted.model,
+        tyre_id: &fitted.tyre.tyre_id,
+        rig_id: &fitted.rig.rig_id,
+        rig_snapshot: &fitted.rig.calibration,
+        trace_ids: &fitted.trace_ids,
+        windows: &fitted.windows,
+        conditions: fitted.conditions,
+        measured_at: &fitted.measured_at,
+        created_by,
+        reanalysis_of: fitted.reanalysis_of,
+    }
+}
+
 /// The re-analysis of a stored fit, made and not stored (see [`reanalyse_in_job`]): a job runs
 /// several at once on the fit workers and stores them in order.
 pub async fn reanalysis_fitted(state: &AppState, source_fit_id: i64) -> ApiResult<Fitted> {
-    let source = db::fits::get(&state.db, source_fit_id)
+    let source = db::fits::replay_source(&state.db, source_fit_id)
         .await?
         .ok_or_else(|| {
             ApiError::invalid(
@@ -536,7 +563,7 @@ pub async fn reanalysis_fitted(state: &AppState, source_fit_id: i64) -> ApiResul
                 issues,
             }
         })?;
-    let mut windows = stored_windows(&source);
+    let mut windows = windows_by_trace(&source.options, &source.trace_ids);
     if windows.iter().all(Option::is_none) {
         windows.clear();
     }

@@ -400,9 +400,10 @@ async fn run(state: &AppState, claimed: Claimed) {
         return;
     }
     let start = usize::try_from(job.done).unwrap_or(usize::MAX);
-    // A re-analysis keeps up to one fit per fit worker in flight ahead of the step being
-    // stored: fits run in parallel, and their outcomes are still stored in order (the queue
-    // records step `done` next). Fit requests run one at a time, as each may be heavy.
+    // A re-analysis keeps fits in flight ahead of the step being stored: they run in
+    // parallel on the fit workers, and are stored in order, those already made together in
+    // one transaction (the queue records step `done` next). Fit requests run one at a time,
+    // as each may be heavy.
     let reanalysed: Vec<Option<i64>> = steps
         .iter()
         .map(|step| match step {
@@ -410,7 +411,7 @@ async fn run(state: &AppState, claimed: Claimed) {
             Step::Fit(_) => None,
         })
         .collect();
-    let in_flight = state.config.fit_workers.max(1);
+    let ahead_of_store = state.config.fit_workers.max(1) + STORE_BATCH;
     let limit = Duration::from_secs(state.config.request_timeout_s.max(1));
     let mut ahead = Ahead::default();
     // The step a crashed worker is given up on is never made ahead.
@@ -419,7 +420,8 @@ async fn run(state: &AppState, claimed: Claimed) {
     } else {
         start
     };
-    for (position, fit) in steps.into_iter().enumerate().skip(start) {
+    let mut position = start;
+    while position < steps.len() {
         let step = JobStep {
             lease: &lease,
             position: position as i64,
@@ -442,15 +444,18 @@ async fn run(state: &AppState, claimed: Claimed) {
                 "fit request abandoned after repeated worker deaths"
             );
             match db::jobs::record_refusal(&state.db, step, &problem).await {
-                Ok(()) => continue,
+                Ok(()) => {
+                    position += 1;
+                    continue;
+                }
                 Err(err) => {
                     tracing::error!(%err, job_id = job.job_id, "cannot record an abandoned fit request");
                     return;
                 }
             }
         }
-        let still_ours = if let Step::Reanalyse(_) = fit {
-            while next_spawn < reanalysed.len() && next_spawn < position + in_flight {
+        let still_ours = if let Step::Reanalyse(_) = steps[position] {
+            while next_spawn < reanalysed.len() && next_spawn < position + ahead_of_store {
                 if let Some(id) = reanalysed[next_spawn] {
                     let state = state.clone();
                     ahead.0.insert(
@@ -465,28 +470,47 @@ async fn run(state: &AppState, claimed: Claimed) {
                 }
                 next_spawn += 1;
             }
-            let fitted = match ahead.0.remove(&position) {
-                Some(handle) => handle.await.ok().flatten(),
-                None => None,
-            };
-            // A fit made ahead is stored here; one that failed (refused, busy, timed out) is
-            // run again on its own, which records its problem or retries it.
-            let stored = match fitted {
-                Some(fitted) => {
-                    match fits::store_in_job(state, fitted, &job.created_by, step).await {
-                        Ok(_) => Some(true),
-                        Err(ApiError::KeyInUse(_)) => Some(false),
-                        Err(_) => None,
-                    }
+            // This step's fit, then the following ones that are made already.
+            let mut batch = Vec::new();
+            let mut next = position;
+            while batch.len() < STORE_BATCH && next < steps.len() {
+                let ready = ahead
+                    .0
+                    .get(&next)
+                    .is_some_and(|h| next == position || h.is_finished());
+                let Some(handle) = ready.then(|| ahead.0.remove(&next)).flatten() else {
+                    break;
+                };
+                let Some(fitted) = handle.await.ok().flatten() else {
+                    break;
+                };
+                batch.push((
+                    fitted,
+                    JobStep {
+                        lease: &lease,
+                        position: next as i64,
+                    },
+                ));
+                next += 1;
+            }
+            match store_batch(state, &job, batch).await {
+                // A fit that was not made ahead (refused, busy, timed out) is run again on its
+                // own, which records its problem or retries it.
+                BatchStored::Nothing => {
+                    let ours = run_one(state, &job, &steps[position], step).await;
+                    position += 1;
+                    ours
                 }
-                None => None,
-            };
-            match stored {
-                Some(ours) => ours,
-                None => run_one(state, &job, fit, step).await,
+                BatchStored::Upto(end) => {
+                    position = end;
+                    true
+                }
+                BatchStored::LeaseLost => false,
             }
         } else {
-            run_one(state, &job, fit, step).await
+            let ours = run_one(state, &job, &steps[position], step).await;
+            position += 1;
+            ours
         };
         if !still_ours {
             tracing::warn!(
@@ -497,6 +521,55 @@ async fn run(state: &AppState, claimed: Claimed) {
         }
     }
     tracing::info!(job_id = job.job_id, total = job.total, "job done");
+}
+
+/// Most fits of a re-analysis stored in one transaction.
+const STORE_BATCH: usize = 32;
+
+/// What [`store_batch`] stored.
+enum BatchStored {
+    /// Nothing: the batch was empty (the step's fit was not made ahead).
+    Nothing,
+    /// The steps before this position are done.
+    Upto(usize),
+    /// The job is no longer this worker's.
+    LeaseLost,
+}
+
+/// Stores a batch of fits made ahead for consecutive steps in one transaction; when that
+/// fails for another reason than a lost lease, stores them one at a time (each failure then
+/// runs its step again on its own, which retries it or records its problem).
+async fn store_batch(
+    state: &AppState,
+    job: &Job,
+    batch: Vec<(fits::Fitted, JobStep<'_>)>,
+) -> BatchStored {
+    let Some(first) = batch.first().map(|(_, step)| step.position) else {
+        return BatchStored::Nothing;
+    };
+    let end = usize::try_from(first).unwrap_or(usize::MAX) + batch.len();
+    match fits::store_batch_in_job(state, &batch, &job.created_by).await {
+        Ok(_) => return BatchStored::Upto(end),
+        Err(ApiError::KeyInUse(_)) => return BatchStored::LeaseLost,
+        Err(err) => {
+            tracing::warn!(%err, job_id = job.job_id, fits = batch.len(), "a batch of fits could not be stored; storing them one at a time");
+        }
+    }
+    for (fitted, step) in batch {
+        let source = fitted.reanalysis_of();
+        let ours = match fits::store_in_job(state, fitted, &job.created_by, step).await {
+            Ok(_) => true,
+            Err(ApiError::KeyInUse(_)) => false,
+            Err(_) => match source {
+                Some(id) => run_one(state, job, &Step::Reanalyse(id), step).await,
+                None => false,
+            },
+        };
+        if !ours {
+            return BatchStored::LeaseLost;
+        }
+    }
+    BatchStored::Upto(end)
 }
 
 /// Fits made ahead of the step being stored, by position; aborted when the job is left.
@@ -513,12 +586,12 @@ impl Drop for Ahead {
 
 /// Runs one fit request of a held job and records its outcome; false when the job is no
 /// longer this worker's.
-async fn run_one(state: &AppState, job: &Job, fit: Step, step: JobStep<'_>) -> bool {
+async fn run_one(state: &AppState, job: &Job, fit: &Step, step: JobStep<'_>) -> bool {
     let mut tries = 0;
     loop {
         // A fit that never ends would hold the job (its lease renewed) for ever.
         let limit = Duration::from_secs(state.config.request_timeout_s.max(1));
-        let outcome = match &fit {
+        let outcome = match fit {
             Step::Fit(fit) => {
                 let request = fits::FitRequest {
                     trace_ids: fit.trace_ids.clone(),

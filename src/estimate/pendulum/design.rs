@@ -17,69 +17,156 @@ pub(super) struct SwingIntegrals {
     pub(super) viscous: f64,
 }
 
-/// `∫ N ds`, `∫_{s<L} N ds` and `∫ v² dt` between turning points `a` and `b` (see the
-/// module docs for the by-parts form), with angles corrected by `offset`.
-#[expect(
-    clippy::too_many_arguments,
-    reason = "the two turning points (index and angle each) are the natural arguments"
-)]
-fn swing_integrals(
-    rig: &PendulumRig,
-    tpa: &TurningPointAnalysis,
-    t: &[f64],
-    ia: usize,
-    ib: usize,
+/// The sums of one half-swing that do not depend on the angle offset, so that each pass of
+/// the offset iteration combines them instead of taking a cosine per sample again.
+///
+/// With `c_i = |θ̇_i|³ cos θ_i` and `q_i = |θ̇_i|³ sin θ_i` (θ uncorrected), the integrand of
+/// the by-parts form at offset `o` is `|θ̇|³ cos(θ − o) = c cos o + q sin o`, and the
+/// trapezoid sums (also the one cut at L_cp, interpolated linearly) are linear in it:
+///
+/// ```text
+/// ∫ |θ̇|³ cos(θ − o) dt = C cos o + Q sin o
+/// ```
+#[derive(Debug, Clone, Copy)]
+struct SwingSums {
     theta_a: f64,
     theta_b: f64,
-    l_cp: f64,
-    offset: f64,
-) -> SwingIntegrals {
-    let (m, e, r) = (rig.mass_kg, rig.cg_offset_m, rig.rolling_radius_m);
-    let s = &tpa.sg.smooth;
-    let w = &tpa.sg.d1;
-    let sigma = if theta_b >= theta_a { 1.0 } else { -1.0 };
-    let f = |i: usize| w[i].abs().powi(3) * (s[i] - offset).cos();
-    let mut dyn_total = 0.0;
-    let mut visc = 0.0;
-    let mut dyn_window = 0.0;
-    let mut window_done = false;
-    let mut window_boundary = 0.0;
-    let d = r * (theta_b - theta_a).abs();
-    for i in ia..ib {
-        let h = t[i + 1] - t[i];
-        let (fa, fb) = (f(i), f(i + 1));
-        dyn_total += 0.5 * (fa + fb) * h;
-        visc += 0.5 * (w[i] * w[i] + w[i + 1] * w[i + 1]) * h;
-        if !window_done && d > l_cp {
-            let sa = r * (s[i] - theta_a).abs();
-            let sb = r * (s[i + 1] - theta_a).abs();
-            if sb < l_cp {
-                dyn_window += 0.5 * (fa + fb) * h;
-            } else {
-                let phi = if sb > sa {
-                    ((l_cp - sa) / (sb - sa)).clamp(0.0, 1.0)
+    /// `C`, `Q` over the whole half-swing.
+    total: [f64; 2],
+    /// `C`, `Q` over its first L_cp.
+    window: [f64; 2],
+    /// θ̇ where the half-swing crosses L_cp, when it is longer than L_cp.
+    w_end: Option<f64>,
+    /// `∫ θ̇² dt`.
+    visc: f64,
+}
+
+impl SwingSums {
+    /// The sums between turning points `a` and `b` (indices `ia`, `ib`, refined angles
+    /// `theta_a`, `theta_b`).
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "the two turning points (index and angle each) are the natural arguments"
+    )]
+    fn new(
+        rig: &PendulumRig,
+        tpa: &TurningPointAnalysis,
+        t: &[f64],
+        ia: usize,
+        ib: usize,
+        theta_a: f64,
+        theta_b: f64,
+        l_cp: f64,
+    ) -> Self {
+        let r = rig.rolling_radius_m;
+        let s = &tpa.sg.smooth;
+        let w = &tpa.sg.d1;
+        let f = |i: usize| {
+            let (sin, cos) = s[i].sin_cos();
+            let w3 = w[i].abs().powi(3);
+            [w3 * cos, w3 * sin]
+        };
+        let mut out = Self {
+            theta_a,
+            theta_b,
+            total: [0.0; 2],
+            window: [0.0; 2],
+            w_end: None,
+            visc: 0.0,
+        };
+        let d = r * (theta_b - theta_a).abs();
+        let mut window_done = d <= l_cp;
+        let mut fb = if ia < ib { f(ia) } else { [0.0; 2] };
+        for i in ia..ib {
+            let h = t[i + 1] - t[i];
+            let fa = fb;
+            fb = f(i + 1);
+            for c in 0..2 {
+                out.total[c] += 0.5 * (fa[c] + fb[c]) * h;
+            }
+            out.visc += 0.5 * (w[i] * w[i] + w[i + 1] * w[i + 1]) * h;
+            if !window_done {
+                let sa = r * (s[i] - theta_a).abs();
+                let sb = r * (s[i + 1] - theta_a).abs();
+                if sb < l_cp {
+                    for c in 0..2 {
+                        out.window[c] += 0.5 * (fa[c] + fb[c]) * h;
+                    }
                 } else {
-                    0.0
-                };
-                let f_end = fa + phi * (fb - fa);
-                dyn_window += 0.5 * (fa + f_end) * h * phi;
-                let w_end = w[i] + phi * (w[i + 1] - w[i]);
-                let theta_end = theta_a + sigma * l_cp / r - offset;
-                window_boundary = sigma * 0.5 * w_end * w_end * theta_end.sin();
-                window_done = true;
+                    let phi = if sb > sa {
+                        ((l_cp - sa) / (sb - sa)).clamp(0.0, 1.0)
+                    } else {
+                        0.0
+                    };
+                    for c in 0..2 {
+                        let f_end = fa[c] + phi * (fb[c] - fa[c]);
+                        out.window[c] += 0.5 * (fa[c] + f_end) * h * phi;
+                    }
+                    out.w_end = Some(w[i] + phi * (w[i + 1] - w[i]));
+                    window_done = true;
+                }
             }
         }
+        out
     }
-    let load = m * r * (GRAVITY_M_S2 * (theta_b - theta_a).abs() + 0.5 * e * dyn_total);
-    let window_load = if d > l_cp {
-        m * r * (GRAVITY_M_S2 * l_cp / r + e * (0.5 * dyn_window + window_boundary))
-    } else {
-        load
-    };
-    SwingIntegrals {
-        load,
-        window_load,
-        viscous: r * r * visc,
+
+    /// `∫ N ds`, `∫_{s<L} N ds` and `∫ v² dt` of the half-swing (see the module docs for the
+    /// by-parts form), with angles corrected by `offset`.
+    fn integrals(&self, rig: &PendulumRig, l_cp: f64, offset: f64) -> SwingIntegrals {
+        let (m, e, r) = (rig.mass_kg, rig.cg_offset_m, rig.rolling_radius_m);
+        let (sin_o, cos_o) = offset.sin_cos();
+        let at = |sums: [f64; 2]| sums[0] * cos_o + sums[1] * sin_o;
+        let sigma = if self.theta_b >= self.theta_a {
+            1.0
+        } else {
+            -1.0
+        };
+        let d = r * (self.theta_b - self.theta_a).abs();
+        let load =
+            m * r * (GRAVITY_M_S2 * (self.theta_b - self.theta_a).abs() + 0.5 * e * at(self.total));
+        let window_load = if d > l_cp {
+            let boundary = self.w_end.map_or(0.0, |w_end| {
+                let theta_end = self.theta_a + sigma * l_cp / r - offset;
+                sigma * 0.5 * w_end * w_end * theta_end.sin()
+            });
+            m * r * (GRAVITY_M_S2 * l_cp / r + e * (0.5 * at(self.window) + boundary))
+        } else {
+            load
+        };
+        SwingIntegrals {
+            load,
+            window_load,
+            viscous: r * r * self.visc,
+        }
+    }
+}
+
+/// The offset-free sums of every half-swing, made once per fit (see [`SwingSums`]).
+pub(super) struct SwingBasis {
+    swings: Vec<SwingSums>,
+    l_cp: f64,
+}
+
+impl SwingBasis {
+    /// The sums between consecutive turning points, for a window of length `l_cp`.
+    pub(super) fn new(rig: &PendulumRig, tpa: &TurningPointAnalysis, t: &[f64], l_cp: f64) -> Self {
+        let swings = tpa
+            .turning_points
+            .windows(2)
+            .map(|p| {
+                SwingSums::new(
+                    rig,
+                    tpa,
+                    t,
+                    p[0].index,
+                    p[1].index,
+                    p[0].angle_rad,
+                    p[1].angle_rad,
+                    l_cp,
+                )
+            })
+            .collect();
+        Self { swings, l_cp }
     }
 }
 
@@ -128,29 +215,18 @@ pub(super) struct PassResult {
 pub(super) fn solve_pass(
     rig: &PendulumRig,
     tpa: &TurningPointAnalysis,
-    t: &[f64],
-    l_cp: f64,
+    basis: &SwingBasis,
     offset: f64,
     layout: Layout,
     floor_sin2: f64,
 ) -> Result<PassResult, LsqError> {
     let tps = &tpa.turning_points;
+    let l_cp = basis.l_cp;
     let mge = rig.mass_kg * GRAVITY_M_S2 * rig.cg_offset_m;
-    let integrals: Vec<SwingIntegrals> = tps
-        .windows(2)
-        .map(|p| {
-            swing_integrals(
-                rig,
-                tpa,
-                t,
-                p[0].index,
-                p[1].index,
-                p[0].angle_rad,
-                p[1].angle_rad,
-                l_cp,
-                offset,
-            )
-        })
+    let integrals: Vec<SwingIntegrals> = basis
+        .swings
+        .iter()
+        .map(|sw| sw.integrals(rig, l_cp, offset))
         .collect();
     // Reversal precision as the floor for every row: release and stick angles are
     // averages of many static samples, but their rows also carry the accumulated

@@ -2,7 +2,7 @@
 //! contact patch), the refusal when there are too few half-swings, and the angle-offset
 //! iteration that drops a column the rank check finds dependent.
 
-use super::design::{Layout, PassResult, solve_pass};
+use super::design::{Layout, PassResult, SwingBasis, solve_pass};
 use super::rig::PendulumRig;
 use super::{PendulumFitError, PendulumOptions};
 use crate::estimate::lsq::LsqError;
@@ -98,9 +98,10 @@ pub(super) fn iterate_offset(
     let mut passes = 0;
     let mut converged = false;
     let mut result: Option<PassResult> = None;
+    let basis = SwingBasis::new(rig, tpa, t_s, l_cp);
     for _ in 0..MAX_OFFSET_PASSES {
         passes += 1;
-        let pass = match solve_pass(rig, tpa, t_s, l_cp, offset, layout, floor_sin2) {
+        let pass = match solve_pass(rig, tpa, &basis, offset, layout, floor_sin2) {
             Ok(p) => p,
             Err(LsqError::RankDeficient { dependent, .. })
                 if layout.viscous && dependent.iter().any(|d| d == "viscous_n_s_per_m") =>

@@ -216,6 +216,42 @@ fn relaxation_column_tends_to_the_load_integral_for_a_long_sigma() {
 }
 
 #[test]
+fn relaxation_column_by_blocks_matches_the_sample_by_sample_sum() {
+    // The blocks' series (one exponential per block) against one exponential per sample,
+    // over the profile's whole range of σ_r and beyond, on two rigs and noise levels.
+    for (seed, noise) in [(3u64, 1e-4), (11, 1e-3)] {
+        let mut cfg = PendulumSimConfig::reference(seed);
+        cfg.noise_sigma_rad = noise;
+        let tr = crate::sim::pendulum::simulate(&cfg).unwrap();
+        let opts = PendulumOptions::default();
+        let tpa = super::segment::turning_points(&cfg.rig, &tr.t_s, &tr.angle_rad, &opts).unwrap();
+        let relax = RelaxationDesign::new(&cfg.rig, &tpa, &tr.t_s, 0.0);
+        let mut worst: f64 = 0.0;
+        for sigma in [
+            super::shapes::SIGMA_MIN_M * 0.999,
+            super::shapes::SIGMA_MIN_M,
+            0.0071,
+            0.013,
+            0.05,
+            0.2,
+            1.0,
+            1e4,
+        ] {
+            let blocks = relax.swing_integrals(sigma);
+            let samples = relax.swing_integrals_by_sample(sigma);
+            assert_eq!(blocks.len(), samples.len());
+            for (b, s) in blocks.iter().zip(&samples) {
+                worst = worst.max((b / s - 1.0).abs());
+            }
+        }
+        assert!(
+            worst < 1e-10,
+            "seed {seed}: worst relative difference {worst:e}"
+        );
+    }
+}
+
+#[test]
 fn unseparated_fit_reports_no_shape_comparison() {
     let mut cfg = PendulumSimConfig::reference(9);
     cfg.release_angle_rad = 0.15;

@@ -69,8 +69,31 @@ pub const AIC_MARGIN: f64 = 2.0;
 /// the half-swing adds nothing to the column.
 const CUTOFF_SIGMAS: f64 = 36.0;
 
-/// Per-sample terms of one half-swing, so that the column at any σ_r costs one
-/// exponential per sample.
+/// Widest spread of `s` within one [`Block`], m: half of [`SIGMA_MIN_M`], so that every
+/// σ_r of the profile has `|s − s₀| / σ_r ≤ ½` inside a block.
+const BLOCK_WIDTH_M: f64 = 0.5 * SIGMA_MIN_M;
+/// Highest power of the blocks' moments: the remainder of the series of `e^(−x)` after
+/// `x^ORDER / ORDER!` is below `x^(ORDER+1) / (ORDER+1)! · e^|x|`, about 2e-11 at `|x| = ½`.
+const ORDER: usize = 10;
+/// Remainder of the series accepted when fewer terms will do (a longer σ_r, a smaller `x`).
+const SERIES_TOLERANCE: f64 = 1e-13;
+
+/// The samples of a run of `s` no wider than [`BLOCK_WIDTH_M`], summed as moments about
+/// its first sample's `s₀`:
+///
+/// ```text
+/// Σ_i a_i e^(−s_i/σ) = e^(−s₀/σ) Σ_k A_k (−1/σ)^k,   A_k = Σ_i a_i (s_i − s₀)^k / k!
+/// ```
+///
+/// so that the column at any σ_r costs one exponential and a short polynomial per block,
+/// not one exponential per sample.
+struct Block {
+    s0: f64,
+    a: [f64; ORDER + 1],
+    b: [f64; ORDER + 1],
+}
+
+/// Per-sample terms of one half-swing, and the same summed by [`Block`]s.
 struct SwingSamples {
     /// `d = r_e |Δθ|` between the refined turning-point angles, m.
     length_m: f64,
@@ -80,6 +103,93 @@ struct SwingSamples {
     a: Vec<f64>,
     /// Trapezoid weight × `θ̇³ sin θ`.
     b: Vec<f64>,
+    /// The samples in blocks, in order.
+    blocks: Vec<Block>,
+}
+
+impl SwingSamples {
+    /// Groups the samples into [`Block`]s.
+    fn block(&mut self) {
+        let mut i = 0;
+        while i < self.s.len() {
+            let s0 = self.s[i];
+            let mut block = Block {
+                s0,
+                a: [0.0; ORDER + 1],
+                b: [0.0; ORDER + 1],
+            };
+            while i < self.s.len() && (self.s[i] - s0).abs() <= BLOCK_WIDTH_M {
+                let dx = self.s[i] - s0;
+                let mut power = 1.0;
+                for k in 0..=ORDER {
+                    block.a[k] += self.a[i] * power;
+                    block.b[k] += self.b[i] * power;
+                    power *= dx / (k + 1) as f64;
+                }
+                i += 1;
+            }
+            self.blocks.push(block);
+        }
+    }
+
+    /// `(Σ a_i e^(−s_i/σ), Σ b_i e^(−s_i/σ))` over the samples within [`CUTOFF_SIGMAS`] σ of
+    /// the reversal: by blocks when `terms` (the series' length for this σ) is given, else
+    /// sample by sample.
+    fn weighted_sums(&self, sigma_r: f64, terms: Option<usize>) -> (f64, f64) {
+        let (mut a, mut b) = (0.0, 0.0);
+        let cutoff = CUTOFF_SIGMAS * sigma_r;
+        match terms {
+            Some(terms) => {
+                let u = -1.0 / sigma_r;
+                for block in &self.blocks {
+                    if block.s0 > cutoff {
+                        break;
+                    }
+                    // Horner's rule in u = −1/σ.
+                    let (mut pa, mut pb) = (0.0, 0.0);
+                    for k in (0..terms).rev() {
+                        pa = pa * u + block.a[k];
+                        pb = pb * u + block.b[k];
+                    }
+                    let wt = (u * block.s0).exp();
+                    a += pa * wt;
+                    b += pb * wt;
+                }
+            }
+            None => {
+                for i in 0..self.s.len() {
+                    if self.s[i] > cutoff {
+                        break;
+                    }
+                    let wt = (-self.s[i] / sigma_r).exp();
+                    a += self.a[i] * wt;
+                    b += self.b[i] * wt;
+                }
+            }
+        }
+        (a, b)
+    }
+}
+
+/// Terms of the series of `e^(−x)` needed for `|x| ≤ BLOCK_WIDTH_M / σ_r` within
+/// [`SERIES_TOLERANCE`], or `None` when σ_r is too short for the blocks (below
+/// `2 BLOCK_WIDTH_M`, outside the profile) and the sums go sample by sample.
+fn series_terms(sigma_r: f64) -> Option<usize> {
+    let x = BLOCK_WIDTH_M / sigma_r;
+    // A little beyond ½, so that the central difference about σ̂_r = SIGMA_MIN_M stays on
+    // one path; the bound below still holds there.
+    if x.is_nan() || x > 0.51 {
+        return None;
+    }
+    // Remainder after the terms up to x^k/k!: below x^(k+1)/(k+1)! · e^x.
+    let mut remainder = x * x.exp();
+    for k in 0..ORDER {
+        if remainder <= SERIES_TOLERANCE {
+            return Some(k + 1);
+        }
+        remainder *= x / (k + 2) as f64;
+    }
+    Some(ORDER + 1)
 }
 
 /// The relaxation column's ingredients for every half-swing.
@@ -112,6 +222,7 @@ impl RelaxationDesign {
                     s: Vec::with_capacity(ib.saturating_sub(ia) + 1),
                     a: Vec::with_capacity(ib.saturating_sub(ia) + 1),
                     b: Vec::with_capacity(ib.saturating_sub(ia) + 1),
+                    blocks: Vec::new(),
                 };
                 for i in ia..=ib {
                     // Trapezoid rule: half of each neighbouring interval.
@@ -124,6 +235,7 @@ impl RelaxationDesign {
                     out.a.push(h * wi.abs().powi(3) * th.cos());
                     out.b.push(h * wi.powi(3) * th.sin());
                 }
+                out.block();
                 out
             })
             .collect();
@@ -143,18 +255,26 @@ impl RelaxationDesign {
     /// `∫_j N e^(−s/σ_r) ds` of every half-swing (see the module docs), N m.
     pub(super) fn swing_integrals(&self, sigma_r: f64) -> Vec<f64> {
         let (m, e, r) = (self.mass_kg, self.cg_offset_m, self.radius_m);
+        let terms = series_terms(sigma_r);
         self.swings
             .iter()
             .map(|sw| {
-                let (mut a, mut b) = (0.0, 0.0);
-                for i in 0..sw.s.len() {
-                    if sw.s[i] > CUTOFF_SIGMAS * sigma_r {
-                        break;
-                    }
-                    let wt = (-sw.s[i] / sigma_r).exp();
-                    a += sw.a[i] * wt;
-                    b += sw.b[i] * wt;
-                }
+                let (a, b) = sw.weighted_sums(sigma_r, terms);
+                let stat = GRAVITY_M_S2 * sigma_r * (-(-sw.length_m / sigma_r).exp_m1());
+                m * (stat + r * e * (0.5 * a + r / (2.0 * sigma_r) * b))
+            })
+            .collect()
+    }
+
+    /// [`Self::swing_integrals`] sample by sample, each with its own exponential: the
+    /// reference the blocks' series is tested against.
+    #[cfg(test)]
+    pub(super) fn swing_integrals_by_sample(&self, sigma_r: f64) -> Vec<f64> {
+        let (m, e, r) = (self.mass_kg, self.cg_offset_m, self.radius_m);
+        self.swings
+            .iter()
+            .map(|sw| {
+                let (a, b) = sw.weighted_sums(sigma_r, None);
                 let stat = GRAVITY_M_S2 * sigma_r * (-(-sw.length_m / sigma_r).exp_m1());
                 m * (stat + r * e * (0.5 * a + r / (2.0 * sigma_r) * b))
             })
