@@ -17,6 +17,32 @@ pub(super) struct SwingIntegrals {
     pub(super) viscous: f64,
 }
 
+/// The per-sample terms of the smoothed angle that the load integrals use: `sin θ`, `cos θ`
+/// and `|θ̇|³`, made once per fit (the swing sums and the relaxation column both need them).
+pub(super) struct SampleTrig {
+    /// `sin θ` of the smoothed angle, uncorrected.
+    pub(super) sin: Vec<f64>,
+    /// `cos θ`.
+    pub(super) cos: Vec<f64>,
+    /// `|θ̇|³` of the smoothed rate.
+    pub(super) w3: Vec<f64>,
+}
+
+impl SampleTrig {
+    /// The terms of every sample of the analysis.
+    pub(super) fn new(tpa: &TurningPointAnalysis) -> Self {
+        let n = tpa.sg.smooth.len();
+        let (mut sin, mut cos) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for theta in &tpa.sg.smooth {
+            let (s, c) = theta.sin_cos();
+            sin.push(s);
+            cos.push(c);
+        }
+        let w3 = tpa.sg.d1.iter().map(|w| w.abs().powi(3)).collect();
+        Self { sin, cos, w3 }
+    }
+}
+
 /// The sums of one half-swing that do not depend on the angle offset, so that each pass of
 /// the offset iteration combines them instead of taking a cosine per sample again.
 ///
@@ -51,6 +77,7 @@ impl SwingSums {
     fn new(
         rig: &PendulumRig,
         tpa: &TurningPointAnalysis,
+        trig: &SampleTrig,
         t: &[f64],
         ia: usize,
         ib: usize,
@@ -61,11 +88,7 @@ impl SwingSums {
         let r = rig.rolling_radius_m;
         let s = &tpa.sg.smooth;
         let w = &tpa.sg.d1;
-        let f = |i: usize| {
-            let (sin, cos) = s[i].sin_cos();
-            let w3 = w[i].abs().powi(3);
-            [w3 * cos, w3 * sin]
-        };
+        let f = |i: usize| [trig.w3[i] * trig.cos[i], trig.w3[i] * trig.sin[i]];
         let mut out = Self {
             theta_a,
             theta_b,
@@ -149,7 +172,13 @@ pub(super) struct SwingBasis {
 
 impl SwingBasis {
     /// The sums between consecutive turning points, for a window of length `l_cp`.
-    pub(super) fn new(rig: &PendulumRig, tpa: &TurningPointAnalysis, t: &[f64], l_cp: f64) -> Self {
+    pub(super) fn new(
+        rig: &PendulumRig,
+        tpa: &TurningPointAnalysis,
+        trig: &SampleTrig,
+        t: &[f64],
+        l_cp: f64,
+    ) -> Self {
         let swings = tpa
             .turning_points
             .windows(2)
@@ -157,6 +186,7 @@ impl SwingBasis {
                 SwingSums::new(
                     rig,
                     tpa,
+                    trig,
                     t,
                     p[0].index,
                     p[1].index,

@@ -2,7 +2,7 @@
 //! contact patch), the refusal when there are too few half-swings, and the angle-offset
 //! iteration that drops a column the rank check finds dependent.
 
-use super::design::{Layout, PassResult, SwingBasis, solve_pass};
+use super::design::{Layout, PassResult, SampleTrig, SwingBasis, solve_pass};
 use super::rig::PendulumRig;
 use super::{PendulumFitError, PendulumOptions};
 use crate::estimate::lsq::LsqError;
@@ -84,9 +84,14 @@ pub(super) struct OffsetFit {
 /// θ_off is a first-order term: the fit is repeated with the angles corrected by the
 /// estimated offset until the correction is negligible. A dependent viscous column, or a
 /// dependent ℓ2, is dropped with a warning and the pass repeated.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the trace's analysis, the fit's settings and the warnings it adds to"
+)]
 pub(super) fn iterate_offset(
     rig: &PendulumRig,
     tpa: &TurningPointAnalysis,
+    trig: &SampleTrig,
     t_s: &[f64],
     l_cp: f64,
     mut layout: Layout,
@@ -98,7 +103,7 @@ pub(super) fn iterate_offset(
     let mut passes = 0;
     let mut converged = false;
     let mut result: Option<PassResult> = None;
-    let basis = SwingBasis::new(rig, tpa, t_s, l_cp);
+    let basis = SwingBasis::new(rig, tpa, trig, t_s, l_cp);
     for _ in 0..MAX_OFFSET_PASSES {
         passes += 1;
         let pass = match solve_pass(rig, tpa, &basis, offset, layout, floor_sin2) {

@@ -270,12 +270,15 @@ pub fn fit_pendulum(
     let mut warnings = Vec::new();
     let layout = identify::initial_layout(rig, &tpa, l_cp, options, &mut warnings)?;
     segment::quality_warnings(&tpa, rig.small_swing_period_s(), &mut warnings);
-    let fitted = identify::iterate_offset(rig, &tpa, t_s, l_cp, layout, options, &mut warnings)?;
+    let trig = design::SampleTrig::new(&tpa);
+    let fitted =
+        identify::iterate_offset(rig, &tpa, &trig, t_s, l_cp, layout, options, &mut warnings)?;
     let ctx = report::Context {
         rig,
         l_cp,
         options,
         tpa: &tpa,
+        trig: &trig,
         t_s,
     };
     report::assemble(&ctx, fitted, warnings)

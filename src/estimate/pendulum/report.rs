@@ -27,6 +27,8 @@ pub(super) struct Context<'a> {
     pub(super) options: &'a PendulumOptions,
     /// The turning-point analysis.
     pub(super) tpa: &'a TurningPointAnalysis,
+    /// Its per-sample `sin θ`, `cos θ`, `|θ̇|³`.
+    pub(super) trig: &'a super::design::SampleTrig,
     /// Sample times, s (the alternative transient shape integrates over them).
     pub(super) t_s: &'a [f64],
 }
@@ -87,7 +89,7 @@ pub(super) fn assemble(
     warnings.extend(adequacy::warnings(&adequacy, steady, &observation));
     // The alternative transient shape, on the same rows at the offset of the final pass.
     let transient_shapes = if pass.layout.separated {
-        let relax = shapes::RelaxationDesign::new(ctx.rig, ctx.tpa, ctx.t_s, offset_used);
+        let relax = shapes::RelaxationDesign::new(ctx.rig, ctx.tpa, ctx.trig, ctx.t_s, offset_used);
         shapes::compare(&relax, &pass, &parameters, &mut warnings)
     } else {
         None

@@ -189,7 +189,8 @@ fn relaxation_column_tends_to_the_load_integral_for_a_long_sigma() {
     };
     let tpa = super::segment::turning_points(&cfg.rig, &tr.t_s, &tr.angle_rad, &opts).unwrap();
     let offset = r.parameter("theta_off_rad").map_or(0.0, |p| p.value);
-    let relax = RelaxationDesign::new(&cfg.rig, &tpa, &tr.t_s, offset);
+    let trig = super::design::SampleTrig::new(&tpa);
+    let relax = RelaxationDesign::new(&cfg.rig, &tpa, &trig, &tr.t_s, offset);
     let long = relax.swing_integrals(1e7);
     assert_eq!(long.len(), d.swings.len());
     for (k, (l, sw)) in long.iter().zip(&d.swings).enumerate() {
@@ -225,7 +226,8 @@ fn relaxation_column_by_blocks_matches_the_sample_by_sample_sum() {
         let tr = crate::sim::pendulum::simulate(&cfg).unwrap();
         let opts = PendulumOptions::default();
         let tpa = super::segment::turning_points(&cfg.rig, &tr.t_s, &tr.angle_rad, &opts).unwrap();
-        let relax = RelaxationDesign::new(&cfg.rig, &tpa, &tr.t_s, 0.0);
+        let trig = super::design::SampleTrig::new(&tpa);
+        let relax = RelaxationDesign::new(&cfg.rig, &tpa, &trig, &tr.t_s, 0.0);
         let mut worst: f64 = 0.0;
         for sigma in [
             super::shapes::SIGMA_MIN_M * 0.999,

@@ -42,7 +42,7 @@
 //! `comparison::judge` with [`SHIFT_SE`] and [`AIC_MARGIN`]: the two shapes are not
 //! nested (neither is the other with a parameter fixed), so there is no F test.
 
-use super::design::PassResult;
+use super::design::{PassResult, SampleTrig};
 use super::rig::PendulumRig;
 use crate::estimate::comparison::{self, ShapeComparison};
 use crate::estimate::constants::GRAVITY_M_S2;
@@ -75,6 +75,16 @@ const BLOCK_WIDTH_M: f64 = 0.5 * SIGMA_MIN_M;
 /// Highest power of the blocks' moments: the remainder of the series of `e^(−x)` after
 /// `x^ORDER / ORDER!` is below `x^(ORDER+1) / (ORDER+1)! · e^|x|`, about 2e-11 at `|x| = ½`.
 const ORDER: usize = 10;
+/// `1/(k+1)` for k = 0..=ORDER: the series' terms multiply by these instead of dividing.
+const RECIPROCALS: [f64; ORDER + 1] = {
+    let mut out = [0.0; ORDER + 1];
+    let mut k = 0;
+    while k <= ORDER {
+        out[k] = 1.0 / (k + 1) as f64;
+        k += 1;
+    }
+    out
+};
 /// Remainder of the series accepted when fewer terms will do (a longer σ_r, a smaller `x`).
 const SERIES_TOLERANCE: f64 = 1e-13;
 
@@ -120,11 +130,13 @@ impl SwingSamples {
             };
             while i < self.s.len() && (self.s[i] - s0).abs() <= BLOCK_WIDTH_M {
                 let dx = self.s[i] - s0;
+                // (s − s₀)^k / k!, built up term by term.
+                let (ai, bi) = (self.a[i], self.b[i]);
                 let mut power = 1.0;
-                for k in 0..=ORDER {
-                    block.a[k] += self.a[i] * power;
-                    block.b[k] += self.b[i] * power;
-                    power *= dx / (k + 1) as f64;
+                for ((a, b), recip) in block.a.iter_mut().zip(&mut block.b).zip(RECIPROCALS) {
+                    *a += ai * power;
+                    *b += bi * power;
+                    power *= dx * recip;
                 }
                 i += 1;
             }
@@ -206,11 +218,14 @@ impl RelaxationDesign {
     pub(super) fn new(
         rig: &PendulumRig,
         tpa: &TurningPointAnalysis,
+        trig: &SampleTrig,
         t: &[f64],
         offset: f64,
     ) -> Self {
         let r = rig.rolling_radius_m;
         let (sm, w) = (&tpa.sg.smooth, &tpa.sg.d1);
+        // cos(θ − o) and sin(θ − o) from the fit's sin θ and cos θ.
+        let (sin_o, cos_o) = offset.sin_cos();
         let swings = tpa
             .turning_points
             .windows(2)
@@ -229,11 +244,13 @@ impl RelaxationDesign {
                     let left = if i > ia { t[i] - t[i - 1] } else { 0.0 };
                     let right = if i < ib { t[i + 1] - t[i] } else { 0.0 };
                     let h = 0.5 * (left + right);
-                    let th = sm[i] - offset;
-                    let wi = w[i];
+                    let cos_th = trig.cos[i] * cos_o + trig.sin[i] * sin_o;
+                    let sin_th = trig.sin[i] * cos_o - trig.cos[i] * sin_o;
+                    // θ̇³ = sign(θ̇) |θ̇|³.
+                    let w3 = trig.w3[i];
                     out.s.push(r * (sm[i] - theta_a).abs());
-                    out.a.push(h * wi.abs().powi(3) * th.cos());
-                    out.b.push(h * wi.powi(3) * th.sin());
+                    out.a.push(h * w3 * cos_th);
+                    out.b.push(h * w3.copysign(w[i]) * sin_th);
                 }
                 out.block();
                 out
