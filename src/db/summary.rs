@@ -230,23 +230,8 @@ async fn refresh_run(
             .await?
     });
     let old = old.0.map(|id| (id, old.1));
-    // The run set's fits by content key, and those stored before content keys by trace
-    // key: two index searches (`fit_by_content`, `fit_by_run`). Written as one `or`, the
-    // planner searched by tyre and model alone and read every fit of the tyre.
     // Built from constants only.
-    let live = format!(
-        "($4 = '' or rig_id = $4) and deleted_at is null and cr_steady is not null
-         and cr_steady_se > 0 and {TRACES_LIVE}"
-    );
-    let sql = format!(
-        "select max(fit_id), count(distinct trace_key) from (
-             select fit_id, trace_key from fit
-              where tyre_id = $1 and model = $2 and content_key = $3 and {live}
-             union all
-             select fit_id, trace_key from fit
-              where tyre_id = $1 and model = $2 and content_key is null and trace_key = $3
-                and {live}) as run_fits"
-    );
+    let sql = run_set_sql();
     let (newest, keys): (Option<i64>, i64) = on_tx!(&mut *tx, conn => {
         sqlx::query_as(sqlx::AssertSqlSafe(sql))
             .bind(tyre_id)
@@ -322,6 +307,29 @@ async fn refresh_run(
         }
     });
     Ok(())
+}
+
+/// The newest counted fit of a run set and its number of trace keys, with `$1` the tyre,
+/// `$2` the model, `$3` the run key and `$4` the scope ('' or a rig). Public so that a test can
+/// check its plan.
+///
+/// The run set's fits are found by content key, and those stored before content keys by trace
+/// key: two index searches (`fit_by_content`, `fit_by_run`). Written as one `or`, SQLite's
+/// planner searched by tyre and model alone and read every fit of the tyre.
+pub fn run_set_sql() -> String {
+    let live = format!(
+        "($4 = '' or rig_id = $4) and deleted_at is null and cr_steady is not null
+         and cr_steady_se > 0 and {TRACES_LIVE}"
+    );
+    format!(
+        "select max(fit_id), count(distinct trace_key) from (
+             select fit_id, trace_key from fit
+              where tyre_id = $1 and model = $2 and content_key = $3 and {live}
+             union all
+             select fit_id, trace_key from fit
+              where tyre_id = $1 and model = $2 and content_key is null and trace_key = $3
+                and {live}) as run_fits"
+    )
 }
 
 /// Recomputes a fit's run set in both its scopes: over all rigs and over its rig.

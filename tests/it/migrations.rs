@@ -183,3 +183,42 @@ async fn fits_stored_before_the_content_key_get_it_from_their_traces() {
     );
     db.close().await;
 }
+
+#[tokio::test]
+async fn the_run_set_lookup_searches_its_whole_index() {
+    // Each stored fit looks up its run set (tyre, model, content). A search by tyre and model
+    // alone reads every fit of the tyre, and the cost of storing grows with the history.
+    let dir = tempfile::tempdir().expect("dir");
+    let config = rrlab::config::Config::for_database(&dir.path().join("lab.sqlite"));
+    let db = rrlab::db::open(&config).await.expect("migrated");
+    let pool = db.as_sqlite().expect("a SQLite file").clone();
+    let sql = format!("explain query plan {}", rrlab::db::summary::run_set_sql());
+    let plan: Vec<String> = sqlx::query(sqlx::AssertSqlSafe(sql))
+        .bind("T1")
+        .bind("pendulum")
+        .bind("abc")
+        .bind("")
+        .fetch_all(&pool)
+        .await
+        .expect("plan")
+        .iter()
+        .map(|row| row.get::<String, _>("detail"))
+        .collect();
+    let searches: Vec<&String> = plan
+        .iter()
+        .filter(|d| d.starts_with("SEARCH fit ") || d.starts_with("SCAN fit"))
+        .collect();
+    assert_eq!(searches.len(), 2, "one search per branch: {plan:#?}");
+    assert!(
+        searches
+            .iter()
+            .any(|d| d.contains("fit_by_content") && d.contains("content_key=?")),
+        "by content key: {plan:#?}"
+    );
+    assert!(
+        searches
+            .iter()
+            .any(|d| d.contains("fit_by_run") && d.contains("trace_key=?")),
+        "by trace key: {plan:#?}"
+    );
+}
