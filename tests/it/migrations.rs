@@ -189,7 +189,7 @@ async fn the_run_set_lookup_searches_its_whole_index() {
     // Each stored fit looks up its run set (tyre, model, content). A search by tyre and model
     // alone reads every fit of the tyre, and the cost of storing grows with the history.
     let dir = tempfile::tempdir().expect("dir");
-    let config = rrlab::config::Config::for_database(&dir.path().join("lab.sqlite"));
+    let config = rrlab::config::Config::for_database(dir.path().join("lab.sqlite"));
     let db = rrlab::db::open(&config).await.expect("migrated");
     let pool = db.as_sqlite().expect("a SQLite file").clone();
     let sql = format!("explain query plan {}", rrlab::db::summary::run_set_sql());
