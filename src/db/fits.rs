@@ -72,16 +72,20 @@ pub struct NewFit<'a> {
     pub reanalysis_of: Option<i64>,
 }
 
+/// The `model` column as a [`Model`].
+fn model_column(row: &impl DbRow) -> Result<Model, sqlx::Error> {
+    let model: String = row.col("model")?;
+    Model::parse(&model).ok_or_else(|| sqlx::Error::Decode(format!("model {model}").into()))
+}
+
 fn from_row(
     row: &impl DbRow,
     trace_ids: Vec<i64>,
     deleted_trace_ids: Vec<i64>,
 ) -> Result<Fit, sqlx::Error> {
-    let model: String = row.col("model")?;
     Ok(Fit {
         fit_id: row.col("fit_id")?,
-        model: Model::parse(&model)
-            .ok_or_else(|| sqlx::Error::Decode(format!("model {model}").into()))?,
+        model: model_column(row)?,
         model_version: row.col("model_version")?,
         tyre_id: row.col("tyre_id")?,
         rig_id: row.col("rig_id")?,
@@ -311,10 +315,8 @@ pub async fn replay_source(db: &Db, fit_id: i64) -> DbResult<Option<ReplaySource
         .bind(fit_id)
         .fetch_all(&mut *conn)
         .await?;
-        let model: String = row.col("model")?;
         Ok(Some(ReplaySource {
-            model: Model::parse(&model)
-                .ok_or_else(|| sqlx::Error::Decode(format!("model {model}").into()))?,
+            model: model_column(&row)?,
             trace_ids,
             options: json_column(&row, "options")?,
             rig_snapshot: json_column(&row, "rig_snapshot")?,

@@ -109,13 +109,6 @@ pub struct Fitted {
     reanalysis_of: Option<i64>,
 }
 
-impl Fitted {
-    /// The stored fit this one re-analyses, if it is a re-analysis.
-    pub fn reanalysis_of(&self) -> Option<i64> {
-        self.reanalysis_of
-    }
-}
-
 /// Runs a fit on a worker already held, with its alignment and R117 verdict, without storing it.
 async fn fit_on(
     state: &AppState,

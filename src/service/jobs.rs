@@ -530,15 +530,17 @@ const STORE_BATCH: usize = 32;
 enum BatchStored {
     /// Nothing: the batch was empty (the step's fit was not made ahead).
     Nothing,
-    /// The steps before this position are done.
+    /// The steps before this position are done (the one at it, if any of the batch, was not
+    /// stored and is run again on its own).
     Upto(usize),
     /// The job is no longer this worker's.
     LeaseLost,
 }
 
 /// Stores a batch of fits made ahead for consecutive steps in one transaction; when that
-/// fails for another reason than a lost lease, stores them one at a time (each failure then
-/// runs its step again on its own, which retries it or records its problem).
+/// fails for another reason than a lost lease, stores them one at a time, up to the first that
+/// fails: the job's loop then runs that step (and the rest) again on its own, which retries
+/// it or records its problem.
 async fn store_batch(
     state: &AppState,
     job: &Job,
@@ -556,17 +558,12 @@ async fn store_batch(
         }
     }
     for (fitted, step) in batch {
-        let source = fitted.reanalysis_of();
-        let ours = match fits::store_in_job(state, fitted, &job.created_by, step).await {
-            Ok(_) => true,
-            Err(ApiError::KeyInUse(_)) => false,
-            Err(_) => match source {
-                Some(id) => run_one(state, job, &Step::Reanalyse(id), step).await,
-                None => false,
-            },
-        };
-        if !ours {
-            return BatchStored::LeaseLost;
+        match fits::store_in_job(state, fitted, &job.created_by, step).await {
+            Ok(_) => {}
+            Err(ApiError::KeyInUse(_)) => return BatchStored::LeaseLost,
+            Err(_) => {
+                return BatchStored::Upto(usize::try_from(step.position).unwrap_or(usize::MAX));
+            }
         }
     }
     BatchStored::Upto(end)

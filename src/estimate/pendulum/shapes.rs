@@ -271,27 +271,24 @@ impl RelaxationDesign {
 
     /// `∫_j N e^(−s/σ_r) ds` of every half-swing (see the module docs), N m.
     pub(super) fn swing_integrals(&self, sigma_r: f64) -> Vec<f64> {
-        let (m, e, r) = (self.mass_kg, self.cg_offset_m, self.radius_m);
-        let terms = series_terms(sigma_r);
-        self.swings
-            .iter()
-            .map(|sw| {
-                let (a, b) = sw.weighted_sums(sigma_r, terms);
-                let stat = GRAVITY_M_S2 * sigma_r * (-(-sw.length_m / sigma_r).exp_m1());
-                m * (stat + r * e * (0.5 * a + r / (2.0 * sigma_r) * b))
-            })
-            .collect()
+        self.integrals_with(sigma_r, series_terms(sigma_r))
     }
 
     /// [`Self::swing_integrals`] sample by sample, each with its own exponential: the
     /// reference the blocks' series is tested against.
     #[cfg(test)]
     pub(super) fn swing_integrals_by_sample(&self, sigma_r: f64) -> Vec<f64> {
+        self.integrals_with(sigma_r, None)
+    }
+
+    /// The integrals with the weighted sums by blocks (`terms` of the series) or, with
+    /// `None`, sample by sample.
+    fn integrals_with(&self, sigma_r: f64, terms: Option<usize>) -> Vec<f64> {
         let (m, e, r) = (self.mass_kg, self.cg_offset_m, self.radius_m);
         self.swings
             .iter()
             .map(|sw| {
-                let (a, b) = sw.weighted_sums(sigma_r, None);
+                let (a, b) = sw.weighted_sums(sigma_r, terms);
                 let stat = GRAVITY_M_S2 * sigma_r * (-(-sw.length_m / sigma_r).exp_m1());
                 m * (stat + r * e * (0.5 * a + r / (2.0 * sigma_r) * b))
             })
